@@ -1,0 +1,66 @@
+"""Errors raised by difffun, and a check that works eagerly and under jit.
+
+Two tiers, as in equinox: facts known before tracing (names, shapes, types) raise
+:class:`DifffunInputError` directly; value checks go through :func:`check`, which
+raises :class:`DifffunInputError` when the value is concrete and inserts an
+``equinox.error_if`` when it is traced (under ``jit``/``vmap``/``grad``), so the same
+message reaches the user either way.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+
+class DifffunError(Exception):
+    """Base class of every error difffun raises on purpose."""
+
+
+class DifffunInputError(DifffunError, ValueError):
+    """Bad input: a parameter, a scenario file, a log or a CLI argument.
+
+    The message names the field, its unit and what to do about it.
+    """
+
+
+class SimulationError(DifffunError, RuntimeError):
+    """The ODE solver did not reach the end of the run."""
+
+
+def _is_concrete(x) -> bool:
+    try:
+        leaves = jax.tree_util.tree_leaves(x)
+        return not any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
+    except Exception:  # pragma: no cover - defensive
+        return False
+
+
+def check(x, bad, msg: str):
+    """Return ``x``, raising ``msg`` if ``bad`` holds anywhere.
+
+    Eagerly (``bad`` concrete) this raises :class:`DifffunInputError`. Under a JAX
+    transformation it becomes ``eqx.error_if``: use the returned value, or the check
+    is removed as dead code.
+    """
+    if _is_concrete(bad):
+        if bool(jnp.any(jnp.asarray(bad))):
+            raise DifffunInputError(msg)
+        return x
+    return eqx.error_if(x, bad, msg)
+
+
+def one_line(exc: BaseException) -> str:
+    """The first meaningful line of an exception message, for the CLI."""
+    text = str(exc)
+    # equinox runtime errors carry their message after a banner; find our line.
+    for marker in ("EquinoxRuntimeError: ", "_EquinoxRuntimeError: "):
+        if marker in text:
+            text = text.split(marker, 1)[1]
+            break
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith("-") and not line.startswith("Above is"):
+            return line
+    return type(exc).__name__

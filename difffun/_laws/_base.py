@@ -1,0 +1,69 @@
+"""The abstract motion law every concrete law builds on."""
+
+from __future__ import annotations
+
+import abc
+from typing import NamedTuple
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array
+
+
+class Kinematics(NamedTuple):
+    """Position (m), speed (m/s), acceleration (m/s²) and jerk (m/s³) at a time."""
+
+    position: Array
+    speed: Array
+    acceleration: Array
+    jerk: Array
+
+
+class AbstractMotionLaw(eqx.Module):
+    """A law of motion that starts from steady motion at speed ``v0``.
+
+    A law is a pytree of its parameters (arrays), so it can be jitted, vmapped and
+    differentiated like :class:`~difffun.FunicularParams`. It describes one body: the
+    capstan rim (s = RΘ) or a car. Position is measured from where the body is at t = 0
+    and the law is steady motion (s = v0·t) for t < 0, the motion every scenario starts
+    from. A law does not hold ``v0``: the scenario does, so one law can serve scenarios
+    with different initial speeds and directions.
+
+    Subclasses implement :meth:`profile` (for t ≥ 0), :meth:`end_time` and
+    :meth:`breakpoints`. Everything else is concrete here and not overridden.
+    """
+
+    @abc.abstractmethod
+    def profile(self, t, v0) -> Kinematics:
+        """Kinematics for t ≥ 0 (t in s, v0 in m/s)."""
+
+    @abc.abstractmethod
+    def end_time(self, v0):
+        """Time (s) at which the law's manoeuvre is over (the stop instant)."""
+
+    @abc.abstractmethod
+    def breakpoints(self, v0):
+        """Times (s, a 1-D array of static length) where the law's formula changes.
+
+        They are declared to the solver as discontinuities, and the planner checks each
+        for a jump in acceleration (a torque impulse). t = 0 is included when the
+        acceleration jumps at the start.
+        """
+
+    def kinematics(self, t, v0) -> Kinematics:
+        """Kinematics at any time t (s): steady motion for t < 0, the profile after."""
+        t = jnp.asarray(t, dtype=float)
+        v0 = jnp.asarray(v0, dtype=float)
+        law = self.profile(jnp.maximum(t, 0.0), v0)
+        before = t < 0
+        zero = jnp.zeros_like(t + v0)
+        return Kinematics(
+            position=jnp.where(before, v0 * t, law.position),
+            speed=jnp.where(before, v0 + zero, law.speed),
+            acceleration=jnp.where(before, zero, law.acceleration),
+            jerk=jnp.where(before, zero, law.jerk),
+        )
+
+    def travel(self, v0):
+        """Distance covered (m, signed) by the end of the manoeuvre."""
+        return self.kinematics(self.end_time(v0), v0).position

@@ -1,0 +1,48 @@
+"""A smooth stop: sin² deceleration over a given duration (cycloidal speed law)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array
+
+from ._base import AbstractMotionLaw, Kinematics
+
+
+class Cycloidal(AbstractMotionLaw):
+    """Stop in ``duration`` seconds with a = −(2·v0/T)·sin²(π t/T).
+
+    The speed v = v0·(1 − t/T + sin(2πt/T)/(2π)) falls smoothly from v0 to 0; the
+    acceleration is continuous (zero at both ends) and the jerk is bounded, with steps
+    at t = 0 and t = T. The stop distance is v0·T/2 (18 m for 3 m/s in 12 s), the peak
+    deceleration 2|v0|/T.
+
+    Attributes:
+        duration: T > 0, s.
+    """
+
+    duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
+
+    def end_time(self, v0):
+        return self.duration + 0.0 * jnp.asarray(v0, dtype=float)
+
+    def breakpoints(self, v0):
+        end = self.end_time(v0)
+        return jnp.stack([jnp.zeros_like(end), end])
+
+    def profile(self, t, v0) -> Kinematics:
+        T = self.duration
+        moving = t < T
+        tc = jnp.minimum(t, T)
+        w = 2 * jnp.pi / T
+        position = v0 * (tc - tc**2 / (2 * T) + (1 - jnp.cos(w * tc)) / (w * w * T))
+        speed = v0 * (1 - tc / T + jnp.sin(w * tc) / (2 * jnp.pi))
+        acc = -(v0 / T) * (1 - jnp.cos(w * tc))
+        jerk = -(v0 / T) * w * jnp.sin(w * tc)
+        zero = jnp.zeros_like(position)
+        return Kinematics(
+            position=position,
+            speed=jnp.where(moving, speed, zero),
+            acceleration=jnp.where(moving, acc, zero),
+            jerk=jnp.where(moving, jerk, zero),
+        )

@@ -1,0 +1,212 @@
+"""Funicular parameters, the paper preset and its cases, and input validation."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._errors import DifffunInputError, check
+
+__all__ = ["FunicularParams", "PARAM_UNITS", "paper", "paper_case", "CASES"]
+
+
+def _f64(x) -> Array:
+    return jnp.asarray(x, dtype=jnp.float64)
+
+
+#: Unit of every field, for docs and error messages.
+PARAM_UNITS: dict[str, str] = {
+    "car_mass": "kg",
+    "passenger_mass": "kg",
+    "passengers_1": "passengers",
+    "passengers_2": "passengers",
+    "wire_mass_per_length": "kg/m",
+    "wire_area": "m^2",
+    "wire_modulus": "Pa",
+    "wire_length_1": "m",
+    "wire_length_2": "m",
+    "slope_angle": "rad",
+    "capstan_radius": "m",
+    "capstan_inertia": "kg m^2",
+    "rolling_friction": "-",
+    "car_damping": "N s/m",
+    "wire_damping": "N s/m",
+    "gravity": "m/s^2",
+    "friction_velocity_scale": "m/s",
+}
+
+# Fields that must be strictly positive, and those that must be >= 0.
+_POSITIVE = (
+    "car_mass",
+    "wire_area",
+    "wire_modulus",
+    "wire_length_1",
+    "wire_length_2",
+    "capstan_radius",
+    "capstan_inertia",
+    "gravity",
+    "friction_velocity_scale",
+)
+_NONNEGATIVE = (
+    "passenger_mass",
+    "passengers_1",
+    "passengers_2",
+    "wire_mass_per_length",
+    "rolling_friction",
+    "car_damping",
+    "wire_damping",
+)
+
+
+class FunicularParams(eqx.Module):
+    """Physical parameters of a two-car funicular, in SI units (see model.md).
+
+    Every field is a float64 JAX array, so a whole parameter set is a pytree that
+    ``jit``, ``vmap`` and ``grad`` work through. A batch of parameter sets is the same
+    Module with a leading batch axis on (some of) its fields.
+
+    Attributes:
+        car_mass: empty car mass m_car, kg.
+        passenger_mass: mass of one passenger m_p, kg.
+        passengers_1, passengers_2: passengers in car 1 / car 2 (a real number, so it
+            can be swept and differentiated).
+        wire_mass_per_length: ρ, kg/m. Each car carries half of its free wire, the
+            capstan the other halves.
+        wire_area: metallic cross-section A, m².
+        wire_modulus: Young's modulus E, Pa.
+        wire_length_1, wire_length_2: free wire lengths l01, l02 at t = 0, m.
+        slope_angle: track gradient α, rad.
+        capstan_radius: R, m.
+        capstan_inertia: I_c, kg m².
+        rolling_friction: Coulomb rolling-friction coefficient μ.
+        car_damping: σc (aerodynamic), N s/m.
+        wire_damping: σw (internal wire damping), N s/m.
+        gravity: g, m/s².
+        friction_velocity_scale: v_ε of the smooth sign tanh(v/v_ε), m/s.
+
+    Construct from the preset with :func:`paper` or :func:`paper_case` and change fields
+    with :meth:`replace`; :meth:`validate` checks values (eagerly and under jit).
+    """
+
+    car_mass: Float[Array, "..."] = eqx.field(converter=_f64, default=12_000.0)
+    passenger_mass: Float[Array, "..."] = eqx.field(converter=_f64, default=70.0)
+    passengers_1: Float[Array, "..."] = eqx.field(converter=_f64, default=150.0)
+    passengers_2: Float[Array, "..."] = eqx.field(converter=_f64, default=0.0)
+    wire_mass_per_length: Float[Array, "..."] = eqx.field(converter=_f64, default=6.0)
+    wire_area: Float[Array, "..."] = eqx.field(converter=_f64, default=6.35e-4)
+    wire_modulus: Float[Array, "..."] = eqx.field(converter=_f64, default=1.2e11)
+    wire_length_1: Float[Array, "..."] = eqx.field(converter=_f64, default=1283.0)
+    wire_length_2: Float[Array, "..."] = eqx.field(converter=_f64, default=39.0)
+    slope_angle: Float[Array, "..."] = eqx.field(
+        converter=_f64, default=math.radians(7.0)
+    )
+    capstan_radius: Float[Array, "..."] = eqx.field(converter=_f64, default=1.75)
+    capstan_inertia: Float[Array, "..."] = eqx.field(converter=_f64, default=1_400.0)
+    rolling_friction: Float[Array, "..."] = eqx.field(converter=_f64, default=0.01)
+    car_damping: Float[Array, "..."] = eqx.field(converter=_f64, default=500.0)
+    wire_damping: Float[Array, "..."] = eqx.field(converter=_f64, default=12_000.0)
+    gravity: Float[Array, "..."] = eqx.field(converter=_f64, default=9.81)
+    friction_velocity_scale: Float[Array, "..."] = eqx.field(
+        converter=_f64, default=0.01
+    )
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """The parameter names, as used in TOML and JSON files."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def replace(self, **changes) -> FunicularParams:
+        """A copy with some fields changed; unknown names raise a clear error."""
+        check_names(changes, "parameter")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, float]:
+        """Plain-float dict of every field (for JSON); needs concrete values."""
+        return {name: float(getattr(self, name)) for name in self.field_names()}
+
+    def validate(self) -> FunicularParams:
+        """Check every value; return the (checked) parameters.
+
+        Raises ``DifffunInputError`` eagerly, or an equinox runtime error with the same
+        message under ``jit``/``vmap``. Use the returned object, or under jit the check
+        is removed as dead code.
+        """
+        fields = {}
+        for name in self.field_names():
+            value = getattr(self, name)
+            unit = PARAM_UNITS[name]
+            value = check(
+                value,
+                ~jnp.isfinite(value),
+                f"{name} is NaN or infinite; give a finite value in {unit}",
+            )
+            if name in _POSITIVE:
+                value = check(
+                    value,
+                    value <= 0,
+                    f"{name} must be > 0 {unit}; got a value <= 0. Fix the sign or "
+                    f"the unit of {name}",
+                )
+            elif name in _NONNEGATIVE:
+                value = check(
+                    value,
+                    value < 0,
+                    f"{name} must be >= 0 {unit}; got a negative value. Fix the sign "
+                    f"of {name}",
+                )
+            fields[name] = value
+        slope = fields["slope_angle"]
+        fields["slope_angle"] = check(
+            slope,
+            jnp.abs(slope) >= jnp.pi / 2,
+            "slope_angle must be between -pi/2 and pi/2 rad (it is in radians, not "
+            "degrees: 7 degrees is 0.12217 rad)",
+        )
+        return dataclasses.replace(self, **fields)
+
+
+def check_names(names, what: str = "parameter") -> None:
+    """Raise a clear error for any name that is not a FunicularParams field."""
+    known = FunicularParams.field_names()
+    for name in names:
+        if name not in known:
+            import difflib
+
+            close = difflib.get_close_matches(name, known, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise DifffunInputError(
+                f"unknown {what} name {name!r}{hint} Known names: {', '.join(known)}"
+            )
+
+
+#: The paper's three cases: (wire_length_1 m, wire_length_2 m, initial speed m/s).
+CASES: dict[str, tuple[float, float, float]] = {
+    "A": (1283.0, 39.0, -3.0),
+    "B": (39.0, 1283.0, 3.0),
+    "C": (661.0, 661.0, 3.0),
+}
+
+
+def paper(**changes) -> FunicularParams:
+    """The paper preset (model.md), with case A's wire lengths; override any field."""
+    return FunicularParams().replace(**changes)
+
+
+def paper_case(case: str, **changes) -> tuple[FunicularParams, float]:
+    """Parameters and initial speed (m/s) of the paper's case ``"A"``, ``"B"`` or ``"C"``.
+
+    Raises:
+        DifffunInputError: for an unknown case letter.
+    """
+    key = str(case).strip().upper()
+    if key not in CASES:
+        raise DifffunInputError(
+            f"unknown case {case!r}; the paper's cases are A, B and C"
+        )
+    l1, l2, v0 = CASES[key]
+    params = paper(wire_length_1=l1, wire_length_2=l2).replace(**changes)
+    return params, v0

@@ -1,0 +1,339 @@
+"""Forward simulation of the funicular with diffrax, for every drive."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from . import _model as model
+from ._drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
+from ._errors import DifffunInputError, _is_concrete, check
+from ._laws import AbstractMotionLaw
+from ._params import FunicularParams
+from ._solution import Solution
+from ._solve import SolverOptions, integrate, raise_if_failed
+
+__all__ = ["simulate", "plan", "check_scenario", "as_drive"]
+
+
+def as_drive(drive) -> AbstractDrive:
+    """A drive from a law (prescribed capstan kinematics), a drive, or a torque callable."""
+    if isinstance(drive, AbstractDrive):
+        return drive
+    if isinstance(drive, AbstractMotionLaw):
+        return CapstanKinematics(drive)
+    if callable(drive):
+        return MotorTorque(drive)
+    raise DifffunInputError(
+        "drive must be a motion law (capstan kinematics), a drive such as "
+        "difffun.Planner(law), or a torque function f(t, state, params) -> N m; "
+        f"got {type(drive).__name__}"
+    )
+
+
+def check_scenario(params: FunicularParams, initial_speed, drive, duration):
+    """Validate a scenario; return (checked params, checked v0, statics).
+
+    Checks every parameter (:meth:`FunicularParams.validate`), a finite initial speed,
+    that neither wire is slack at t = 0 and that both wires are longer than the travel
+    of the imposed law. Eagerly the errors are :class:`~difffun.DifffunInputError`;
+    under jit they are equinox runtime errors with the same message.
+    """
+    p = params.validate()
+    v0 = jnp.asarray(initial_speed, dtype=float)
+    v0 = check(
+        v0, ~jnp.isfinite(v0), "initial speed is NaN or infinite; give a value in m/s"
+    )
+    st = model.initial_statics(p, v0)
+    v0 = check(
+        v0,
+        st.tension1 <= 0,
+        "wire 1 is slack at t = 0 (T1(0) <= 0 N): the initial steady state needs a "
+        "pulling wire; check slope_angle (rad), the masses (kg) and the initial speed",
+    )
+    v0 = check(
+        v0,
+        st.tension2 <= 0,
+        "wire 2 is slack at t = 0 (T2(0) <= 0 N): car 2's weight along the slope does "
+        "not exceed its friction and damping; increase slope_angle (rad) or car 2's "
+        "mass (kg), lower rolling_friction or car_damping (N s/m), or the speed (m/s)",
+    )
+    lo, hi = drive.imposed_travel(v0, duration)
+    v0 = check(
+        v0,
+        p.wire_length_1 <= hi,
+        "wire_length_1 (m) is shorter than the travel of car 1 towards the capstan: "
+        "the car would reach the top station. Use a longer wire_length_1, or a shorter "
+        "stop",
+    )
+    v0 = check(
+        v0,
+        p.wire_length_2 <= -lo,
+        "wire_length_2 (m) is shorter than the travel of car 2 towards the capstan: "
+        "the car would reach the top station. Use a longer wire_length_2, or a shorter "
+        "stop",
+    )
+    return p, v0, model.initial_statics(p, v0)
+
+
+def _n_samples(duration: float, dt_save: float) -> int:
+    n = int(round(duration / dt_save)) + 1
+    return max(n, 2)
+
+
+@eqx.filter_jit
+def _run(
+    params: FunicularParams,
+    v0,
+    drive: AbstractDrive,
+    duration: float,
+    n_samples: int,
+    options: SolverOptions,
+    audit: bool,
+    throw: bool,
+) -> Solution:
+    p, v0, st = check_scenario(params, v0, drive, duration)
+    R = p.capstan_radius
+    inertia = model.capstan_inertia(p)
+    ts = jnp.linspace(0.0, duration, n_samples)
+    breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
+    n_base = drive.initial_state(p, st, v0).shape[0]
+
+    def base_field(t, y):
+        return drive.vector_field(t, y, p, st, v0)
+
+    def field(t, y, args):
+        if not audit:
+            return base_field(t, y)
+        yb = y[:n_base]
+        m = drive.motion(t, yb, p, st, v0)
+        d, k, mt = model.powers(p, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
+        p_in = m.torque * m.vs / R
+        return jnp.concatenate([base_field(t, yb), jnp.stack([p_in, d, k, mt])])
+
+    y0 = drive.initial_state(p, st, v0)
+    if audit:
+        y0 = jnp.concatenate([y0, jnp.zeros(4)])
+    save = (ts, breaks) if breaks.shape[0] > 0 else ts
+    sol = integrate(
+        field,
+        y0,
+        0.0,
+        duration,
+        save,
+        options=options,
+        jump_ts=breaks if breaks.shape[0] > 0 else None,
+    )
+    if breaks.shape[0] > 0:
+        ys, ys_breaks = sol.ys
+    else:
+        ys, ys_breaks = sol.ys, jnp.zeros((0, y0.shape[0]))
+    if throw:
+        ys = raise_if_failed(ys, sol.result)
+
+    def observe(t, y):
+        yb = y[:n_base]
+        m = drive.motion(t, yb, p, st, v0)
+        # Jerk: exact derivative of the car accelerations along the flow.
+        def acc(tt, yy):
+            mm = drive.motion(tt, yy, p, st, v0)
+            return jnp.stack([mm.a1, mm.a2])
+
+        _, jerk = jax.jvp(acc, (t, yb), (jnp.ones_like(t), base_field(t, yb)))
+        return m, jerk
+
+    motion, jerk = jax.vmap(observe)(ts, ys)
+
+    # Torque impulses at the breakpoints: I·ΔΘ̇ from the one-sided capstan speeds.
+    def impulse(tb, yb):
+        eps = 1e-9 * (1.0 + jnp.abs(tb))
+        left = drive.motion(tb - eps, yb[:n_base], p, st, v0).vs
+        right = drive.motion(tb + eps, yb[:n_base], p, st, v0).vs
+        return inertia * (right - left) / R, 0.5 * inertia * ((right / R) ** 2 - (left / R) ** 2)
+
+    if breaks.shape[0] > 0:
+        impulses, impulse_work = jax.vmap(impulse)(breaks, ys_breaks)
+        # A breakpoint at the very end of the run has no "after" inside the run.
+        inside = breaks < duration
+        impulses = jnp.where(inside, impulses, 0.0)
+        impulse_work = jnp.where(inside, impulse_work, 0.0)
+    else:
+        impulses = impulse_work = jnp.zeros((0,))
+
+    energy = None
+    if audit:
+        kin, grav, ela = model.energies(
+            p, st, motion.s, motion.vs, motion.x1, motion.v1, motion.x2, motion.v2
+        )
+        # Work done by each impulse, added once its time has passed.
+        passed = (ts[:, None] >= breaks[None, :]) & (breaks[None, :] < duration)
+        impulse_cum = jnp.sum(jnp.where(passed, impulse_work[None, :], 0.0), axis=1)
+        energy = {
+            "kinetic": kin,
+            "gravitational": grav,
+            "elastic": ela,
+            "input": ys[:, n_base] + impulse_cum,
+            "dissipated": ys[:, n_base + 1],
+            "stiffness_variation": ys[:, n_base + 2],
+            "mass_transfer": ys[:, n_base + 3],
+        }
+    return _to_solution(
+        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol
+    )
+
+
+def _to_solution(ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy, sol):
+    R = p.capstan_radius
+    return Solution(
+        t=ts,
+        capstan_angle=m.s / R,
+        capstan_speed=m.vs / R,
+        capstan_acceleration=m.acc_s / R,
+        car1_position=m.x1,
+        car1_speed=m.v1,
+        car1_acceleration=m.a1,
+        car2_position=m.x2,
+        car2_speed=m.v2,
+        car2_acceleration=m.a2,
+        wire1_tension=m.tension1,
+        wire2_tension=m.tension2,
+        motor_torque=m.torque,
+        car1_jerk=jerk[:, 0],
+        car2_jerk=jerk[:, 1],
+        end_time=jnp.asarray(end_time, dtype=float),
+        impulse_times=breaks,
+        torque_impulses=impulses,
+        energy=energy,
+        result=sol.result,
+        num_steps=sol.stats["num_accepted_steps"],
+        params=p,
+        initial_speed=v0,
+    )
+
+
+def _prepare(params, initial_speed, duration, dt_save):
+    if not isinstance(params, FunicularParams):
+        raise DifffunInputError(
+            f"params must be a difffun.FunicularParams, got {type(params).__name__}"
+        )
+    try:
+        duration = float(duration)
+        dt_save = float(dt_save)
+    except (TypeError, jax.errors.ConcretizationTypeError) as e:
+        raise DifffunInputError(
+            "duration and dt_save (s) must be Python numbers (they fix array shapes)"
+        ) from e
+    if not (duration > 0):
+        raise DifffunInputError(f"duration must be > 0 s; got {duration}")
+    if not (0 < dt_save <= duration):
+        raise DifffunInputError(f"dt_save must be in (0, duration] s; got {dt_save}")
+    v0 = jnp.asarray(initial_speed, dtype=float)
+    return duration, dt_save, v0
+
+
+def simulate(
+    params: FunicularParams,
+    initial_speed,
+    drive: AbstractMotionLaw | AbstractDrive | Callable,
+    *,
+    duration: float = 24.0,
+    dt_save: float = 0.01,
+    options: SolverOptions = SolverOptions(),
+    audit: bool = False,
+    throw: bool = True,
+) -> Solution:
+    """Simulate the funicular from steady motion at ``initial_speed``.
+
+    Args:
+        params: the physical parameters (a batch only under ``jax.vmap``).
+        initial_speed: v0, m/s (positive: car 1 up, car 2 down).
+        drive: a motion law imposed on the capstan rim RΘ (an ideal speed-controlled
+            drive), a motor-torque function ``f(t, CapstanState, params) -> N m``, or
+            any :class:`~difffun.AbstractDrive` such as :class:`~difffun.Planner`.
+        duration: length of the run, s.
+        dt_save: sampling interval of the returned signals, s (the solver's own steps
+            are adaptive and independent of it).
+        options: tolerances, solver and step limits (:class:`~difffun.SolverOptions`).
+        audit: also integrate the energy terms of the power balance
+            (``Solution.energy``).
+        throw: raise on a solver failure. With ``False`` a failure is a value
+            (``Solution.ok``); use that under ``vmap`` so one bad member does not take
+            the batch down.
+
+    Returns:
+        A :class:`~difffun.Solution`.
+
+    Raises:
+        DifffunInputError: bad parameters or scenario (eagerly; an equinox runtime
+            error with the same message under jit).
+        SimulationError: the solver failed and ``throw`` is true.
+    """
+    duration, dt_save, v0 = _prepare(params, initial_speed, duration, dt_save)
+    drive = as_drive(drive)
+    if _is_concrete((params, v0, drive)):
+        # Eager: raise the documented DifffunInputError before compiling anything.
+        check_scenario(params, v0, drive, duration)
+    sol = _run(params, v0, drive, duration, _n_samples(duration, dt_save), options, audit, throw)
+    if throw and _is_concrete(sol.result._value):
+        raise_if_failed(None, sol.result)
+    return sol
+
+
+def plan(
+    params: FunicularParams,
+    initial_speed,
+    law: AbstractMotionLaw,
+    *,
+    car: int = 1,
+    duration: float = 24.0,
+    dt_save: float = 0.01,
+    options: SolverOptions = SolverOptions(),
+    algebraic: bool | None = None,
+    audit: bool = False,
+    throw: bool = True,
+) -> Solution:
+    """The paper's planner: impose ``law`` on car ``car`` and solve for the capstan.
+
+    Integrates the capstan's first-order ODE together with the other car, then gets the
+    torque M = I·Θ̈ + R·(T1 − T2) (model.md, "Ways to drive the capstan", 3). This is
+    :func:`simulate` with the :class:`~difffun.Planner` drive: the same compiled
+    machinery and model functions.
+
+    Args:
+        law: the imposed law x_car(t) (any :class:`~difffun.AbstractMotionLaw`).
+        car: 1 or 2.
+        algebraic: use the algebraic capstan law of σw = 0. ``None`` chooses it when
+            ``params.wire_damping`` is concretely 0 (under jit, where the value is not
+            known, ``None`` means the ODE form).
+        Other arguments as for :func:`simulate`.
+
+    Returns:
+        A :class:`~difffun.Solution`. Where the law's acceleration jumps, the capstan
+        speed jumps: ``motor_torque`` holds the regular part and
+        ``Solution.torque_impulses`` the impulse (N m s) at each breakpoint.
+
+    Raises:
+        As :func:`simulate`.
+    """
+    if car not in (1, 2):
+        raise DifffunInputError(f"car must be 1 or 2; got {car!r}")
+    if not isinstance(law, AbstractMotionLaw):
+        raise DifffunInputError(
+            f"plan needs a motion law (difffun.AbstractMotionLaw); got {type(law).__name__}"
+        )
+    if algebraic is None:
+        sigma = getattr(params, "wire_damping", None)
+        algebraic = _is_concrete(sigma) and bool(jnp.all(jnp.asarray(sigma) == 0))
+    return simulate(
+        params,
+        initial_speed,
+        Planner(law, car=car, algebraic=bool(algebraic)),
+        duration=duration,
+        dt_save=dt_save,
+        options=options,
+        audit=audit,
+        throw=throw,
+    )

@@ -1,0 +1,144 @@
+"""The result of a simulation: every signal of model.md, sampled, plus diagnostics."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import diffrax
+import equinox as eqx
+import numpy as np
+from jaxtyping import Array
+
+from ._params import FunicularParams
+
+__all__ = ["Solution", "COLUMNS"]
+
+#: Column names of every trajectory file (model.md), in order. SI units.
+COLUMNS: tuple[str, ...] = (
+    "t",
+    "capstan_angle",
+    "capstan_speed",
+    "capstan_acceleration",
+    "car1_position",
+    "car1_speed",
+    "car1_acceleration",
+    "car2_position",
+    "car2_speed",
+    "car2_acceleration",
+    "wire1_tension",
+    "wire2_tension",
+    "motor_torque",
+)
+
+COLUMN_UNITS: dict[str, str] = {
+    "t": "s",
+    "capstan_angle": "rad",
+    "capstan_speed": "rad/s",
+    "capstan_acceleration": "rad/s^2",
+    "car1_position": "m",
+    "car1_speed": "m/s",
+    "car1_acceleration": "m/s^2",
+    "car2_position": "m",
+    "car2_speed": "m/s",
+    "car2_acceleration": "m/s^2",
+    "wire1_tension": "N",
+    "wire2_tension": "N",
+    "motor_torque": "N m",
+}
+
+
+class Solution(eqx.Module):
+    """A simulated run, sampled at the times ``t``.
+
+    Every column of model.md is an attribute of the same name (SI units; capstan
+    quantities are angular: rad, rad/s, rad/s²). Under ``vmap`` every array gains a
+    leading batch axis.
+
+    Besides the columns:
+
+    Attributes:
+        car1_jerk, car2_jerk: exact time derivative of the car accelerations (m/s³),
+            the regular part (a step in acceleration is not sampled as a Dirac).
+        end_time: when the law's manoeuvre is over, s.
+        impulse_times: the drive's breakpoints, s.
+        torque_impulses: ∫M dt concentrated at each breakpoint, N m s: I·ΔΘ̇ where the
+            capstan speed jumps (the planner with a law whose acceleration steps), 0
+            elsewhere. ``motor_torque`` holds the regular part only.
+        energy: ``None`` unless run with ``audit=True``; then a dict of arrays over
+            ``t``: ``kinetic``, ``gravitational``, ``elastic`` (J), and the cumulative
+            ``input`` (∫MΘ̇ dt plus the impulses' work), ``dissipated`` (∫P_d),
+            ``stiffness_variation`` (∫P_k) and ``mass_transfer`` (∫P_m), J.
+        result: the ``diffrax.RESULTS`` of the solve (check :attr:`ok`).
+        num_steps: accepted solver steps.
+        params: the parameters of the run; initial_speed: v0, m/s.
+    """
+
+    t: Array
+    capstan_angle: Array
+    capstan_speed: Array
+    capstan_acceleration: Array
+    car1_position: Array
+    car1_speed: Array
+    car1_acceleration: Array
+    car2_position: Array
+    car2_speed: Array
+    car2_acceleration: Array
+    wire1_tension: Array
+    wire2_tension: Array
+    motor_torque: Array
+    car1_jerk: Array
+    car2_jerk: Array
+    end_time: Array
+    impulse_times: Array
+    torque_impulses: Array
+    energy: dict | None
+    result: diffrax.RESULTS
+    num_steps: Array
+    params: FunicularParams
+    initial_speed: Array
+
+    @property
+    def ok(self):
+        """True where the solver reached the end of the run (per batch member)."""
+        return self.result == diffrax.RESULTS.successful
+
+    @property
+    def capstan_rim_position(self):
+        """RΘ, m (what a law imposed on the capstan describes)."""
+        return self.capstan_angle * self.params.capstan_radius
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The model.md columns as NumPy arrays, in file order."""
+        return {name: np.asarray(getattr(self, name)) for name in COLUMNS}
+
+    def metrics(self) -> dict[str, float]:
+        """The core metrics (see :func:`difffun.metrics`) as plain floats."""
+        from ._objectives import metrics
+
+        return {k: float(v) for k, v in metrics(self).items()}
+
+    def to_csv(self, path) -> None:
+        """Write the columns to ``path`` (CSV with a header, SI units), atomically."""
+        cols = self.columns()
+        if cols["t"].ndim != 1:
+            raise ValueError("to_csv needs a single run, not a batch; index it first")
+        data = np.column_stack([cols[c] for c in COLUMNS])
+        write_atomic_csv(path, COLUMNS, data)
+
+
+def write_atomic_csv(path, header, data) -> None:
+    """Write a CSV through a temporary file and ``os.replace``: never half-written."""
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".csv")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(",".join(header) + "\n")
+            np.savetxt(f, data, delimiter=",", fmt="%.12g")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
