@@ -1,14 +1,50 @@
 """difffun: differentiable simulation of cable-hauled transport in JAX.
 
 Importing difffun turns on JAX's float64 mode (``jax_enable_x64``): E·A is about 1e8 N
-and positions matter to the millimetre, so single precision is not enough.
+and positions matter to the millimetre, so single precision is not enough. If you need
+float32 elsewhere in the same process, set it back explicitly after importing.
 """
 
 import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
+from . import _model as model  # noqa: E402
+from ._drives import AbstractDrive as AbstractDrive  # noqa: E402
+from ._drives import CapstanKinematics as CapstanKinematics  # noqa: E402
+from ._drives import CapstanState as CapstanState  # noqa: E402
+from ._drives import MotorTorque as MotorTorque  # noqa: E402
+from ._drives import Planner as Planner  # noqa: E402
 from ._errors import DifffunError as DifffunError  # noqa: E402
 from ._errors import DifffunInputError as DifffunInputError  # noqa: E402
 from ._errors import SimulationError as SimulationError  # noqa: E402
+from ._laws import AbstractMotionLaw as AbstractMotionLaw  # noqa: E402
+from ._laws import ConstantDeceleration as ConstantDeceleration  # noqa: E402
+from ._laws import Cycloidal as Cycloidal  # noqa: E402
+from ._laws import Kinematics as Kinematics  # noqa: E402
+from ._laws import TabulatedLaw as TabulatedLaw  # noqa: E402
+from ._model import Statics as Statics  # noqa: E402
+from ._model import initial_statics as initial_statics  # noqa: E402
+from ._objectives import METRIC_NAMES as METRIC_NAMES  # noqa: E402
+from ._objectives import METRIC_UNITS as METRIC_UNITS  # noqa: E402
+from ._objectives import metrics as metrics  # noqa: E402
+from ._params import CASES as CASES  # noqa: E402
+from ._params import PARAM_UNITS as PARAM_UNITS  # noqa: E402
+from ._params import FunicularParams as FunicularParams  # noqa: E402
+from ._params import paper as paper  # noqa: E402
+from ._params import paper_case as paper_case  # noqa: E402
+from ._scenario import LAW_KINDS as LAW_KINDS  # noqa: E402
+from ._scenario import Scenario as Scenario  # noqa: E402
+from ._scenario import law_from_table as law_from_table  # noqa: E402
+from ._scenario import law_to_table as law_to_table  # noqa: E402
+from ._scenario import load_scenario as load_scenario  # noqa: E402
+from ._scenario import paper_scenario as paper_scenario  # noqa: E402
+from ._scenario import parse_scenario as parse_scenario  # noqa: E402
+from ._simulate import check_scenario as check_scenario  # noqa: E402
+from ._simulate import plan as plan  # noqa: E402
+from ._simulate import simulate as simulate  # noqa: E402
+from ._solution import COLUMNS as COLUMNS  # noqa: E402
+from ._solution import Solution as Solution  # noqa: E402
 from ._solve import SolverOptions as SolverOptions  # noqa: E402
+
+__version__ = "0.1.0"

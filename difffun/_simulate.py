@@ -61,6 +61,13 @@ def check_scenario(params: FunicularParams, initial_speed, drive, duration):
         "not exceed its friction and damping; increase slope_angle (rad) or car 2's "
         "mass (kg), lower rolling_friction or car_damping (N s/m), or the speed (m/s)",
     )
+    end = drive.end_time(v0)
+    v0 = check(
+        v0,
+        ~jnp.isfinite(end) | (end < 0),
+        "the motion law ends at a negative or infinite time: check its parameters "
+        "(deceleration must be > 0 m/s^2, duration > 0 s)",
+    )
     lo, hi = drive.imposed_travel(v0, duration)
     v0 = check(
         v0,

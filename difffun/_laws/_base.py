@@ -54,7 +54,8 @@ class AbstractMotionLaw(eqx.Module):
         """Kinematics at any time t (s): steady motion for t < 0, the profile after."""
         t = jnp.asarray(t, dtype=float)
         v0 = jnp.asarray(v0, dtype=float)
-        law = self.profile(jnp.maximum(t, 0.0), v0)
+        # where(), not maximum(): maximum splits the derivative 50/50 at t = 0.
+        law = self.profile(jnp.where(t < 0, 0.0, t), v0)
         before = t < 0
         zero = jnp.zeros_like(t + v0)
         return Kinematics(

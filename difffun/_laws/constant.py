@@ -35,7 +35,7 @@ class ConstantDeceleration(AbstractMotionLaw):
         t_stop = self.end_time(v0)
         acc = -jnp.sign(v0) * self.deceleration
         moving = t < t_stop
-        tc = jnp.minimum(t, t_stop)
+        tc = jnp.where(moving, t, t_stop)  # not minimum(): see _base.kinematics
         position = v0 * tc + 0.5 * acc * tc**2
         speed = jnp.where(moving, v0 + acc * tc, 0.0)
         zero = jnp.zeros_like(position)

@@ -33,7 +33,7 @@ class Cycloidal(AbstractMotionLaw):
     def profile(self, t, v0) -> Kinematics:
         T = self.duration
         moving = t < T
-        tc = jnp.minimum(t, T)
+        tc = jnp.where(moving, t, T)  # not minimum(): see _base.kinematics
         w = 2 * jnp.pi / T
         position = v0 * (tc - tc**2 / (2 * T) + (1 - jnp.cos(w * tc)) / (w * w * T))
         speed = v0 * (1 - tc / T + jnp.sin(w * tc) / (2 * jnp.pi))
