@@ -28,6 +28,7 @@ from ._model import initial_statics as initial_statics  # noqa: E402
 from ._objectives import METRIC_NAMES as METRIC_NAMES  # noqa: E402
 from ._objectives import METRIC_UNITS as METRIC_UNITS  # noqa: E402
 from ._objectives import metrics as metrics  # noqa: E402
+from ._objectives import power_balance as power_balance  # noqa: E402
 from ._params import CASES as CASES  # noqa: E402
 from ._params import PARAM_UNITS as PARAM_UNITS  # noqa: E402
 from ._params import FunicularParams as FunicularParams  # noqa: E402

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["metrics", "METRIC_NAMES", "METRIC_UNITS", "residual_amplitude"]
+__all__ = ["metrics", "METRIC_NAMES", "METRIC_UNITS", "residual_amplitude", "power_balance"]
 
 METRIC_UNITS: dict[str, str] = {
     "car1_peak_acceleration": "m/s^2",
@@ -56,4 +56,36 @@ def metrics(sol) -> dict:
         "car2_stop_distance": jnp.abs(sol.car2_position[..., -1]),
         "car1_residual_amplitude": residual_amplitude(sol.t, sol.car1_position, end),
         "car2_residual_amplitude": residual_amplitude(sol.t, sol.car2_position, end),
+    }
+
+
+def power_balance(sol) -> dict:
+    """The integrated power balance of a run made with ``audit=True``.
+
+    Returns a dict of arrays over ``sol.t``: ``input`` (J), ``stored`` (change of
+    E_k + E_g + E_e since t = 0, J), ``dissipated``, ``stiffness_variation``,
+    ``mass_transfer`` (J) and ``residual`` = input − (stored + dissipated −
+    stiffness_variation + mass_transfer), plus the scalar ``relative_residual`` =
+    max|residual| / max|input|. model.md: M·Θ̇ = d/dt(E_k+E_g+E_e) + P_d − P_k + P_m.
+
+    Raises:
+        ValueError: the run was not made with ``audit=True``.
+    """
+    e = sol.energy
+    if e is None:
+        raise ValueError("power_balance needs a run made with audit=True")
+    total = e["kinetic"] + e["gravitational"] + e["elastic"]
+    stored = total - total[..., :1]
+    residual = e["input"] - (
+        stored + e["dissipated"] - e["stiffness_variation"] + e["mass_transfer"]
+    )
+    scale = jnp.max(jnp.abs(e["input"]), axis=-1)
+    return {
+        "input": e["input"],
+        "stored": stored,
+        "dissipated": e["dissipated"],
+        "stiffness_variation": e["stiffness_variation"],
+        "mass_transfer": e["mass_transfer"],
+        "residual": residual,
+        "relative_residual": jnp.max(jnp.abs(residual), axis=-1) / scale,
     }

@@ -175,8 +175,14 @@ def _run(
         kin, grav, ela = model.energies(
             p, st, motion.s, motion.vs, motion.x1, motion.v1, motion.x2, motion.v2
         )
-        # Work done by each impulse, added once its time has passed.
-        passed = (ts[:, None] >= breaks[None, :]) & (breaks[None, :] < duration)
+        # Work done by each impulse, added once its time has passed. The samples at
+        # t = 0 are the right limit 0+, so an impulse at t = 0 acts before the first
+        # sample: its work is already in the energies at t = 0 and is not added.
+        passed = (
+            (ts[:, None] >= breaks[None, :])
+            & (breaks[None, :] > 0)
+            & (breaks[None, :] < duration)
+        )
         impulse_cum = jnp.sum(jnp.where(passed, impulse_work[None, :], 0.0), axis=1)
         energy = {
             "kinetic": kin,

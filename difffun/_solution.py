@@ -67,7 +67,8 @@ class Solution(eqx.Module):
             elsewhere. ``motor_torque`` holds the regular part only.
         energy: ``None`` unless run with ``audit=True``; then a dict of arrays over
             ``t``: ``kinetic``, ``gravitational``, ``elastic`` (J), and the cumulative
-            ``input`` (∫MΘ̇ dt plus the impulses' work), ``dissipated`` (∫P_d),
+            ``input`` (∫MΘ̇ dt plus the work of the impulses after t = 0; every
+            sample at t = 0 is the right limit 0+), ``dissipated`` (∫P_d),
             ``stiffness_variation`` (∫P_k) and ``mass_transfer`` (∫P_m), J.
         result: the ``diffrax.RESULTS`` of the solve (check :attr:`ok`).
         num_steps: accepted solver steps.
@@ -107,6 +108,42 @@ class Solution(eqx.Module):
     def capstan_rim_position(self):
         """RΘ, m (what a law imposed on the capstan describes)."""
         return self.capstan_angle * self.params.capstan_radius
+
+    def capstan_law(self):
+        """The capstan rim motion RΘ(t) of this run as a :class:`~difffun.TabulatedLaw`.
+
+        Feeding it to :func:`~difffun.simulate` replays the run with prescribed capstan
+        kinematics (the planner's round trip). Speed jumps at the breakpoints (from the
+        torque impulses) are encoded as repeated times, so the breakpoints must fall on
+        samples: choose ``dt_save`` accordingly. Single runs only (not a batch).
+        """
+        from ._laws import TabulatedLaw
+        from ._model import capstan_inertia
+
+        t = np.asarray(self.t, dtype=float)
+        if t.ndim != 1:
+            raise ValueError("capstan_law needs a single run, not a batch; index it first")
+        R = float(self.params.capstan_radius)
+        s = np.asarray(self.capstan_angle) * R
+        v = np.asarray(self.capstan_speed) * R
+        dv = np.asarray(self.torque_impulses) * R / float(capstan_inertia(self.params))
+        tt, ss, vv = list(t), list(s), list(v)
+        inserts = []
+        for tb, jump in zip(np.asarray(self.impulse_times), dv, strict=True):
+            if abs(jump) < 1e-12 or tb >= t[-1]:
+                continue
+            i = int(np.argmin(np.abs(t - tb)))
+            if abs(t[i] - tb) > 1e-9 * max(1.0, abs(tb)):
+                raise ValueError(
+                    f"the capstan speed jumps at t = {tb:.9g} s, which is not a sample "
+                    "time; run with a dt_save (s) that divides it"
+                )
+            inserts.append((i, v[i] - jump))
+        for i, left in sorted(inserts, reverse=True):
+            tt.insert(i, t[i])
+            ss.insert(i, s[i])
+            vv.insert(i, left)
+        return TabulatedLaw(np.array(tt), np.array(ss), np.array(vv))
 
     def columns(self) -> dict[str, np.ndarray]:
         """The model.md columns as NumPy arrays, in file order."""
