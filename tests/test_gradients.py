@@ -1,0 +1,80 @@
+"""jax.grad through the diffrax solve agrees with central finite differences."""
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+import difffun as df
+
+FIXED = df.SolverOptions(fixed_dt=0.01)
+TIGHT = df.SolverOptions(rtol=1e-12, atol=1e-12)
+NAMES = ("wire_damping", "wire_modulus", "car_mass", "passengers_1", "car_damping")
+
+
+def _fd(g, x, step):
+    """Central difference with one Richardson step (error O(h^4)), h = step·|x|.
+
+    A relative step of 1e-3 keeps the weakly sensitive parameters (such as car_damping,
+    whose effect on a peak is ~1e-8 relative) above the solver's rounding noise
+    (~1e-12 absolute); Richardson removes the h² error of the strongly curved ones
+    (such as wire_modulus).
+    """
+    h = step * abs(x)
+
+    def central(hh):
+        return (g(x + hh) - g(x - hh)) / (2 * hh)
+
+    return (4 * central(h / 2) - central(h)) / 3
+
+
+def _check(f, params, law_value, names=NAMES, rel=1e-4, step=1e-3):
+    grad_p, grad_law = jax.jit(jax.grad(f, argnums=(0, 1)))(params, law_value)
+    checked = 0
+    for name in names:
+        x = float(getattr(params, name))
+        fd = float(_fd(lambda v: f(params.replace(**{name: v}), law_value), x, step))
+        ad = float(getattr(grad_p, name))
+        assert ad == pytest.approx(fd, rel=rel, abs=1e-30), name
+        checked += abs(fd) > 0
+    fd = float(_fd(lambda v: f(params, v), float(law_value), step))
+    assert float(grad_law) == pytest.approx(fd, rel=rel)
+    assert checked >= 3  # the metric really depends on the parameters
+
+
+@pytest.mark.parametrize(
+    "metric", ["car2_peak_acceleration", "wire2_min_tension", "motor_peak_torque"]
+)
+def test_planner_metric_gradient_matches_finite_differences(metric):
+    """Planner (case A, cycloidal stop on car 1), fixed steps: exact discrete gradient."""
+    params, v0 = df.paper_case("A")
+
+    def f(p, duration):
+        sol = df.plan(p, v0, df.Cycloidal(duration), options=FIXED, dt_save=0.05)
+        return df.metrics(sol)[metric]
+
+    _check(f, params, jnp.asarray(12.0))
+
+
+def test_forward_gradient_with_tight_adaptive_tolerances():
+    """Prescribed capstan law, adaptive steps at rtol = 1e-12."""
+    params, v0 = df.paper_case("C")
+
+    def f(p, duration):
+        sol = df.simulate(p, v0, df.Cycloidal(duration), options=TIGHT, dt_save=0.05)
+        return df.metrics(sol)["car2_residual_amplitude"]
+
+    # 12.02 s, between samples (dt_save 0.05 s): the residual window t >= T keeps the
+    # same samples under the finite-difference steps.
+    _check(f, params, jnp.asarray(12.02), names=("wire_modulus", "car_mass", "car_damping",
+                                                 "wire_damping"))
+
+
+def test_gradient_through_the_papers_law_and_its_stop_instant():
+    """d/d(deceleration) of car 2's stop distance: the stop time moves with it."""
+    params, v0 = df.paper_case("C")
+
+    def f(p, decel):
+        sol = df.plan(p, v0, df.ConstantDeceleration(decel), options=TIGHT, dt_save=0.05)
+        return df.metrics(sol)["car2_stop_distance"]
+
+    _check(f, params, jnp.asarray(0.25), names=("wire_modulus", "car_mass", "passengers_1"))
