@@ -31,6 +31,7 @@ from ._objectives import metrics as metrics  # noqa: E402
 from ._objectives import power_balance as power_balance  # noqa: E402
 from ._params import CASES as CASES  # noqa: E402
 from ._params import PARAM_UNITS as PARAM_UNITS  # noqa: E402
+from ._params import batch_axes as batch_axes  # noqa: E402
 from ._params import FunicularParams as FunicularParams  # noqa: E402
 from ._params import paper as paper  # noqa: E402
 from ._params import paper_case as paper_case  # noqa: E402

@@ -11,7 +11,7 @@ from jaxtyping import Array, Float
 
 from ._errors import DifffunInputError, check
 
-__all__ = ["FunicularParams", "PARAM_UNITS", "paper", "paper_case", "CASES"]
+__all__ = ["FunicularParams", "PARAM_UNITS", "paper", "paper_case", "CASES", "batch_axes"]
 
 
 def _f64(x) -> Array:
@@ -210,3 +210,26 @@ def paper_case(case: str, **changes) -> tuple[FunicularParams, float]:
     l1, l2, v0 = CASES[key]
     params = paper(wire_length_1=l1, wire_length_2=l2).replace(**changes)
     return params, v0
+
+
+def batch_axes(params: FunicularParams, *names: str, axis: int = 0) -> FunicularParams:
+    """An ``in_axes`` prefix for ``jax.vmap``: ``axis`` on ``names``, ``None`` elsewhere.
+
+    Example::
+
+        batch = params.replace(passengers_1=jnp.array([0.0, 75.0, 150.0]))
+        jax.vmap(run, in_axes=(df.batch_axes(batch, "passengers_1"),))(batch)
+    """
+    import jax
+    import equinox as eqx
+
+    check_names(names, "parameter")
+    spec = jax.tree_util.tree_map(lambda _: None, params)
+    if not names:
+        return spec
+    return eqx.tree_at(
+        lambda p: [getattr(p, n) for n in names],
+        spec,
+        [axis] * len(names),
+        is_leaf=lambda x: x is None,
+    )

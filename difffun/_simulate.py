@@ -286,13 +286,16 @@ def simulate(
     """
     duration, dt_save, v0 = _prepare(params, initial_speed, duration, dt_save)
     drive = as_drive(drive)
+    n = _n_samples(duration, dt_save)
     if _is_concrete((params, v0, drive)):
-        # Eager: raise the documented DifffunInputError before compiling anything.
+        # Eager: raise the documented DifffunInputError before compiling anything, and
+        # a SimulationError (not an equinox runtime error) if the solve fails.
         check_scenario(params, v0, drive, duration)
-    sol = _run(params, v0, drive, duration, _n_samples(duration, dt_save), options, audit, throw)
-    if throw and _is_concrete(sol.result._value):
-        raise_if_failed(None, sol.result)
-    return sol
+        sol = _run(params, v0, drive, duration, n, options, audit, False)
+        if throw:
+            raise_if_failed(None, sol.result)
+        return sol
+    return _run(params, v0, drive, duration, n, options, audit, throw)
 
 
 def plan(

@@ -13,13 +13,14 @@ Every gradient is taken by autodiff of V, V_d and H_d.
 Worked out, u_es = (−K_x (x − x*), −m g r − K_φ (φ − φ*)): a spring on the cart, and a
 spring plus gravity compensation on the drum. u_di = −K_v (ẋ, φ̇).
 
-How the default gains (:class:`~difffun.crane.CraneGains`) were chosen. Linearised about
-the target at l = 0.7 m, the length loop decouples: (m r² + I_p) φ̈ + K_vφφ φ̇ + K_φ φ = 0,
-about critically damped for m = 1 kg with K_φ = 0.05 N m/rad, K_vφφ = 0.04 N m s/rad
-(ω ≈ 2.6 rad/s). The cart–pendulum pair (θ, x) with stiffness K_x and damper K_vxx on the
-cart has its slowest mode's decay rate maximised, for both slide carts (6 kg and 15 kg),
-near K_x = 10 N/m and K_vxx = 20 N s/m (``experiments/crane_study.py`` prints the
-spectral abscissa of the linearisation).
+The default gains (:func:`default_gains`) come from the linearisation about the target.
+The length loop decouples there: (m r² + I_p) φ̈ + K_v[1,1] φ̇ + K_φ (φ − φ*) = 0, made
+critically damped at ω_l = 3 rad/s. The cart–pendulum pair (θ, x) is a pendulum of
+frequency ω = √(g/l*) on a cart held by the spring K_x and the damper K_v[0,0]; its
+slowest mode decays fastest (≈ 0.6-0.7 1/s for the slides' carts) near
+K_x ≈ 0.85 (M + m) ω² and K_v[0,0] ≈ 0.65 (M + m) ω, at a sharp optimum where modes
+coalesce. The defaults sit just off it, where the slides' three runs settle with margin:
+K_x = 0.8 (M + m) ω², K_v[0,0] = 0.6 (M + m) ω.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from ._model import INPUT_MATRIX, cable_length, drum_angle, hamiltonian, potenti
 from ._params import ActuatorLimits, CraneGains, CraneParams
 
 __all__ = [
+    "default_gains",
     "target_configuration",
     "desired_potential",
     "desired_hamiltonian",
@@ -132,3 +134,43 @@ def control(
     if limits is not None:
         u = saturate(u, holding_input(params, gains, target), limits)
     return u
+
+
+#: The dimensionless coefficients of :func:`default_gains`.
+DEFAULT_CART_STIFFNESS = 0.8
+DEFAULT_CART_DAMPING = 0.6
+DEFAULT_WINCH_FREQUENCY = 3.0
+
+
+def default_gains(params: CraneParams, target) -> CraneGains:
+    """The documented default gains for a crane and a target (x*, l*).
+
+    With ω = √(g/l*) the pendulum frequency at the target, J = m r² + I_p the drum-side
+    inertia and ω_l = 3 rad/s:
+
+        K_x = 0.8 (M + m) ω²,   K_v[0,0] = 0.6 (M + m) ω,
+        K_φ = J ω_l²,           K_v[1,1] = 2 J ω_l,        K_v[0,1] = 0.
+
+    For the slides' runs 1-2 (M = 6 kg, m = 1 kg, r = 0.05 m, I_p = 0.005 kg m²,
+    l* = 0.7 m): K_x = 78.5 N/m, K_v[0,0] = 15.7 N s/m, K_φ = 0.0675 N m/rad,
+    K_v[1,1] = 0.045 N m s/rad. For run 3 (M = 15 kg, m = 2 kg): K_x = 190.6 N/m,
+    K_v[0,0] = 38.2 N s/m, K_φ = 0.0765 N m/rad, K_v[1,1] = 0.051 N m s/rad.
+    See the module docstring for how they were chosen.
+    """
+    target = jnp.asarray(target, dtype=float)
+    omega2 = params.gravity / target[..., 1]
+    mass = params.cart_mass + params.payload_mass
+    inertia = params.payload_mass * params.drum_radius**2 + params.drum_inertia
+    w_l = DEFAULT_WINCH_FREQUENCY
+    k_xx = DEFAULT_CART_DAMPING * mass * jnp.sqrt(omega2)
+    k_pp = 2 * inertia * w_l
+    zero = jnp.zeros_like(k_xx * k_pp)
+    k_v = jnp.stack(
+        [jnp.stack([k_xx + zero, zero], -1), jnp.stack([zero, k_pp + zero], -1)], -2
+    )
+    return CraneGains(
+        K_x=DEFAULT_CART_STIFFNESS * mass * omega2,
+        K_phi=inertia * w_l**2,
+        K_v=k_v,
+    )
+

@@ -161,25 +161,18 @@ class CraneGains(eqx.Module):
 
     Attributes:
         K_x: cart position stiffness, N/m.
-        K_phi: drum angle stiffness, N m/rad (equivalently K_φ/r² = 20 N/m on the cable
-            length with the default r = 0.05 m).
+        K_phi: drum angle stiffness, N m/rad (K_φ/r² N/m on the cable length).
         K_v: 2×2 symmetric positive semi-definite damping matrix on (ẋ, φ̇); units
             N s/m (1,1), N s (off-diagonal, force per rad/s and torque per m/s),
             N m s/rad (2,2).
 
-    Defaults (used for the slides' three runs): K_x = 10 N/m, K_φ = 0.05 N m/rad,
-    K_v = diag(20 N s/m, 0.04 N m s/rad). They were chosen from the linearisation about
-    the target (see ``difffun/crane/_control.py``): the cart–pendulum pair gets the
-    largest slowest-mode decay rate for both slide carts (6 kg and 15 kg) at round
-    numbers, and the winch loop (inertia m r² + I_p) is about critically damped at
-    ≈ 2.6 rad/s for m = 1 kg.
+    There are no defaults here, since good gains depend on the masses and the target;
+    :func:`~difffun.crane.default_gains` gives the documented ones.
     """
 
-    K_x: Float[Array, "..."] = eqx.field(converter=_f64, default=10.0)
-    K_phi: Float[Array, "..."] = eqx.field(converter=_f64, default=0.05)
-    K_v: Float[Array, "... 2 2"] = eqx.field(
-        converter=_f64, default=((20.0, 0.0), (0.0, 0.04))
-    )
+    K_x: Float[Array, "..."] = eqx.field(converter=_f64)
+    K_phi: Float[Array, "..."] = eqx.field(converter=_f64)
+    K_v: Float[Array, "... 2 2"] = eqx.field(converter=_f64)
 
     def __check_init__(self):
         if jnp.shape(self.K_v)[-2:] != (2, 2):
@@ -223,13 +216,13 @@ class CraneGains(eqx.Module):
         return CraneGains(K_x=k_x, K_phi=k_phi, K_v=k_v)
 
 
-def crane_gains(**values) -> CraneGains:
-    """Validated :class:`CraneGains` (see there for the defaults and units).
+def crane_gains(K_x, K_phi, K_v) -> CraneGains:
+    """Validated :class:`CraneGains` (N/m, N m/rad, 2×2 damping on (ẋ, φ̇)).
 
     Raises:
-        DifffunInputError: unknown name or a bad value.
+        DifffunInputError: a wrong shape or a bad value.
     """
-    return CraneGains().replace(**values).validate()
+    return CraneGains(K_x=K_x, K_phi=K_phi, K_v=K_v).validate()
 
 
 class ActuatorLimits(eqx.Module):

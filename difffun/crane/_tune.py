@@ -1,0 +1,231 @@
+"""Gradient tuning of the IDA-PBC gains through the simulation (optax).
+
+The gains are tuned for one task over a batch of cranes (for instance several payload
+masses, ``vmap``-ed), for the shortest worst-case settling time and little swing, under
+the actuators' limits (the smooth saturation of :class:`~difffun.crane.ActuatorLimits`,
+the same for every gain set) and with the cable kept taut.
+
+The hard 2 % settling time is piecewise constant in the gains, so the optimiser sees a
+smooth surrogate (:func:`soft_settling_time`); :func:`~difffun.crane.metrics` gives the
+real one for the result.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optax
+from jaxtyping import Array
+
+from .._errors import DifffunInputError
+from .._solve import SolverOptions
+from ._params import ActuatorLimits, CraneGains, CraneScenario
+from ._simulate import simulate
+
+__all__ = [
+    "TuningWeights",
+    "TuneResult",
+    "soft_settling_time",
+    "tuning_loss",
+    "tune",
+    "gains_to_raw",
+    "raw_to_gains",
+]
+
+#: Solver settings for the tuning loop: looser than the default, enough for gradients.
+TUNING_OPTIONS = SolverOptions(rtol=1e-6, atol=1e-8, max_steps=8192)
+
+
+class TuningWeights(eqx.Module):
+    """Weights and smoothing scales of :func:`tuning_loss`.
+
+    Attributes:
+        settling: weight of the smooth worst-case settling time (per s).
+        swing: weight of the mean squared swing angle (per rad²).
+        tension: weight of the slack-cable penalty (per N²).
+        tension_margin: the tension below which the penalty starts, as a fraction of the
+            payload's weight m g.
+        band_softness: width of the band edge in log-deviation (0.3 ≈ ±30 %).
+        time_softness: time resolution of the soft maximum over samples and runs, s.
+    """
+
+    settling: float = 1.0
+    swing: float = 10.0
+    tension: float = 10.0
+    tension_margin: float = 0.2
+    band_softness: float = 0.3
+    time_softness: float = 0.25
+
+
+class TuneResult(eqx.Module):
+    """What :func:`tune` returns.
+
+    Attributes:
+        gains: the tuned gains.
+        losses: the loss at every step (before that step's update).
+        best_step: the step whose gains were kept (the lowest loss seen).
+    """
+
+    gains: CraneGains
+    losses: Array
+    best_step: Array
+
+
+def soft_settling_time(t, deviations, references, *, fraction=0.02, band_softness=0.3,
+                       time_softness=0.25):
+    """A smooth stand-in for the 2 % settling time, s.
+
+    Each signal's |deviation| is scaled by its band ``fraction`` × ``reference`` (fixed
+    scales, so that the band does not move with the gains) and the largest over signals,
+    in log space, goes through a sigmoid of width ``band_softness``: ≈ 1 outside the
+    band, ≈ 0 inside. The settling time, the last time outside, is then a soft maximum
+    (temperature ``time_softness``) of t·outside(t).
+
+    Args:
+        t: sample times, shape (n,).
+        deviations: signal − target, shape (k, n).
+        references: per-signal scale of the band, shape (k,).
+    """
+    scaled = jnp.abs(deviations) / (fraction * references[:, None])
+    log_dev = jnp.log(scaled + 1e-12)
+    worst = band_softness * jax.nn.logsumexp(log_dev / band_softness, axis=0)
+    outside = jax.nn.sigmoid(worst / band_softness)
+    return time_softness * jax.nn.logsumexp(t * outside / time_softness)
+
+
+def gains_to_raw(gains: CraneGains):
+    """Unconstrained coordinates: log K_x, log K_φ and a log-Cholesky factor of K_v."""
+    chol = jnp.linalg.cholesky(gains.K_v)
+    return {
+        "log_K_x": jnp.log(gains.K_x),
+        "log_K_phi": jnp.log(gains.K_phi),
+        "log_diag": jnp.log(jnp.diagonal(chol)),
+        "off": chol[1, 0],
+    }
+
+
+def raw_to_gains(raw) -> CraneGains:
+    """The inverse of :func:`gains_to_raw`: K_x, K_φ > 0 and K_v = L Lᵀ positive definite."""
+    d = jnp.exp(raw["log_diag"])
+    chol = jnp.array([[d[0], 0.0], [raw["off"], d[1]]])
+    return CraneGains(K_x=jnp.exp(raw["log_K_x"]), K_phi=jnp.exp(raw["log_K_phi"]),
+                      K_v=chol @ chol.T)
+
+
+def tuning_loss(
+    gains: CraneGains,
+    scenarios: CraneScenario,
+    limits: ActuatorLimits,
+    weights: TuningWeights = TuningWeights(),
+    *,
+    t1: float = 20.0,
+    n_samples: int = 401,
+    options: SolverOptions = TUNING_OPTIONS,
+):
+    """The tuning objective for one gain set over a batch of scenarios.
+
+    loss = w_s · softmax_runs(soft settling time) + w_θ · mean θ²
+           + w_T · mean softplus-squared(margin·m g − T) (+ 1e3 per failed solve).
+
+    Args:
+        gains: the gains (shared by every run).
+        scenarios: a :class:`CraneScenario` with a leading batch axis on its arrays.
+        limits: the actuator limits, applied as the smooth saturation.
+        weights: the objective's weights and smoothing scales.
+
+    Returns:
+        (loss, aux): the scalar loss and a dict of the per-run soft settling times,
+        mean θ² and minimum tensions.
+    """
+
+    def one(scenario):
+        sol = simulate(scenario, gains, t1=t1, n_samples=n_samples, limits=limits,
+                       options=options, throw=False)
+        target = scenario.target
+        dev = jnp.stack([sol.x - target[0], sol.l - target[1], sol.theta])
+        # The band of the real metric (2 % of each signal's largest deviation), held
+        # fixed for the gradient: no reward for a larger peak and so a wider band.
+        ref = jax.lax.stop_gradient(jnp.max(jnp.abs(dev), axis=1))
+        ref = jnp.maximum(ref, 1e-6)
+        ts = soft_settling_time(sol.t, dev, ref, band_softness=weights.band_softness,
+                                time_softness=weights.time_softness)
+        swing = jnp.mean(sol.theta**2)
+        weight = scenario.params.payload_mass * scenario.params.gravity
+        slack = jax.nn.softplus((weights.tension_margin * weight - sol.tension) / weight)
+        failed = jnp.where(sol.ok, 0.0, 1.0)
+        return ts, swing, jnp.mean(slack**2), jnp.min(sol.tension), failed
+
+    ts, swing, slack, min_t, failed = jax.vmap(one)(scenarios)
+    ts = jnp.where(failed > 0, t1, ts)
+    worst = weights.time_softness * jax.nn.logsumexp(ts / weights.time_softness)
+    loss = (weights.settling * worst + weights.swing * jnp.mean(swing)
+            + weights.tension * jnp.mean(slack) + 1e3 * jnp.sum(failed))
+    loss = jnp.where(jnp.isfinite(loss), loss, 1e6)
+    return loss, {"soft_settling_time": ts, "mean_theta2": swing, "min_tension": min_t}
+
+
+def tune(
+    gains: CraneGains,
+    scenarios: CraneScenario,
+    limits: ActuatorLimits,
+    *,
+    steps: int = 100,
+    optimiser: optax.GradientTransformation | None = None,
+    weights: TuningWeights = TuningWeights(),
+    t1: float = 20.0,
+    n_samples: int = 401,
+    options: SolverOptions = TUNING_OPTIONS,
+) -> TuneResult:
+    """Tune the gains by gradient descent through the simulation.
+
+    Args:
+        gains: the starting gains (K_v must be positive definite).
+        scenarios: the batch to be robust over (leading batch axis), e.g. one task with
+            several payload masses.
+        limits: actuator limits, applied as the smooth saturation to every run.
+        steps: optimiser steps.
+        optimiser: any optax transformation of the unconstrained gain coordinates
+            (:func:`gains_to_raw`); ``optax.adam(0.05)`` by default.
+        weights: the objective (:func:`tuning_loss`).
+        t1, n_samples, options: the simulation used inside the loss.
+
+    Returns:
+        :class:`TuneResult` with the lowest-loss gains seen.
+
+    Raises:
+        DifffunInputError: bad inputs (steps < 1, non-positive-definite K_v, ...).
+    """
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise DifffunInputError("steps must be a positive integer")
+    gains = gains.validate()
+    limits = limits.validate()
+    raw = gains_to_raw(gains)
+    if not bool(jnp.all(jnp.isfinite(raw["log_diag"]))):
+        raise DifffunInputError(
+            "tune needs a positive-definite K_v (both damping channels > 0) to start from"
+        )
+    opt = optax.adam(0.05) if optimiser is None else optimiser
+
+    def loss_of_raw(r):
+        return tuning_loss(raw_to_gains(r), scenarios, limits, weights, t1=t1,
+                           n_samples=n_samples, options=options)
+
+    @eqx.filter_jit
+    def step(r, state):
+        (loss, _), grad = jax.value_and_grad(loss_of_raw, has_aux=True)(r)
+        grad = jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grad)
+        updates, state = opt.update(grad, state, r)
+        return optax.apply_updates(r, updates), state, loss
+
+    state = opt.init(raw)
+    best_raw, best_loss, best_step = raw, jnp.inf, 0
+    losses = []
+    for k in range(steps):
+        new_raw, state, loss = step(raw, state)
+        losses.append(loss)
+        if float(loss) < float(best_loss):
+            best_raw, best_loss, best_step = raw, loss, k
+        raw = new_raw
+    return TuneResult(gains=raw_to_gains(best_raw), losses=jnp.stack(losses),
+                      best_step=jnp.asarray(best_step))
