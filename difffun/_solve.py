@@ -28,6 +28,13 @@ class SolverOptions(eqx.Module):
         dt0: first step size in s; ``None`` lets diffrax choose.
         fixed_dt: if set, take constant steps of this size (s) instead of adaptive ones.
             Useful for batches, where the slowest member would otherwise set the pace.
+        adjoint: how reverse-mode gradients go through the solve; any diffrax adjoint.
+            ``None`` (default) is diffrax's ``RecursiveCheckpointAdjoint()``: memory
+            grows only logarithmically with the steps, at the cost of recomputation.
+            ``RecursiveCheckpointAdjoint(checkpoints=n)`` with n ≥ the steps taken
+            recomputes nothing (about 1.5× faster here, memory ∝ n: mind batches).
+            ``diffrax.ForwardMode()`` with ``jax.jacfwd`` is the fastest for the
+            ~20 parameters of a funicular (see experiments/bench_simulate.py).
     """
 
     rtol: float = eqx.field(static=True, default=1e-8)
@@ -36,6 +43,7 @@ class SolverOptions(eqx.Module):
     max_steps: int = eqx.field(static=True, default=100_000)
     dt0: float | None = eqx.field(static=True, default=None)
     fixed_dt: float | None = eqx.field(static=True, default=None)
+    adjoint: diffrax.AbstractAdjoint | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         if not (self.rtol > 0 and self.atol > 0):
@@ -101,6 +109,11 @@ def integrate(
         saveat=_saveat(ts, dense),
         stepsize_controller=controller,
         max_steps=max_steps,
+        adjoint=(
+            diffrax.RecursiveCheckpointAdjoint()
+            if options.adjoint is None
+            else options.adjoint
+        ),
         throw=False,
     )
 
