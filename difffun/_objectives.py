@@ -4,7 +4,25 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["metrics", "METRIC_NAMES", "METRIC_UNITS", "residual_amplitude", "power_balance"]
+__all__ = [
+    "metrics",
+    "METRIC_NAMES",
+    "METRIC_UNITS",
+    "residual_amplitude",
+    "power_balance",
+    "smooth_max",
+    "peak_acceleration",
+    "peak_car_acceleration",
+    "peak_jerk",
+    "rms_jerk",
+    "residual_oscillation",
+    "stop_distance",
+    "stop_time",
+    "min_tension",
+    "tension_margin",
+    "peak_torque",
+    "peak_power",
+]
 
 METRIC_UNITS: dict[str, str] = {
     "car1_peak_acceleration": "m/s^2",
@@ -89,3 +107,105 @@ def power_balance(sol) -> dict:
         "residual": residual,
         "relative_residual": jnp.max(jnp.abs(residual), axis=-1) / scale,
     }
+
+
+# ----------------------------------------------------------------------------------
+# Objectives and constraints for tuning: pure functions of a Solution.
+
+
+def smooth_max(x, temperature=None, axis=-1):
+    """A smooth upper bound of max(x): τ·logsumexp(x/τ), within τ·log(n) of the max.
+
+    ``temperature`` τ defaults to 1e-3 of max|x| (held constant for the gradient), so
+    the bias is at most ~1e-3·log(n) relative. Use it for gradients; report the true
+    maximum.
+    """
+    x = jnp.asarray(x)
+    if temperature is None:
+        import jax
+
+        temperature = jax.lax.stop_gradient(1e-3 * jnp.max(jnp.abs(x), axis=axis, keepdims=True) + 1e-12)
+    return jnp.squeeze(
+        temperature * jax_logsumexp(x / temperature, axis=axis, keepdims=True), axis=axis
+    )
+
+
+def jax_logsumexp(x, axis=-1, keepdims=False):
+    import jax
+
+    return jax.scipy.special.logsumexp(x, axis=axis, keepdims=keepdims)
+
+
+def peak_acceleration(sol, car: int, smooth: bool = False):
+    """max |a| of car 1 or 2 over the run, m/s² (smooth upper bound if ``smooth``)."""
+    a = jnp.abs(getattr(sol, f"car{car}_acceleration"))
+    return smooth_max(a) if smooth else jnp.max(a, axis=-1)
+
+
+def peak_car_acceleration(sol, smooth: bool = False):
+    """max over both cars of max |a|, m/s²."""
+    a = jnp.maximum(jnp.abs(sol.car1_acceleration), jnp.abs(sol.car2_acceleration))
+    return smooth_max(a) if smooth else jnp.max(a, axis=-1)
+
+
+def peak_jerk(sol, car: int | None = None, smooth: bool = False):
+    """max |jerk| (regular part) of one car, or of both if ``car`` is None, m/s³."""
+    if car is None:
+        j = jnp.maximum(jnp.abs(sol.car1_jerk), jnp.abs(sol.car2_jerk))
+    else:
+        j = jnp.abs(getattr(sol, f"car{car}_jerk"))
+    return smooth_max(j) if smooth else jnp.max(j, axis=-1)
+
+
+def rms_jerk(sol, car: int):
+    """Root mean square of a car's jerk over the run, m/s³."""
+    j = getattr(sol, f"car{car}_jerk")
+    return jnp.sqrt(jnp.mean(j**2, axis=-1))
+
+
+def residual_oscillation(sol, car: int | None = None):
+    """Half peak-to-peak of x after the law has stopped, m (max over cars if None)."""
+    end = jnp.asarray(sol.end_time)[..., None]
+    if car is None:
+        return jnp.maximum(
+            residual_amplitude(sol.t, sol.car1_position, end),
+            residual_amplitude(sol.t, sol.car2_position, end),
+        )
+    return residual_amplitude(sol.t, getattr(sol, f"car{car}_position"), end)
+
+
+def stop_distance(sol, car: int | None = None):
+    """|x(t_end)|, m (max over both cars if None)."""
+    if car is None:
+        return jnp.maximum(
+            jnp.abs(sol.car1_position[..., -1]), jnp.abs(sol.car2_position[..., -1])
+        )
+    return jnp.abs(getattr(sol, f"car{car}_position")[..., -1])
+
+
+def stop_time(sol):
+    """When the law's manoeuvre ends, s."""
+    return jnp.asarray(sol.end_time)
+
+
+def min_tension(sol, smooth: bool = False):
+    """min over both wires and the run of the tension, N (smooth lower bound if asked)."""
+    t = jnp.minimum(sol.wire1_tension, sol.wire2_tension)
+    return -smooth_max(-t) if smooth else jnp.min(t, axis=-1)
+
+
+def tension_margin(sol, threshold: float = 0.0, smooth: bool = False):
+    """min tension minus ``threshold`` (N): negative means the margin is violated."""
+    return min_tension(sol, smooth) - threshold
+
+
+def peak_torque(sol, smooth: bool = False):
+    """max |M| (regular part), N m."""
+    m = jnp.abs(sol.motor_torque)
+    return smooth_max(m) if smooth else jnp.max(m, axis=-1)
+
+
+def peak_power(sol, smooth: bool = False):
+    """max |M·Θ̇| at the capstan, W."""
+    p = jnp.abs(sol.motor_torque * sol.capstan_speed)
+    return smooth_max(p) if smooth else jnp.max(p, axis=-1)

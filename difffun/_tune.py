@@ -1,0 +1,368 @@
+"""Gradient tuning of motion-law parameters (optax) over batches of scenarios.
+
+The law's parameters are optimised through the diffrax solve, over a batch of scenarios
+(vmap), for the worst case or a weighted mean, under constraints handled by an
+augmented Lagrangian (Hestenes-Powell-Rockafellar, inequality form, e.g. Nocedal &
+Wright, Numerical Optimization, 2nd ed., §17.4).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import _objectives as obj
+from ._errors import DifffunInputError
+from ._laws import AbstractMotionLaw
+from ._params import FunicularParams
+from ._scenario import Scenario
+from ._simulate import plan, simulate
+from ._solve import SolverOptions
+
+__all__ = [
+    "Constraint",
+    "TuneProblem",
+    "TuneResult",
+    "tune",
+    "min_peak_acceleration_problem",
+    "shortest_stop_problem",
+    "stack_scenarios",
+    "run_batch",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class Constraint:
+    """``lower <= fn(solution) <= upper`` in every scenario.
+
+    Attributes:
+        name: for the history and reports.
+        fn: a pure function of a :class:`~difffun.Solution` (one scenario) -> scalar.
+            Use a smooth version for gradients (``report`` gives the true value).
+        upper, lower: bounds (either may be None), in fn's unit.
+        scale: typical size of fn's violation, for conditioning (fn's unit).
+        report: the true (non-smoothed) value for reporting and feasibility;
+            defaults to ``fn``.
+    """
+
+    name: str
+    fn: Callable
+    upper: float | None = None
+    lower: float | None = None
+    scale: float = 1.0
+    report: Callable | None = None
+
+    def violation(self, value):
+        """Scaled g(x) <= 0 form: positive where violated."""
+        parts = []
+        if self.upper is not None:
+            parts.append((value - self.upper) / self.scale)
+        if self.lower is not None:
+            parts.append((self.lower - value) / self.scale)
+        return jnp.max(jnp.stack(parts), axis=0)
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneProblem:
+    """An objective (minimised) and constraints, all per scenario.
+
+    Attributes:
+        objective: smooth per-scenario objective, fn(solution) -> scalar.
+        report: the true objective for reporting (defaults to ``objective``).
+        constraints: :class:`Constraint` s, each enforced in every scenario.
+        scale: typical size of the objective, for conditioning.
+    """
+
+    objective: Callable
+    constraints: tuple[Constraint, ...] = ()
+    report: Callable | None = None
+    scale: float = 1.0
+    name: str = "custom"
+
+
+def min_peak_acceleration_problem(
+    max_distance: float = 18.0, min_tension: float = 5e3, max_residual: float = 5e-3
+) -> TuneProblem:
+    """Formulation 1: the lowest peak car acceleration for a given maximum stop distance.
+
+    Constraints in every scenario: both cars stop within ``max_distance`` (m), both wire
+    tensions stay above ``min_tension`` (N), and the residual oscillation after the stop
+    stays below ``max_residual`` (m).
+    """
+    return TuneProblem(
+        objective=lambda s: obj.peak_car_acceleration(s, smooth=True),
+        report=obj.peak_car_acceleration,
+        scale=0.1,
+        name="min_peak_acceleration",
+        constraints=(
+            Constraint("stop_distance", obj.stop_distance, upper=max_distance, scale=1.0),
+            Constraint("min_tension", lambda s: obj.min_tension(s, smooth=True),
+                       lower=min_tension, scale=1e3, report=obj.min_tension),
+            Constraint("residual", obj.residual_oscillation, upper=max_residual,
+                       scale=1e-3),
+        ),
+    )
+
+
+def shortest_stop_problem(
+    max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3
+) -> TuneProblem:
+    """Formulation 2: the shortest stop for a comfort limit on peak acceleration and jerk.
+
+    The objective is the worst stop distance (m); constraints in every scenario: peak
+    car acceleration <= ``max_acceleration`` (m/s²), peak jerk <= ``max_jerk`` (m/s³),
+    wire tensions >= ``min_tension`` (N).
+    """
+    return TuneProblem(
+        objective=obj.stop_distance,
+        scale=1.0,
+        name="shortest_stop",
+        constraints=(
+            Constraint("peak_acceleration", lambda s: obj.peak_car_acceleration(s, True),
+                       upper=max_acceleration, scale=0.05, report=obj.peak_car_acceleration),
+            Constraint("peak_jerk", lambda s: obj.peak_jerk(s, None, True),
+                       upper=max_jerk, scale=0.1, report=lambda s: obj.peak_jerk(s)),
+            Constraint("min_tension", lambda s: obj.min_tension(s, smooth=True),
+                       lower=min_tension, scale=1e3, report=obj.min_tension),
+        ),
+    )
+
+
+def stack_scenarios(scenarios: Sequence[Scenario]) -> tuple[FunicularParams, jnp.ndarray]:
+    """Stack the params and initial speeds of scenarios into one batch (leading axis)."""
+    if not scenarios:
+        raise DifffunInputError("tune needs at least one scenario")
+    params = jax.tree_util.tree_map(
+        lambda *xs: jnp.stack(xs), *[s.params for s in scenarios]
+    )
+    v0 = jnp.stack([jnp.asarray(s.initial_speed, dtype=float) for s in scenarios])
+    return params, v0
+
+
+def run_batch(law, params, v0, *, on="car1", duration=24.0, dt_save=0.05,
+              options=SolverOptions(rtol=1e-7, atol=1e-7)):
+    """Run ``law`` in every scenario of a stacked batch (vmap); returns a batched Solution."""
+
+    def one(p, v):
+        if on == "capstan":
+            return simulate(p, v, law, duration=duration, dt_save=dt_save,
+                            options=options, throw=False)
+        return plan(p, v, law, car=int(on[-1]), duration=duration, dt_save=dt_save,
+                    options=options, throw=False, algebraic=False)
+
+    return jax.vmap(one)(params, v0)
+
+
+@dataclasses.dataclass
+class TuneResult:
+    """What :func:`tune` found.
+
+    Attributes:
+        law: the best feasible law found (or the least infeasible, if none was).
+        feasible: whether every constraint held in every scenario for ``law``.
+        objective: its true (not smoothed) aggregated objective.
+        constraints: {name: worst true value over scenarios}.
+        history: per step: ``step``, ``objective`` (true, aggregated), ``lagrangian``,
+            ``max_violation`` (scaled; ≤ 0 feasible), ``mu``.
+        wall_time_s, steps.
+    """
+
+    law: AbstractMotionLaw
+    feasible: bool
+    objective: float
+    constraints: dict
+    history: dict
+    wall_time_s: float
+    steps: int
+
+
+def _split(law):
+    values, static = eqx.partition(law, eqx.is_inexact_array)
+    leaves, treedef = jax.tree_util.tree_flatten(values)
+    positive = [bool(np.all(np.asarray(x) > 0)) for x in leaves]
+    u = [jnp.log(x) if pos else jnp.asarray(x) for x, pos in zip(leaves, positive, strict=True)]
+    return u, positive, treedef, static
+
+
+def _join(u, positive, treedef, static):
+    leaves = [jnp.exp(x) if pos else x for x, pos in zip(u, positive, strict=True)]
+    return eqx.combine(jax.tree_util.tree_unflatten(treedef, leaves), static)
+
+
+def _progress(step, steps, text, width=28):
+    done = int(width * step / max(steps, 1))
+    bar = "#" * done + "-" * (width - done)
+    sys.stderr.write(f"\r[{bar}] {step}/{steps} {text}")
+    if step >= steps:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def tune(
+    law: AbstractMotionLaw,
+    scenarios: Sequence[Scenario],
+    problem: TuneProblem | None = None,
+    *,
+    optimizer: optax.GradientTransformation | None = None,
+    steps: int = 300,
+    aggregate: str = "worst",
+    weights=None,
+    on: str = "car1",
+    duration: float = 24.0,
+    dt_save: float = 0.05,
+    options: SolverOptions | None = None,
+    mu: float = 10.0,
+    outer_every: int = 20,
+    progress: bool = True,
+    callback: Callable | None = None,
+) -> TuneResult:
+    """Tune a law's parameters by gradient descent through the simulation.
+
+    Args:
+        law: the starting law; every inexact array leaf is a parameter. Leaves that are
+            positive at the start are optimised in log space (they stay positive).
+        scenarios: the operating conditions (all must share one structure).
+        problem: objective and constraints; default
+            :func:`min_peak_acceleration_problem`.
+        optimizer: any optax transformation; default ``optax.adam(0.02)`` (steps in log
+            space are relative changes).
+        steps: optimiser steps.
+        aggregate: ``"worst"`` (smooth maximum over scenarios) or ``"mean"``
+            (weighted by ``weights``).
+        on: where the law is imposed: ``"car1"``/``"car2"`` (the planner) or
+            ``"capstan"``.
+        duration, dt_save, options: of each simulation.
+        mu: initial penalty of the augmented Lagrangian; multipliers are updated every
+            ``outer_every`` steps.
+        progress: show a progress bar on stderr.
+        callback: called as ``callback(step, law, record)`` after each step.
+
+    Returns:
+        :class:`TuneResult`.
+    """
+    if aggregate not in ("worst", "mean"):
+        raise DifffunInputError("aggregate must be 'worst' or 'mean'")
+    problem = problem or min_peak_acceleration_problem()
+    optimizer = optimizer or optax.adam(0.02)
+    params, v0 = stack_scenarios(list(scenarios))
+    n_scen = v0.shape[0]
+    w = jnp.ones(n_scen) / n_scen if weights is None else jnp.asarray(weights) / jnp.sum(
+        jnp.asarray(weights))
+    u0, positive, treedef, static = _split(law)
+    n_params = sum(int(np.size(x)) for x in u0)
+    forward_mode = n_params <= 32
+    if options is None:
+        options = SolverOptions(
+            rtol=1e-7, atol=1e-7,
+            adjoint=diffrax.ForwardMode() if forward_mode else None,
+        )
+    report_obj = problem.report or problem.objective
+
+    def evaluate(u):
+        lw = _join(u, positive, treedef, static)
+        sols = run_batch(lw, params, v0, on=on, duration=duration, dt_save=dt_save,
+                         options=options)
+        f = jax.vmap(problem.objective)(sols) / problem.scale
+        g = [jax.vmap(lambda s, c=c: c.violation(c.fn(s)))(sols) for c in problem.constraints]
+        true_f = jax.vmap(report_obj)(sols)
+        true_g = [jax.vmap(c.report or c.fn)(sols) for c in problem.constraints]
+        true_v = [jax.vmap(lambda s, c=c: c.violation((c.report or c.fn)(s)))(sols)
+                  for c in problem.constraints]
+        ok = sols.ok
+        return f, g, true_f, true_g, true_v, ok
+
+    def lagrangian(u, lam, mu_):
+        f, g, true_f, true_g, true_v, ok = evaluate(u)
+        if aggregate == "worst":
+            fa = obj.smooth_max(f, temperature=0.01)
+        else:
+            fa = jnp.sum(w * f)
+        pen = 0.0
+        for gi, li in zip(g, lam, strict=True):
+            pen = pen + jnp.sum(
+                (jnp.maximum(0.0, li + mu_ * gi) ** 2 - li**2) / (2 * mu_)
+            )
+        L = fa + pen
+        aux = (true_f, true_g, true_v, g, ok)
+        return L, aux
+
+    if forward_mode:
+        def value_and_grad(u, lam, mu_):
+            L, aux = lagrangian(u, lam, mu_)
+            grad = jax.jacfwd(lambda uu: lagrangian(uu, lam, mu_)[0])(u)
+            return (L, aux), grad
+    else:
+        value_and_grad = jax.value_and_grad(lagrangian, has_aux=True)
+
+    @jax.jit
+    def step_fn(u, opt_state, lam, mu_):
+        (L, aux), grad = value_and_grad(u, lam, mu_)
+        grad = jax.tree_util.tree_map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), grad)
+        updates, opt_state = optimizer.update(grad, opt_state, u)
+        u_new = optax.apply_updates(u, updates)
+        return u_new, opt_state, L, aux
+
+    u = u0
+    opt_state = optimizer.init(u)
+    lam = [jnp.zeros(n_scen) for _ in problem.constraints]
+    mu_ = jnp.asarray(mu)
+    history = {"step": [], "objective": [], "lagrangian": [], "max_violation": [], "mu": []}
+    best = None  # (feasible, objective, u, constraints)
+    t0 = time.perf_counter()
+    for k in range(steps + 1):
+        u_next, opt_state_next, L, aux = step_fn(u, opt_state, lam, mu_)
+        true_f, true_g, true_v, g, ok = aux
+        if aggregate == "worst":
+            f_val = float(jnp.max(true_f))
+        else:
+            f_val = float(jnp.sum(w * true_f))
+        viol = max([float(jnp.max(v)) for v in true_v], default=-math.inf)
+        all_ok = bool(jnp.all(ok))
+        feasible = all_ok and viol <= 0.0
+        cons = {
+            c.name: (float(jnp.max(v)) if c.upper is not None else float(jnp.min(v)))
+            for c, v in zip(problem.constraints, true_g, strict=True)
+        }
+        record = {"step": k, "objective": f_val, "lagrangian": float(L),
+                  "max_violation": viol, "mu": float(mu_)}
+        for key, val in record.items():
+            history[key].append(val)
+        key = (feasible, -f_val if feasible else -viol)
+        if all_ok and (best is None or key > best[0]):
+            best = (key, u, f_val, cons, feasible)
+        if callback is not None:
+            callback(k, _join(u, positive, treedef, static), record)
+        if progress:
+            _progress(k, steps, f"objective {f_val:.4g}  violation {viol:+.3g}")
+        if k == steps:
+            break
+        u, opt_state = u_next, opt_state_next
+        if (k + 1) % outer_every == 0:
+            lam = [jnp.maximum(0.0, li + mu_ * gi) for li, gi in zip(lam, g, strict=True)]
+            if viol > 0:
+                mu_ = jnp.minimum(mu_ * 2.0, 1e4)
+    if best is None:
+        raise DifffunInputError(
+            "every tuning step failed to simulate (solver failures in all iterates); "
+            "check the scenarios and the starting law"
+        )
+    _, u_best, f_best, cons_best, feasible_best = best
+    return TuneResult(
+        law=_join(u_best, positive, treedef, static),
+        feasible=feasible_best,
+        objective=f_best,
+        constraints=cons_best,
+        history=history,
+        wall_time_s=time.perf_counter() - t0,
+        steps=steps,
+    )
