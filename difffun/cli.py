@@ -112,6 +112,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("scenario")
     sim.add_argument("--out", default=os.path.join("results", "simulate"))
     sim.set_defaults(func=_cmd_simulate)
+    from . import _tune_cli
+
+    _tune_cli.add_parser(sub)
     try:
         from .crane import _cli as crane_cli
     except ImportError:  # pragma: no cover - crane subpackage absent

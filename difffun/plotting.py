@@ -94,3 +94,46 @@ def plot_solution(sol, path, title: str = "") -> None:
     fig.suptitle(title)
     fig.tight_layout()
     save_figure(fig, path)
+
+
+def plot_before_after(before, after, path, title: str = "") -> None:
+    """Car accelerations, wire tensions and the imposed law: baseline vs tuned."""
+    plt = _plt()
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for sol, style, lab in ((before, "-", "baseline"), (after, "-", "tuned")):
+        t = np.asarray(sol.t)
+        ax[0, 0].plot(t, np.asarray(sol.car1_speed), style, label=lab)
+        ax[0, 1].plot(t, np.asarray(sol.car2_acceleration), style, label=lab)
+        ax[1, 0].plot(t, np.asarray(sol.car1_acceleration), style, label=lab)
+        ax[1, 1].plot(t, np.asarray(sol.wire2_tension) / 1e3, style, label=f"T2 {lab}")
+        ax[1, 1].plot(t, np.asarray(sol.wire1_tension) / 1e3, ":", label=f"T1 {lab}")
+    ax[0, 0].set_title("car 1 speed [m/s] (the imposed law)")
+    ax[0, 1].set_title("car 2 acceleration [m/s²]")
+    ax[1, 0].set_title("car 1 acceleration [m/s²]")
+    ax[1, 1].set_title("wire tensions [kN]")
+    ax[1, 1].axhline(0.0, color="k", lw=0.6)
+    for a in ax.flat:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    ax[1, 0].set_xlabel("t [s]")
+    ax[1, 1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def plot_convergence(history: dict, path, title: str = "") -> None:
+    """Objective and worst constraint violation against the optimiser step."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax[0].plot(history["step"], history["objective"])
+    ax[0].set_title("objective (true, worst case)")
+    ax[1].plot(history["step"], history["max_violation"])
+    ax[1].axhline(0.0, color="k", lw=0.6)
+    ax[1].set_title("max scaled constraint violation (≤ 0: feasible)")
+    for a in ax:
+        a.set_xlabel("step")
+        a.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    save_figure(fig, path)
