@@ -78,3 +78,21 @@ def test_gradient_through_the_papers_law_and_its_stop_instant():
         return df.metrics(sol)["car2_stop_distance"]
 
     _check(f, params, jnp.asarray(0.25), names=("wire_modulus", "car_mass", "passengers_1"))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "known, unresolved: jax.jit(jax.jacrev(f)) through the planner with a traced law "
+    "parameter gives a wrong motor-torque row (0.98 instead of 2.0e-4 N m per N s/m); "
+    "jax.grad of each metric, eager jacrev and vmap(vjp) without the outer jit agree "
+    "with finite differences. Use jax.grad per metric or jacfwd with ForwardMode."))
+def test_known_issue_jit_jacrev_through_planner_torque():
+    params, v0 = df.paper_case("A")
+
+    def f(p, d):
+        sol = df.plan(p, v0, df.Cycloidal(d), options=FIXED, dt_save=0.05)
+        return jnp.stack([jnp.max(jnp.abs(sol.motor_torque)), jnp.min(sol.wire2_tension)])
+
+    jac = jax.jit(jax.jacrev(f))(params, 12.0)
+    grad = jax.jit(jax.grad(lambda p, d: f(p, d)[0]))(params, 12.0)
+    assert float(jac.wire_damping[0]) == pytest.approx(float(grad.wire_damping), rel=1e-6)
