@@ -38,6 +38,8 @@ __all__ = [
     "shortest_stop_problem",
     "stack_scenarios",
     "run_batch",
+    "tuning_objective",
+    "TuningObjective",
 ]
 
 
@@ -208,6 +210,91 @@ def _progress(step, steps, text, width=28):
     sys.stderr.flush()
 
 
+@dataclasses.dataclass(frozen=True)
+class TuningObjective:
+    """The augmented Lagrangian of a tuning problem, as pure functions of ``u``.
+
+    ``u`` is the list of the law's parameter leaves, in log space for the leaves that
+    were positive at the start. Attributes:
+
+    * ``lagrangian(u, lam, mu) -> (L, aux)``: the value, with ``aux = (true objective
+      per scenario, true constraint values, their scaled violations, smooth violations,
+      ok)``; ``lam`` is one multiplier array (per scenario) for each constraint.
+    * ``value_and_grad(u, lam, mu) -> ((L, aux), dL/du)``: forward mode
+      (``jax.jacfwd`` with ``diffrax.ForwardMode``) for up to 32 parameters, else
+      reverse mode.
+    * ``u0``, ``to_law(u)``, ``n_scenarios``, ``n_params``, ``weights``.
+    """
+
+    lagrangian: Callable
+    value_and_grad: Callable
+    u0: list
+    to_law: Callable
+    n_scenarios: int
+    n_params: int
+    weights: jnp.ndarray
+
+
+def tuning_objective(
+    law, scenarios, problem, *, aggregate="worst", weights=None, on="car1",
+    duration=24.0, dt_save=0.05, options=None,
+) -> TuningObjective:
+    """Build the :class:`TuningObjective` that :func:`tune` descends (see there)."""
+    if aggregate not in ("worst", "mean"):
+        raise DifffunInputError("aggregate must be 'worst' or 'mean'")
+    params, v0 = stack_scenarios(list(scenarios))
+    n_scen = v0.shape[0]
+    w = jnp.ones(n_scen) / n_scen if weights is None else jnp.asarray(weights) / jnp.sum(
+        jnp.asarray(weights))
+    u0, positive, treedef, static = _split(law)
+    n_params = sum(int(np.size(x)) for x in u0)
+    forward_mode = n_params <= 32
+    if options is None:
+        options = SolverOptions(
+            rtol=1e-7, atol=1e-7,
+            adjoint=diffrax.ForwardMode() if forward_mode else None,
+        )
+    report_obj = problem.report or problem.objective
+
+    def to_law(u):
+        return _join(u, positive, treedef, static)
+
+    def evaluate(u):
+        lw = to_law(u)
+        sols = run_batch(lw, params, v0, on=on, duration=duration, dt_save=dt_save,
+                         options=options)
+        f = jax.vmap(problem.objective)(sols) / problem.scale
+        g = [jax.vmap(lambda s, c=c: c.violation(c.fn(s)))(sols) for c in problem.constraints]
+        true_f = jax.vmap(report_obj)(sols)
+        true_g = [jax.vmap(c.report or c.fn)(sols) for c in problem.constraints]
+        true_v = [jax.vmap(lambda s, c=c: c.violation((c.report or c.fn)(s)))(sols)
+                  for c in problem.constraints]
+        return f, g, true_f, true_g, true_v, sols.ok
+
+    def lagrangian(u, lam, mu_):
+        f, g, true_f, true_g, true_v, ok = evaluate(u)
+        if aggregate == "worst":
+            fa = obj.smooth_max(f, temperature=0.01)
+        else:
+            fa = jnp.sum(w * f)
+        pen = 0.0
+        for gi, li in zip(g, lam, strict=True):
+            pen = pen + jnp.sum(
+                (jnp.maximum(0.0, li + mu_ * gi) ** 2 - li**2) / (2 * mu_)
+            )
+        return fa + pen, (true_f, true_g, true_v, g, ok)
+
+    if forward_mode:
+        def value_and_grad(u, lam, mu_):
+            L, aux = lagrangian(u, lam, mu_)
+            grad = jax.jacfwd(lambda uu: lagrangian(uu, lam, mu_)[0])(u)
+            return (L, aux), grad
+    else:
+        value_and_grad = jax.value_and_grad(lagrangian, has_aux=True)
+    return TuningObjective(lagrangian, value_and_grad, u0, to_law, n_scen, n_params, w)
+
+
+
 def tune(
     law: AbstractMotionLaw,
     scenarios: Sequence[Scenario],
@@ -250,59 +337,14 @@ def tune(
     Returns:
         :class:`TuneResult`.
     """
-    if aggregate not in ("worst", "mean"):
-        raise DifffunInputError("aggregate must be 'worst' or 'mean'")
     problem = problem or min_peak_acceleration_problem()
     optimizer = optimizer or optax.adam(0.02)
-    params, v0 = stack_scenarios(list(scenarios))
-    n_scen = v0.shape[0]
-    w = jnp.ones(n_scen) / n_scen if weights is None else jnp.asarray(weights) / jnp.sum(
-        jnp.asarray(weights))
-    u0, positive, treedef, static = _split(law)
-    n_params = sum(int(np.size(x)) for x in u0)
-    forward_mode = n_params <= 32
-    if options is None:
-        options = SolverOptions(
-            rtol=1e-7, atol=1e-7,
-            adjoint=diffrax.ForwardMode() if forward_mode else None,
-        )
-    report_obj = problem.report or problem.objective
-
-    def evaluate(u):
-        lw = _join(u, positive, treedef, static)
-        sols = run_batch(lw, params, v0, on=on, duration=duration, dt_save=dt_save,
-                         options=options)
-        f = jax.vmap(problem.objective)(sols) / problem.scale
-        g = [jax.vmap(lambda s, c=c: c.violation(c.fn(s)))(sols) for c in problem.constraints]
-        true_f = jax.vmap(report_obj)(sols)
-        true_g = [jax.vmap(c.report or c.fn)(sols) for c in problem.constraints]
-        true_v = [jax.vmap(lambda s, c=c: c.violation((c.report or c.fn)(s)))(sols)
-                  for c in problem.constraints]
-        ok = sols.ok
-        return f, g, true_f, true_g, true_v, ok
-
-    def lagrangian(u, lam, mu_):
-        f, g, true_f, true_g, true_v, ok = evaluate(u)
-        if aggregate == "worst":
-            fa = obj.smooth_max(f, temperature=0.01)
-        else:
-            fa = jnp.sum(w * f)
-        pen = 0.0
-        for gi, li in zip(g, lam, strict=True):
-            pen = pen + jnp.sum(
-                (jnp.maximum(0.0, li + mu_ * gi) ** 2 - li**2) / (2 * mu_)
-            )
-        L = fa + pen
-        aux = (true_f, true_g, true_v, g, ok)
-        return L, aux
-
-    if forward_mode:
-        def value_and_grad(u, lam, mu_):
-            L, aux = lagrangian(u, lam, mu_)
-            grad = jax.jacfwd(lambda uu: lagrangian(uu, lam, mu_)[0])(u)
-            return (L, aux), grad
-    else:
-        value_and_grad = jax.value_and_grad(lagrangian, has_aux=True)
+    objective = tuning_objective(
+        law, scenarios, problem, aggregate=aggregate, weights=weights, on=on,
+        duration=duration, dt_save=dt_save, options=options,
+    )
+    u0, n_scen, w = objective.u0, objective.n_scenarios, objective.weights
+    value_and_grad = objective.value_and_grad
 
     @jax.jit
     def step_fn(u, opt_state, lam, mu_):
@@ -341,7 +383,7 @@ def tune(
         if all_ok and (best is None or key > best[0]):
             best = (key, u, f_val, cons, feasible)
         if callback is not None:
-            callback(k, _join(u, positive, treedef, static), record)
+            callback(k, objective.to_law(u), record)
         if progress:
             _progress(k, steps, f"objective {f_val:.4g}  violation {viol:+.3g}")
         if k == steps:
@@ -358,7 +400,7 @@ def tune(
         )
     _, u_best, f_best, cons_best, feasible_best = best
     return TuneResult(
-        law=_join(u_best, positive, treedef, static),
+        law=objective.to_law(u_best),
         feasible=feasible_best,
         objective=f_best,
         constraints=cons_best,
