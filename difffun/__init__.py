@@ -22,6 +22,12 @@ from ._laws import AbstractMotionLaw as AbstractMotionLaw  # noqa: E402
 from ._laws import ConstantDeceleration as ConstantDeceleration  # noqa: E402
 from ._laws import Cycloidal as Cycloidal  # noqa: E402
 from ._laws import Kinematics as Kinematics  # noqa: E402
+from ._laws import FourierDeceleration as FourierDeceleration  # noqa: E402
+from ._laws import FreeFormDeceleration as FreeFormDeceleration  # noqa: E402
+from ._laws import InputShaped as InputShaped  # noqa: E402
+from ._laws import Polynomial345 as Polynomial345  # noqa: E402
+from ._laws import Polynomial4567 as Polynomial4567  # noqa: E402
+from ._laws import SCurve as SCurve  # noqa: E402
 from ._laws import TabulatedLaw as TabulatedLaw  # noqa: E402
 from ._model import Statics as Statics  # noqa: E402
 from ._model import initial_statics as initial_statics  # noqa: E402

@@ -8,9 +8,20 @@ import tomllib
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
 from ._errors import DifffunInputError
-from ._laws import AbstractMotionLaw, ConstantDeceleration, Cycloidal
+from ._laws import (
+    AbstractMotionLaw,
+    ConstantDeceleration,
+    Cycloidal,
+    FourierDeceleration,
+    FreeFormDeceleration,
+    InputShaped,
+    Polynomial345,
+    Polynomial4567,
+    SCurve,
+)
 from ._params import CASES, FunicularParams, check_names, paper, paper_case
 from ._solve import SolverOptions
 
@@ -24,11 +35,57 @@ __all__ = [
     "paper_scenario",
 ]
 
-#: TOML law kinds: kind -> (class, {parameter: (unit, default)}).
-LAW_KINDS: dict[str, tuple[type, dict[str, tuple[str, float]]]] = {
+#: TOML law kinds: kind -> (class, {parameter: (unit, default)}). A default of None
+#: means the key is required (for ``input_shaped``: unless ``span`` is given).
+LAW_KINDS: dict[str, tuple[type, dict[str, tuple[str, object]]]] = {
     "constant_deceleration": (ConstantDeceleration, {"deceleration": ("m/s^2", 0.25)}),
     "cycloidal": (Cycloidal, {"duration": ("s", 12.0)}),
+    "polynomial_345": (Polynomial345, {"duration": ("s", 12.0)}),
+    "polynomial_4567": (Polynomial4567, {"duration": ("s", 12.0)}),
+    "s_curve": (
+        SCurve,
+        {"max_deceleration": ("m/s^2", 0.25), "max_jerk": ("m/s^3", 0.1)},
+    ),
+    "free_form": (
+        FreeFormDeceleration,
+        {
+            "coefficients": ("-, N numbers", (0.0, 0.0, 0.0, 0.0)),
+            "duration": ("s", 12.0),
+        },
+    ),
+    "fourier": (
+        FourierDeceleration,
+        {
+            "coefficients": ("-, N [cosine, sine] pairs", ((1.0, 0.0),)),
+            "duration": ("s", 12.0),
+        },
+    ),
+    "input_shaped": (
+        InputShaped,
+        {
+            "base": ("inline law table, no 'on'", {"kind": "constant_deceleration"}),
+            "shaper": ("ZV, ZVD or EI", "ZV"),
+            "tolerance": ("-", 0.05),
+            "span": ("1 or 2, from the scenario's params", None),
+            "vary": ("true or false, with span", True),
+            "stiffness_length": ("N", None),
+            "length": ("m", None),
+            "mass": ("kg", None),
+            "mass_per_length": ("kg/m", 0.0),
+            "damping": ("N s/m", 0.0),
+            "direction": ("-1, 0 or +1", 0.0),
+        },
+    ),
 }
+# input_shaped keys that describe the span explicitly (the alternative to span).
+_SPAN_KEYS = (
+    "stiffness_length",
+    "length",
+    "mass",
+    "mass_per_length",
+    "damping",
+    "direction",
+)
 _TARGETS = ("capstan", "car1", "car2")
 
 
@@ -99,43 +156,193 @@ def _unknown(table: str, got, allowed) -> None:
             )
 
 
-def law_from_table(table: dict) -> tuple[AbstractMotionLaw, str]:
+def _coefficients(where: str, key: str, value, ndim: int) -> list:
+    """A TOML array of numbers (ndim 1) or of [cosine, sine] pairs (ndim 2)."""
+    shape = "an array of numbers" if ndim == 1 else "an array of [cosine, sine] pairs"
+    bad = DifffunInputError(f"[{where}] {key} must be {shape}; got {value!r}")
+    if not isinstance(value, list | tuple) or len(value) == 0:
+        raise bad
+    if ndim == 2:
+        if not all(isinstance(row, list | tuple) and len(row) == 2 for row in value):
+            raise bad
+        return [[_number(where, key, x, "-") for x in row] for row in value]
+    return [_number(where, key, x, "-") for x in value]
+
+
+def _positive(where: str, key: str, value, unit: str) -> float:
+    v = _number(where, key, value, unit)
+    if v <= 0:
+        raise DifffunInputError(f"[{where}] {key} must be > 0 {unit}; got {v}")
+    return v
+
+
+def _input_shaped(table: dict, where: str, params) -> InputShaped:
+    _, fields = LAW_KINDS["input_shaped"]
+    base_table = table.get("base", fields["base"][1])
+    if not isinstance(base_table, dict):
+        raise DifffunInputError(
+            f"[{where}] base must be an inline table such as "
+            "base = {kind = \"constant_deceleration\", deceleration = 0.25}"
+        )
+    if "on" in base_table:
+        raise DifffunInputError(
+            f"[{where}.base] takes no 'on': the shaped law goes where [{where}] says"
+        )
+    base = _law(base_table, f"{where}.base", params)
+    shaper = table.get("shaper", "ZV")
+    if shaper not in ("ZV", "ZVD", "EI"):
+        raise DifffunInputError(
+            f"[{where}] shaper must be \"ZV\", \"ZVD\" or \"EI\"; got {shaper!r}"
+        )
+    tolerance = _number(where, "tolerance", table.get("tolerance", 0.05), "-")
+    if not 0 <= tolerance < 1:
+        raise DifffunInputError(
+            f"[{where}] tolerance must be in [0, 1); got {tolerance}"
+        )
+    explicit = [k for k in _SPAN_KEYS if k in table]
+    if "span" in table:
+        if explicit:
+            raise DifffunInputError(
+                f"[{where}] give either span or the explicit {', '.join(_SPAN_KEYS)}, "
+                f"not both (got span and {', '.join(explicit)})"
+            )
+        span = table["span"]
+        if isinstance(span, bool) or span not in (1, 2):
+            raise DifffunInputError(f"[{where}] span must be 1 or 2; got {span!r}")
+        vary = table.get("vary", True)
+        if not isinstance(vary, bool):
+            raise DifffunInputError(
+                f"[{where}] vary must be true or false; got {vary!r}"
+            )
+        if params is None:
+            raise DifffunInputError(
+                f"[{where}] span = {span} needs the scenario's params: load the whole "
+                "scenario (parse_scenario) or pass params=, or give stiffness_length "
+                "(N), length (m) and mass (kg) instead"
+            )
+        return InputShaped.for_span(
+            base, params, int(span), shaper, vary=vary, tolerance=tolerance
+        )
+    if "vary" in table:
+        raise DifffunInputError(
+            f"[{where}] vary goes with span; without span use direction = 0"
+        )
+    missing = [k for k in ("stiffness_length", "length", "mass") if k not in table]
+    if missing:
+        raise DifffunInputError(
+            f"[{where}] input_shaped needs span = 1 or 2, or {', '.join(missing)}"
+        )
+    values = {
+        k: _positive(where, k, table[k], fields[k][0])
+        for k in ("stiffness_length", "length", "mass")
+    }
+    for k in ("mass_per_length", "damping"):
+        v = _number(where, k, table.get(k, 0.0), fields[k][0])
+        if v < 0:
+            raise DifffunInputError(
+                f"[{where}] {k} must be >= 0 {fields[k][0]}; got {v}"
+            )
+        values[k] = v
+    direction = _number(where, "direction", table.get("direction", 0.0), "-")
+    if direction not in (-1.0, 0.0, 1.0):
+        raise DifffunInputError(
+            f"[{where}] direction must be -1, 0 or 1; got {direction}"
+        )
+    return InputShaped(base, shaper, direction=direction, tolerance=tolerance, **values)
+
+
+def _law(table: dict, where: str, params) -> AbstractMotionLaw:
+    """A law from a table without ``on`` (``where`` names the table in messages)."""
+    table = dict(table)
+    kind = table.pop("kind", "constant_deceleration")
+    if kind not in LAW_KINDS:
+        raise DifffunInputError(
+            f"unknown [{where}] kind {kind!r}; use one of {', '.join(LAW_KINDS)}"
+        )
+    cls, fields = LAW_KINDS[kind]
+    _unknown(where, table, ("kind", *fields))
+    if cls is InputShaped:
+        return _input_shaped(table, where, params)
+    values = {}
+    for name, (unit, default) in fields.items():
+        value = table.get(name, default)
+        if name == "coefficients":
+            ndim = 2 if cls is FourierDeceleration else 1
+            values[name] = _coefficients(where, name, value, ndim)
+        else:
+            values[name] = _positive(where, name, value, unit)
+    if cls is FourierDeceleration and not sum(c for c, _ in values["coefficients"]) > 0:
+        raise DifffunInputError(
+            f"[{where}] the cosine coefficients (first of each pair) must sum to > 0"
+        )
+    return cls(**values)
+
+
+def law_from_table(
+    table: dict, *, params: FunicularParams | None = None
+) -> tuple[AbstractMotionLaw, str]:
     """A law and its target from a TOML ``[law]`` table.
 
     ``kind`` is one of :data:`LAW_KINDS`; ``on`` is ``capstan``, ``car1`` (default) or
     ``car2``; the other keys are the law's parameters in SI units (defaults: the
-    paper's 0.25 m/s² and a 12 s cycloidal stop).
+    paper's 0.25 m/s², 12 s stops). Coefficients are TOML arrays: ``free_form`` takes
+    ``coefficients = [c1, c2, ...]``, ``fourier`` one ``[cosine, sine]`` pair per
+    harmonic, ``coefficients = [[1.0, 0.0], [0.2, -0.1]]``.
+
+    ``input_shaped`` takes the law it shapes as an inline table without ``on``,
+    ``base = {kind = "constant_deceleration", deceleration = 0.25}``, a ``shaper``
+    (``"ZV"``, ``"ZVD"`` or ``"EI"``, with ``tolerance`` V for EI), and the span either
+    as ``span = 1`` or ``2`` (built from ``params`` by
+    :meth:`~difffun.InputShaped.for_span`; ``vary = false`` for the fixed-frequency
+    shaper) or explicitly as ``stiffness_length`` (N), ``length`` (m), ``mass`` (kg),
+    ``mass_per_length`` (kg/m), ``damping`` (N s/m) and ``direction`` (-1, 0, 1), the
+    form :func:`law_to_table` writes.
+
+    Args:
+        table: the parsed table.
+        params: the scenario's parameters, needed only by ``input_shaped`` with
+            ``span`` (:func:`parse_scenario` passes them).
+
+    Raises:
+        DifffunInputError: unknown kind, target or key; a bad value.
     """
     table = dict(table)
-    kind = table.pop("kind", "constant_deceleration")
     on = table.pop("on", "car1")
-    if kind not in LAW_KINDS:
-        raise DifffunInputError(
-            f"unknown [law] kind {kind!r}; use one of {', '.join(LAW_KINDS)}"
-        )
     if on not in _TARGETS:
         raise DifffunInputError(
             f"unknown [law] on = {on!r}; use one of {', '.join(_TARGETS)}"
         )
-    cls, fields = LAW_KINDS[kind]
-    _unknown("law", table, ("kind", "on", *fields))
-    values = {}
-    for name, (unit, default) in fields.items():
-        v = _number("law", name, table.get(name, default), unit)
-        if v <= 0:
-            raise DifffunInputError(f"[law] {name} must be > 0 {unit}; got {v}")
-        values[name] = v
-    return cls(**values), on
+    return _law(table, "law", params), on
+
+
+def _law_fields(law: AbstractMotionLaw) -> dict:
+    for kind, (cls, fields) in LAW_KINDS.items():
+        if type(law) is not cls:
+            continue
+        table: dict = {"kind": kind}
+        if cls is InputShaped:
+            table["base"] = _law_fields(law.base)
+            table["shaper"] = law.shaper
+            table["tolerance"] = float(law.tolerance)
+            for name in _SPAN_KEYS[:-1]:
+                table[name] = float(getattr(law, name))
+            table["direction"] = int(round(float(law.direction)))
+            return table
+        for name in fields:
+            value = np.asarray(getattr(law, name))
+            table[name] = value.tolist() if value.ndim else float(value)
+        return table
+    raise DifffunInputError(f"{type(law).__name__} has no TOML form")
 
 
 def law_to_table(law: AbstractMotionLaw, on: str) -> dict:
-    """The TOML ``[law]`` table of a law (inverse of :func:`law_from_table`)."""
-    for kind, (cls, fields) in LAW_KINDS.items():
-        if type(law) is cls:
-            table = {"kind": kind, "on": on}
-            table.update({name: float(getattr(law, name)) for name in fields})
-            return table
-    raise DifffunInputError(f"{type(law).__name__} has no TOML form")
+    """The TOML ``[law]`` table of a law (inverse of :func:`law_from_table`).
+
+    Every kind is written with explicit values (an ``input_shaped`` law with its span
+    as numbers, not as ``span = ...``), so reading the table back needs no params.
+    """
+    fields = _law_fields(law)
+    return {"kind": fields.pop("kind"), "on": on, **fields}
 
 
 def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
@@ -165,7 +372,8 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
     _unknown("initial", initial, ("speed",))
     if "speed" in initial:
         v0 = _number("initial", "speed", initial["speed"], "m/s")
-    law, on = law_from_table(doc.get("law", {}))
+    params = params.validate()  # eager, clear errors before anything runs
+    law, on = law_from_table(doc.get("law", {}), params=params)
     run = doc.get("run", {})
     _unknown("run", run, ("duration", "rtol", "atol", "max_steps"))
     duration = _number("run", "duration", run.get("duration", 24.0), "s")
@@ -181,7 +389,6 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
         if not isinstance(run["max_steps"], int) or run["max_steps"] < 1:
             raise DifffunInputError("[run] max_steps must be a positive integer")
         opts["max_steps"] = run["max_steps"]
-    params = params.validate()  # eager, clear errors before anything runs
     return Scenario(params, v0, law, on=on, duration=duration, options=SolverOptions(**opts))
 
 

@@ -13,8 +13,8 @@ class Cycloidal(AbstractMotionLaw):
     """Stop in ``duration`` seconds with a = −(2·v0/T)·sin²(π t/T).
 
     The speed v = v0·(1 − t/T + sin(2πt/T)/(2π)) falls smoothly from v0 to 0; the
-    acceleration is continuous (zero at both ends) and the jerk is bounded, with steps
-    at t = 0 and t = T. The stop distance is v0·T/2 (18 m for 3 m/s in 12 s), the peak
+    acceleration is continuous (zero at both ends) and so is the jerk (also zero at
+    both ends); the snap steps at t = 0 and t = T. The stop distance is v0·T/2 (18 m for 3 m/s in 12 s), the peak
     deceleration 2|v0|/T.
 
     Attributes:
