@@ -57,6 +57,8 @@ from ._params import crane_gains as crane_gains
 from ._params import crane_params as crane_params
 from ._params import crane_scenario as crane_scenario
 from ._params import slide_run as slide_run
+from ._plot import plot_comparison as plot_comparison
+from ._plot import plot_run as plot_run
 from ._simulate import rigid_initial_state as rigid_initial_state
 from ._simulate import simulate as simulate
 from ._solution import COLUMNS as COLUMNS
@@ -68,8 +70,15 @@ from ._solution import SlackCableError as SlackCableError
 from ._solution import check_tension as check_tension
 from ._solution import metrics as metrics
 from ._solution import settling_time as settling_time
+from ._tune import TRANSPORT_LIMITS as TRANSPORT_LIMITS
+from ._tune import TUNING_MASSES as TUNING_MASSES
 from ._tune import TuneResult as TuneResult
 from ._tune import TuningWeights as TuningWeights
+from ._tune import evaluate_gains as evaluate_gains
+from ._tune import gains_to_raw as gains_to_raw
+from ._tune import raw_to_gains as raw_to_gains
 from ._tune import soft_settling_time as soft_settling_time
+from ._tune import transport_task as transport_task
 from ._tune import tune as tune
 from ._tune import tuning_loss as tuning_loss
+from ._tune import tuning_value_and_grad as tuning_value_and_grad

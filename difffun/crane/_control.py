@@ -4,7 +4,8 @@ crane.md, "IDA-PBC": the kinetic energy is kept (M_d = M, J2 = 0), so the matchi
 G⊥(∇V − ∇V_d) = 0 only asks V_d to keep V's θ-dependence. With the target
 q* = (0, x*, φ*), φ* = (l* − l0)/r,
 
-    V_d = m g l (1 − cos θ) + ½ K_x (x − x*)² + ½ K_φ (φ − φ*)²,   H_d = ½ pᵀ M⁻¹ p + V_d
+    V_d = m g l (1 − cos θ) + ½ K_x (x − x*)² + ½ K_φ (φ − φ*)²
+    H_d = ½ pᵀ M⁻¹ p + V_d
     u = u_es + u_di,   u_es = (GᵀG)⁻¹ Gᵀ (∇V − ∇V_d),   u_di = −K_v Gᵀ ∇_p H_d
 
 and along closed-loop trajectories dH_d/dt = −q̇_aᵀ K_v q̇_a ≤ 0 with q̇_a = (ẋ, φ̇).
@@ -16,11 +17,12 @@ spring plus gravity compensation on the drum. u_di = −K_v (ẋ, φ̇).
 The default gains (:func:`default_gains`) come from the linearisation about the target.
 The length loop decouples there: (m r² + I_p) φ̈ + K_v[1,1] φ̇ + K_φ (φ − φ*) = 0, made
 critically damped at ω_l = 3 rad/s. The cart–pendulum pair (θ, x) is a pendulum of
-frequency ω = √(g/l*) on a cart held by the spring K_x and the damper K_v[0,0]; its
-slowest mode decays fastest (≈ 0.6-0.7 1/s for the slides' carts) near
-K_x ≈ 0.85 (M + m) ω² and K_v[0,0] ≈ 0.65 (M + m) ω, at a sharp optimum where modes
-coalesce. The defaults sit just off it, where the slides' three runs settle with margin:
-K_x = 0.8 (M + m) ω², K_v[0,0] = 0.6 (M + m) ω.
+frequency ω = √(g/l*) on a cart held by the spring K_x = a (M + m) ω² and the damper
+K_v[0,0] = b (M + m) ω. On the grid that ``experiments/crane_study.py`` prints, the
+slowest mode's decay rate (worst of runs 2 and 3) peaks at 0.59 1/s near a = 0.85,
+b = 0.6, a sharp optimum where modes coalesce. The defaults a = 0.8, b = 0.6 sit just
+off it, with decay rates 0.62 1/s (runs 1-2) and 0.50 1/s (run 3), and the slides'
+runs settle with margin.
 """
 
 from __future__ import annotations
@@ -95,11 +97,13 @@ def damping_input(params: CraneParams, gains: CraneGains, target, q, p):
 
 def holding_input(params: CraneParams, gains: CraneGains, target):
     """u* = u_es(q*): the input that holds the target, (0 N, −m g r N m)."""
-    return energy_shaping_input(params, gains, target, target_configuration(params, target))
+    return energy_shaping_input(
+        params, gains, target, target_configuration(params, target)
+    )
 
 
 def saturate(u, u_hold, limits: ActuatorLimits):
-    """u* + c tanh((u − u*)/c) per channel, c = limit − |u*|: a smooth bound |u| < limit.
+    """u* + c tanh((u − u*)/c) per channel, c = limit − |u*|: smoothly |u| < limit.
 
     The target equilibrium (where u = u*) is unchanged. If a limit does not exceed the
     holding input (|τ*| = m g r), c ≤ 0 and the result is NaN;
@@ -154,7 +158,7 @@ def default_gains(params: CraneParams, target) -> CraneGains:
     For the slides' runs 1-2 (M = 6 kg, m = 1 kg, r = 0.05 m, I_p = 0.005 kg m²,
     l* = 0.7 m): K_x = 78.5 N/m, K_v[0,0] = 15.7 N s/m, K_φ = 0.0675 N m/rad,
     K_v[1,1] = 0.045 N m s/rad. For run 3 (M = 15 kg, m = 2 kg): K_x = 190.6 N/m,
-    K_v[0,0] = 38.2 N s/m, K_φ = 0.0765 N m/rad, K_v[1,1] = 0.051 N m s/rad.
+    K_v[0,0] = 38.2 N s/m, K_φ = 0.09 N m/rad, K_v[1,1] = 0.06 N m s/rad.
     See the module docstring for how they were chosen.
     """
     target = jnp.asarray(target, dtype=float)
@@ -173,4 +177,3 @@ def default_gains(params: CraneParams, target) -> CraneGains:
         K_phi=inertia * w_l**2,
         K_v=k_v,
     )
-

@@ -7,8 +7,8 @@ length, viscous damping σ on the stretch rate):
 
     T = (E·A / l) · e + σ · ė,     ė = l̇ − r φ̇.
 
-The mechanical part is port-Hamiltonian with H = ½ pᵀ M_e(q)⁻¹ p − m g l cos θ, where the
-massless cable leaves the drum with its own inertia I_p. The cable acts as the
+The mechanical part is port-Hamiltonian with H = ½ pᵀ M_e(q)⁻¹ p − m g l cos θ,
+where the massless cable leaves the drum with its own inertia I_p. The cable acts as the
 generalised force Q = −T ∂e/∂q = (0, 0, r T, −T), so
 
     q̇ = ∂H/∂p,   ṗ = −∂H/∂q + G_e u + Q,   G_e = [[0, 0], [1, 0], [0, 1], [0, 0]].
@@ -19,7 +19,17 @@ stiffness-variation power that a length-dependent k brings)
     d/dt (H + E_e) = uᵀ (ẋ, φ̇) − σ ė² + ½ k̇ e²,   k̇ = −E·A l̇ / l².
 
 The controller is the rigid-cable IDA-PBC, fed the measured (θ, x, φ) and (θ̇, ẋ, φ̇): it
-believes l = l0 + r φ. As E·A → ∞ the model tends to the rigid one.
+believes l = l0 + r φ. As E·A → ∞ the model tends to the rigid one (the difference is
+first order in 1/E·A).
+
+Where the rigid-cable gains stop working (``experiments/crane_study.py``, σ = 20 N s/m,
+default gains, the slides' runs, crane.md's criteria after 20 s): the controller still
+brings the drum to φ*, so the payload hangs lower by the static stretch
+l* m g / (E·A − m g). The criteria fail below E·A ≈ 6.9 kN for runs 1-2 (m = 1 kg) and
+≈ 13.8 kN for run 3 (m = 2 kg), exactly where that stretch reaches 1 mm. Swing and cart
+keep converging (|θ| < 0.1°, |x − x*| < 1 mm) down to E·A ≈ 38 N, 50 N and 116 N for
+runs 1, 2 and 3, and the tension stays positive throughout; below that the cable mode
+is too soft for the 20 s horizon.
 """
 
 from __future__ import annotations
@@ -59,18 +69,23 @@ class ElasticCable(eqx.Module):
         damping: σ, viscous damping of the stretch rate, N s/m. The default 20 N s/m.
     """
 
-    axial_stiffness: Float[Array, "..."] = eqx.field(converter=_f64, default=1e5)
-    damping: Float[Array, "..."] = eqx.field(converter=_f64, default=20.0)
+    axial_stiffness: Float[Array, ...] = eqx.field(converter=_f64, default=1e5)
+    damping: Float[Array, ...] = eqx.field(converter=_f64, default=20.0)
 
     def to_dict(self) -> dict[str, float]:
         """Plain floats (for JSON)."""
-        return {"axial_stiffness": float(self.axial_stiffness), "damping": float(self.damping)}
+        return {
+            "axial_stiffness": float(self.axial_stiffness),
+            "damping": float(self.damping),
+        }
 
     def validate(self) -> ElasticCable:
         """Check E·A > 0 N and σ >= 0 N s/m."""
         return ElasticCable(
             axial_stiffness=_positive(
-                self.axial_stiffness, "axial_stiffness", "N",
+                self.axial_stiffness,
+                "axial_stiffness",
+                "N",
                 "E*A is Young's modulus (Pa) times the metallic area (m^2)",
             ),
             damping=_nonnegative(self.damping, "damping", "N s/m"),
@@ -83,7 +98,7 @@ def elastic_cable(axial_stiffness=1e5, damping=20.0) -> ElasticCable:
 
 
 def elastic_mass_matrix(params: CraneParams, q):
-    """M_e(q) in (θ, x, φ, l): cart, payload on a free-length cable, and the drum alone."""
+    """M_e(q) in (θ, x, φ, l): cart, payload on a free cable, and the drum alone."""
     theta, length = q[0], q[3]
     m = params.payload_mass
     c, s = jnp.cos(theta), jnp.sin(theta)
@@ -121,7 +136,7 @@ def wire_tension(cable: ElasticCable, length, stretch, stretch_rate):
 
 
 def elastic_dynamics(params: CraneParams, cable: ElasticCable, q, p, u):
-    """(q̇, ṗ, T): Hamilton's equations of :func:`elastic_hamiltonian` plus the cable port.
+    """(q̇, ṗ, T): Hamilton's equations of :func:`elastic_hamiltonian` plus the cable.
 
     Returns the tension T (N) too, since it is computed on the way.
     """
@@ -157,8 +172,10 @@ def static_stretch_state(params: CraneParams, cable: ElasticCable, initial, rate
     return q, qdot
 
 
-def elastic_desired_energy(params: CraneParams, cable: ElasticCable, gains, target, q, p):
-    """The closed-loop storage function of the rigid-cable controller on the elastic crane.
+def elastic_desired_energy(
+    params: CraneParams, cable: ElasticCable, gains, target, q, p
+):
+    """The closed-loop storage function of the rigid-cable controller, elastic crane.
 
     H_d,e = H + E_e + m g L + ½ K_x (x − x*)² + ½ K_φ (φ − φ*)², J, with L = l0 + r φ.
     The controller's u_es = −∂/∂(x, φ) [m g L + ½ K_x (x − x*)² + ½ K_φ (φ − φ*)²], so

@@ -49,7 +49,9 @@ def drum_angle(params: CraneParams, length):
 def mass_matrix(params: CraneParams, q):
     """M(q), the 3×3 inertia matrix in (θ, x, φ) (kg m², kg m, kg, kg m, kg m²).
 
-    M = [[m l², m l cos θ, 0], [m l cos θ, M + m, m r sin θ], [0, m r sin θ, m r² + I_p]].
+    M = [[m l², m l cos θ, 0],
+         [m l cos θ, M + m, m r sin θ],
+         [0, m r sin θ, m r² + I_p]].
     """
     theta, _, phi = q[0], q[1], q[2]
     m, r = params.payload_mass, params.drum_radius
@@ -100,7 +102,7 @@ def momenta(params: CraneParams, q, qdot):
 
 
 def payload_position(params: CraneParams, q):
-    """Payload position (horizontal m, vertical m, up positive): (x + l sin θ, −l cos θ)."""
+    """Payload position, m (horizontal, vertical up): (x + l sin θ, −l cos θ)."""
     length = cable_length(params, q[2])
     return jnp.array([q[1] + length * jnp.sin(q[0]), -length * jnp.cos(q[0])])
 

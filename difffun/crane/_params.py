@@ -54,7 +54,9 @@ def _replace_checked(module, known: tuple[str, ...], what: str, changes: dict):
 
 def _finite(value, name: str, unit: str):
     return check(
-        value, ~jnp.isfinite(value), f"{name} is NaN or infinite; give a finite value in {unit}"
+        value,
+        ~jnp.isfinite(value),
+        f"{name} is NaN or infinite; give a finite value in {unit}",
     )
 
 
@@ -71,7 +73,9 @@ def _positive(value, name: str, unit: str, hint: str = ""):
 def _nonnegative(value, name: str, unit: str):
     value = _finite(value, name, unit)
     return check(
-        value, value < 0, f"{name} must be >= 0 {unit}; got a negative value. Fix its sign"
+        value,
+        value < 0,
+        f"{name} must be >= 0 {unit}; got a negative value. Fix its sign",
     )
 
 
@@ -94,9 +98,9 @@ class CraneParams(eqx.Module):
         payload_mass: payload mass m, kg (slides: 1 kg, 2 kg in run 3).
         drum_radius: winch drum radius r, m. Not given by the slides; the default
             0.05 m is a laboratory-scale drum.
-        drum_inertia: winch drum inertia I_p, kg m². Not given by the slides; the default
-            0.005 kg m² is a 0.05 m steel drum with its motor rotor. With it the drum
-            angle sees the inertia m r² + I_p = 0.0075 kg m² for m = 1 kg.
+        drum_inertia: winch drum inertia I_p, kg m². Not given by the slides; the
+            default 0.005 kg m² is a 0.05 m steel drum with its motor rotor. With it
+            the drum angle sees the inertia m r² + I_p = 0.0075 kg m² for m = 1 kg.
         gravity: g, m/s².
         reference_length: l0, the cable length at drum angle φ = 0, m, so that
             l = l0 + r·φ. It only fixes where φ is measured from (the dynamics depend
@@ -106,12 +110,12 @@ class CraneParams(eqx.Module):
     fields with :meth:`replace`.
     """
 
-    cart_mass: Float[Array, "..."] = eqx.field(converter=_f64, default=6.0)
-    payload_mass: Float[Array, "..."] = eqx.field(converter=_f64, default=1.0)
-    drum_radius: Float[Array, "..."] = eqx.field(converter=_f64, default=0.05)
-    drum_inertia: Float[Array, "..."] = eqx.field(converter=_f64, default=0.005)
-    gravity: Float[Array, "..."] = eqx.field(converter=_f64, default=9.81)
-    reference_length: Float[Array, "..."] = eqx.field(converter=_f64, default=0.5)
+    cart_mass: Float[Array, ...] = eqx.field(converter=_f64, default=6.0)
+    payload_mass: Float[Array, ...] = eqx.field(converter=_f64, default=1.0)
+    drum_radius: Float[Array, ...] = eqx.field(converter=_f64, default=0.05)
+    drum_inertia: Float[Array, ...] = eqx.field(converter=_f64, default=0.005)
+    gravity: Float[Array, ...] = eqx.field(converter=_f64, default=9.81)
+    reference_length: Float[Array, ...] = eqx.field(converter=_f64, default=0.5)
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -130,8 +134,9 @@ class CraneParams(eqx.Module):
         """Check every value and return the (checked) parameters.
 
         Every field must be finite and > 0 except ``reference_length``, which must be
-        finite. Raises :class:`~difffun.DifffunInputError` eagerly, or an equinox runtime
-        error with the same message under ``jit``/``vmap``; use the returned object.
+        finite. Raises :class:`~difffun.DifffunInputError` eagerly, or an equinox
+        runtime error with the same message under ``jit``/``vmap``; use the returned
+        object.
         """
         fields = {}
         for name in self.field_names():
@@ -170,8 +175,8 @@ class CraneGains(eqx.Module):
     :func:`~difffun.crane.default_gains` gives the documented ones.
     """
 
-    K_x: Float[Array, "..."] = eqx.field(converter=_f64)
-    K_phi: Float[Array, "..."] = eqx.field(converter=_f64)
+    K_x: Float[Array, ...] = eqx.field(converter=_f64)
+    K_phi: Float[Array, ...] = eqx.field(converter=_f64)
     K_v: Float[Array, "... 2 2"] = eqx.field(converter=_f64)
 
     def __check_init__(self):
@@ -197,7 +202,9 @@ class CraneGains(eqx.Module):
     def validate(self) -> CraneGains:
         """Check K_x > 0, K_φ > 0, K_v finite, symmetric and positive semi-definite."""
         k_x = _positive(self.K_x, "K_x", "N/m", "Give a positive cart stiffness")
-        k_phi = _positive(self.K_phi, "K_phi", "N m/rad", "Give a positive drum stiffness")
+        k_phi = _positive(
+            self.K_phi, "K_phi", "N m/rad", "Give a positive drum stiffness"
+        )
         k_v = _finite(self.K_v, "K_v", "N s/m, N s, N m s/rad")
         k_v = check(
             k_v,
@@ -238,12 +245,15 @@ class ActuatorLimits(eqx.Module):
         max_torque: bound on |τ|, N m; must exceed the holding torque m g r.
     """
 
-    max_force: Float[Array, "..."] = eqx.field(converter=_f64, default=20.0)
-    max_torque: Float[Array, "..."] = eqx.field(converter=_f64, default=1.5)
+    max_force: Float[Array, ...] = eqx.field(converter=_f64, default=20.0)
+    max_torque: Float[Array, ...] = eqx.field(converter=_f64, default=1.5)
 
     def to_dict(self) -> dict[str, float]:
         """Plain floats (for JSON)."""
-        return {"max_force": float(self.max_force), "max_torque": float(self.max_torque)}
+        return {
+            "max_force": float(self.max_force),
+            "max_torque": float(self.max_torque),
+        }
 
     def validate(self) -> ActuatorLimits:
         """Check both limits are finite and > 0."""
@@ -291,8 +301,8 @@ class CraneScenario(eqx.Module):
         initial = check(
             initial,
             jnp.abs(initial[..., 0]) >= jnp.pi / 2,
-            "initial angle theta0 must be between -pi/2 and pi/2 rad (it is in radians, "
-            "not degrees: 30 degrees is 0.5236 rad)",
+            "initial angle theta0 must be between -pi/2 and pi/2 rad (it is in "
+            "radians, not degrees: 30 degrees is 0.5236 rad)",
         )
         initial = check(
             initial,
@@ -300,7 +310,9 @@ class CraneScenario(eqx.Module):
             "initial cable length l0 must be > 0 m; the payload hangs below the cart",
         )
         target = _finite(self.target, "target", "(m, m)")
-        target = check(target, target[..., 1] <= 0, "target cable length l* must be > 0 m")
+        target = check(
+            target, target[..., 1] <= 0, "target cable length l* must be > 0 m"
+        )
         rates = _finite(self.initial_rates, "initial_rates", "(rad/s, m/s, m/s)")
         return CraneScenario(
             params=params, initial=initial, target=target, initial_rates=rates

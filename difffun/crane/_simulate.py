@@ -50,6 +50,24 @@ def _input(scenario, gains, limits, q, p):
     return control(scenario.params, gains, scenario.target, q, p, limits)
 
 
+def _signals(q, qdot, length, length_rate, u, tension, h_d, energy):
+    return dict(
+        theta=q[0],
+        x=q[1],
+        l=length,
+        phi=q[2],
+        theta_dot=qdot[0],
+        x_dot=qdot[1],
+        l_dot=length_rate,
+        phi_dot=qdot[2],
+        F_x=u[0],
+        tau=u[1],
+        tension=tension,
+        H_d=h_d,
+        H=energy,
+    )
+
+
 def _rigid_signals(scenario, gains, limits, q, p):
     params = scenario.params
     u = _input(scenario, gains, limits, q, p)
@@ -59,20 +77,15 @@ def _rigid_signals(scenario, gains, limits, q, p):
         h_d = jnp.full_like(q[0], jnp.nan)
     else:
         h_d = desired_hamiltonian(params, gains, scenario.target, q, p)
-    return dict(
-        theta=q[0],
-        x=q[1],
-        l=cable_length(params, q[2]),
-        phi=q[2],
-        theta_dot=qdot[0],
-        x_dot=qdot[1],
-        l_dot=params.drum_radius * qdot[2],
-        phi_dot=qdot[2],
-        F_x=u[0],
-        tau=u[1],
-        tension=cable_tension(params, q, qdot, qddot),
-        H_d=h_d,
-        H=hamiltonian(params, q, p),
+    return _signals(
+        q,
+        qdot,
+        cable_length(params, q[2]),
+        params.drum_radius * qdot[2],
+        u,
+        cable_tension(params, q, qdot, qddot),
+        h_d,
+        hamiltonian(params, q, p),
     )
 
 
@@ -98,49 +111,25 @@ def _elastic_signals(scenario, cable, gains, limits, q, p):
         h_d = jnp.full_like(q[0], jnp.nan)
     else:
         h_d = elastic_desired_energy(params, cable, gains, scenario.target, q, p)
-    return dict(
-        theta=q[0],
-        x=q[1],
-        l=q[3],
-        phi=q[2],
-        theta_dot=qdot[0],
-        x_dot=qdot[1],
-        l_dot=qdot[3],
-        phi_dot=qdot[2],
-        F_x=u[0],
-        tau=u[1],
-        tension=tension,
-        H_d=h_d,
-        H=elastic_hamiltonian(params, q, p) + elastic_energy(cable, params, q),
-    )
+    energy = elastic_hamiltonian(params, q, p) + elastic_energy(cable, params, q)
+    return _signals(q, qdot, q[3], qdot[3], u, tension, h_d, energy)
 
 
 def _check_limits(scenario, gains, limits):
     if limits is None or gains is None:
         return limits
     hold = jnp.abs(holding_input(scenario.params, gains, scenario.target))
-    max_force = check(
-        limits.max_force, limits.max_force <= hold[0], "max_force must exceed 0 N"
-    )
     max_torque = check(
         limits.max_torque,
         limits.max_torque <= hold[1],
         "max_torque must exceed the holding torque m*g*r (N m) that keeps the payload "
         "up; raise max_torque or use a smaller drum_radius",
     )
-    return ActuatorLimits(max_force=max_force, max_torque=max_torque)
+    return ActuatorLimits(max_force=limits.max_force, max_torque=max_torque)
 
 
 @eqx.filter_jit
 def _simulate(scenario, gains, limits, cable, t1, n_samples, options):
-    scenario = scenario.validate()
-    if gains is not None:
-        gains = gains.validate()
-    if limits is not None:
-        limits = _check_limits(scenario, gains, limits.validate())
-    if cable is not None:
-        cable = cable.validate()
-    t1 = check(t1, ~(t1 > 0), "t1 must be > 0 s")
     ts = t1 * jnp.linspace(0.0, 1.0, n_samples)
     params = scenario.params
 
@@ -193,8 +182,8 @@ def simulate(
         t1: duration, s.
         n_samples: number of evenly spaced samples on [0, t1] (static: changing it
             recompiles).
-        limits: optional smooth actuator saturation (see
-            :class:`~difffun.crane.ActuatorLimits`).
+        limits: optional smooth actuator saturation of the controller (see
+            :class:`~difffun.crane.ActuatorLimits`); unused in open loop.
         cable: ``None`` for the rigid cable of crane.md; an
             :class:`~difffun.crane.ElasticCable` for the elastic model.
         options: solver tolerances and limits.
@@ -219,9 +208,18 @@ def simulate(
         raise DifffunInputError("gains must be a CraneGains (or None for u = 0)")
     if isinstance(n_samples, bool) or not isinstance(n_samples, int) or n_samples < 2:
         raise DifffunInputError("n_samples must be an integer >= 2")
-    sol = _simulate(
-        scenario, gains, limits, cable, jnp.asarray(t1, dtype=float), n_samples, options
-    )
+    # Checked here, outside the jit: concrete bad values raise DifffunInputError; under
+    # a caller's jit/vmap the checks become equinox runtime errors.
+    scenario = scenario.validate()
+    if gains is not None:
+        gains = gains.validate()
+    if limits is not None:
+        limits = _check_limits(scenario, gains, limits.validate())
+    if cable is not None:
+        cable = cable.validate()
+    t1 = jnp.asarray(t1, dtype=float)
+    t1 = check(t1, ~(t1 > 0), "t1 must be > 0 s")
+    sol = _simulate(scenario, gains, limits, cable, t1, n_samples, options)
     if throw:
         sol = sol.raise_if_failed()
     return sol

@@ -62,7 +62,7 @@ SIGNAL_UNITS: dict[str, str] = {
 
 
 class SlackCableError(DifffunError):
-    """The cable tension went to zero or below: the rigid-cable model is invalid there."""
+    """The cable tension went to zero or below: the cable model is invalid there."""
 
 
 class CraneSolution(eqx.Module):
@@ -110,7 +110,7 @@ class CraneSolution(eqx.Module):
         return self.result == diffrax.RESULTS.successful
 
     def raise_if_failed(self) -> CraneSolution:
-        """Return ``self``; raise :class:`~difffun.SimulationError` if the solve failed."""
+        """Return ``self``; raise :class:`~difffun.SimulationError` if it failed."""
         return raise_if_failed(self, self.result, "crane simulation")
 
     def columns(self) -> dict[str, np.ndarray]:
@@ -118,7 +118,7 @@ class CraneSolution(eqx.Module):
         return {name: np.asarray(getattr(self, name)) for name in COLUMNS}
 
     def to_csv(self, path) -> None:
-        """Write :data:`COLUMNS` to ``path`` (CSV with a header, SI units), atomically."""
+        """Write :data:`COLUMNS` to ``path`` (CSV, a header, SI units), atomically."""
         from .._solution import write_atomic_csv
 
         cols = self.columns()
@@ -148,7 +148,9 @@ def settling_time(t, deviations, fraction: float = 0.02):
         t, jnp.clip(last + 1, 0, outside.shape[-1] - 1)[..., None], axis=-1
     )[..., 0]
     return jnp.where(
-        last < 0, jnp.zeros_like(t_next), jnp.where(last == outside.shape[-1] - 1, jnp.inf, t_next)
+        last < 0,
+        jnp.zeros_like(t_next),
+        jnp.where(last == outside.shape[-1] - 1, jnp.inf, t_next),
     )
 
 
@@ -190,9 +192,10 @@ class CraneMetrics(eqx.Module):
     min_tension: Array
     hd_max_increase: Array
 
-    def to_dict(self) -> dict[str, float]:
-        """Plain floats, keyed by field name (single run)."""
-        return {name: float(getattr(self, name)) for name in METRIC_UNITS}
+    def to_dict(self) -> dict:
+        """Plain Python values keyed by field name: floats for one run, lists of floats
+        for a batch (``inf`` for a run that never settles)."""
+        return {name: np.asarray(getattr(self, name)).tolist() for name in METRIC_UNITS}
 
 
 def metrics(sol: CraneSolution) -> CraneMetrics:
@@ -216,7 +219,7 @@ def metrics(sol: CraneSolution) -> CraneMetrics:
 
 
 def check_tension(sol: CraneSolution, margin=0.0) -> CraneSolution:
-    """Return ``sol``; raise :class:`SlackCableError` if the tension ever drops to ``margin``.
+    """Return ``sol``; raise :class:`SlackCableError` if the tension reaches ``margin``.
 
     Args:
         sol: a (single or batched) run with concrete values.
@@ -224,11 +227,13 @@ def check_tension(sol: CraneSolution, margin=0.0) -> CraneSolution:
     """
     low = float(jnp.min(sol.tension))
     if not low > margin:
-        i = int(np.unravel_index(int(jnp.argmin(sol.tension)), np.shape(sol.tension))[-1])
+        i = int(
+            np.unravel_index(int(jnp.argmin(sol.tension)), np.shape(sol.tension))[-1]
+        )
         t = float(np.asarray(sol.t).reshape(-1, np.shape(sol.t)[-1])[0][i])
         raise SlackCableError(
-            f"cable tension falls to {low:.4g} N at t = {t:.3f} s (must stay > {margin} N): "
-            "the cable would go slack; lower the gains or the actuator limits, or start "
-            "closer to the target"
+            f"cable tension falls to {low:.4g} N at t = {t:.3f} s (must stay > "
+            f"{margin} N): the cable would go slack; lower the gains or the actuator "
+            "limits, or start closer to the target"
         )
     return sol

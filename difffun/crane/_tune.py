@@ -8,6 +8,12 @@ the same for every gain set) and with the cable kept taut.
 The hard 2 % settling time is piecewise constant in the gains, so the optimiser sees a
 smooth surrogate (:func:`soft_settling_time`); :func:`~difffun.crane.metrics` gives the
 real one for the result.
+
+Measured (``experiments/crane_study.py``, 150 Adam steps, shared gains against each
+mass's own :func:`~difffun.crane.default_gains`, |F_x| < 15 N, |τ| < 1.5 N m): on
+:func:`transport_task` the worst settling time over 0.5, 1, 2 kg drops from 16.05 s to
+9.37 s (−42 %); from run 2's initial 30° swing instead, from 16.36 s to 10.46 s (−36 %).
+The cable tension stays positive (≥ 2.5 N).
 """
 
 from __future__ import annotations
@@ -20,21 +26,109 @@ from jaxtyping import Array
 
 from .._errors import DifffunInputError
 from .._solve import SolverOptions
-from ._params import ActuatorLimits, CraneGains, CraneScenario
+from ._params import (
+    SLIDE_TARGET,
+    ActuatorLimits,
+    CraneGains,
+    CraneParams,
+    CraneScenario,
+)
 from ._simulate import simulate
+from ._solution import CraneSolution
 
 __all__ = [
+    "TUNING_MASSES",
+    "TRANSPORT_LIMITS",
+    "transport_task",
+    "evaluate_gains",
     "TuningWeights",
     "TuneResult",
     "soft_settling_time",
     "tuning_loss",
     "tune",
+    "tuning_value_and_grad",
     "gains_to_raw",
     "raw_to_gains",
 ]
 
 #: Solver settings for the tuning loop: looser than the default, enough for gradients.
 TUNING_OPTIONS = SolverOptions(rtol=1e-6, atol=1e-8, max_steps=8192)
+
+#: The payload masses (kg) the tuning task is robust over.
+TUNING_MASSES: tuple[float, ...] = (0.5, 1.0, 2.0)
+
+#: The actuator limits of the tuning task: |F_x| < 15 N, |τ| < 1.5 N m (the holding
+#: torque of a 2 kg payload on the 0.05 m drum is 0.98 N m).
+TRANSPORT_LIMITS = ActuatorLimits(max_force=15.0, max_torque=1.5)
+
+
+def transport_task(
+    masses=TUNING_MASSES,
+    *,
+    params: CraneParams | None = None,
+    initial=(0.0, 1.5, 0.9),
+    target=SLIDE_TARGET,
+) -> CraneScenario:
+    """The tuning task: a batch of transport moves, one per payload mass.
+
+    The payload starts at rest, hanging plumb, at run 2's cart position and cable
+    length (x = 1.5 m, l = 0.9 m), and goes to the slides' target (0.5 m, 0.7 m): the
+    cart travels 1 m while the winch hoists 0.2 m. The cart is the slides' 6 kg one.
+
+    Args:
+        masses: payload masses, kg (the batch axis).
+        params: the other parameters (default :class:`CraneParams`, M = 6 kg).
+        initial: (θ0 rad, x0 m, l0 m). target: (x* m, l* m).
+
+    Returns:
+        A :class:`CraneScenario` whose arrays have a leading axis of ``len(masses)``.
+    """
+    base = CraneParams() if params is None else params
+    masses = jnp.asarray(masses, dtype=float)
+    if masses.ndim != 1 or masses.shape[0] < 1:
+        raise DifffunInputError("masses must be a non-empty 1-D sequence of kg values")
+    initial = jnp.asarray(initial, dtype=float)
+    target = jnp.asarray(target, dtype=float)
+    return jax.vmap(
+        lambda m: CraneScenario(
+            params=base.replace(payload_mass=m), initial=initial, target=target
+        )
+    )(masses).validate()
+
+
+def evaluate_gains(
+    gains: CraneGains,
+    scenarios: CraneScenario,
+    limits: ActuatorLimits | None,
+    *,
+    t1: float = 30.0,
+    n_samples: int = 3001,
+    options: SolverOptions = SolverOptions(),
+) -> CraneSolution:
+    """Simulate a batch of scenarios with shared gains, or with one gain set per member.
+
+    Args:
+        gains: shared gains (scalar K_x) or gains with the batch's leading axis.
+        scenarios: a batched :class:`CraneScenario`.
+        limits: actuator limits (shared) or None.
+
+    Returns:
+        The batched :class:`CraneSolution` (solver failures recorded in ``result``).
+    """
+    per_member = jnp.ndim(gains.K_x) > 0
+
+    def one(scenario, g):
+        return simulate(
+            scenario,
+            g,
+            t1=t1,
+            n_samples=n_samples,
+            limits=limits,
+            options=options,
+            throw=False,
+        )
+
+    return jax.vmap(one, in_axes=(0, 0 if per_member else None))(scenarios, gains)
 
 
 class TuningWeights(eqx.Module):
@@ -72,8 +166,9 @@ class TuneResult(eqx.Module):
     best_step: Array
 
 
-def soft_settling_time(t, deviations, references, *, fraction=0.02, band_softness=0.3,
-                       time_softness=0.25):
+def soft_settling_time(
+    t, deviations, references, *, fraction=0.02, band_softness=0.3, time_softness=0.25
+):
     """A smooth stand-in for the 2 % settling time, s.
 
     Each signal's |deviation| is scaled by its band ``fraction`` × ``reference`` (fixed
@@ -106,11 +201,12 @@ def gains_to_raw(gains: CraneGains):
 
 
 def raw_to_gains(raw) -> CraneGains:
-    """The inverse of :func:`gains_to_raw`: K_x, K_φ > 0 and K_v = L Lᵀ positive definite."""
+    """The inverse of :func:`gains_to_raw`: K_x, K_φ > 0 and K_v = L Lᵀ (definite)."""
     d = jnp.exp(raw["log_diag"])
     chol = jnp.array([[d[0], 0.0], [raw["off"], d[1]]])
-    return CraneGains(K_x=jnp.exp(raw["log_K_x"]), K_phi=jnp.exp(raw["log_K_phi"]),
-                      K_v=chol @ chol.T)
+    return CraneGains(
+        K_x=jnp.exp(raw["log_K_x"]), K_phi=jnp.exp(raw["log_K_phi"]), K_v=chol @ chol.T
+    )
 
 
 def tuning_loss(
@@ -140,29 +236,85 @@ def tuning_loss(
     """
 
     def one(scenario):
-        sol = simulate(scenario, gains, t1=t1, n_samples=n_samples, limits=limits,
-                       options=options, throw=False)
+        sol = simulate(
+            scenario,
+            gains,
+            t1=t1,
+            n_samples=n_samples,
+            limits=limits,
+            options=options,
+            throw=False,
+        )
         target = scenario.target
         dev = jnp.stack([sol.x - target[0], sol.l - target[1], sol.theta])
         # The band of the real metric (2 % of each signal's largest deviation), held
         # fixed for the gradient: no reward for a larger peak and so a wider band.
         ref = jax.lax.stop_gradient(jnp.max(jnp.abs(dev), axis=1))
         ref = jnp.maximum(ref, 1e-6)
-        ts = soft_settling_time(sol.t, dev, ref, band_softness=weights.band_softness,
-                                time_softness=weights.time_softness)
+        ts = soft_settling_time(
+            sol.t,
+            dev,
+            ref,
+            band_softness=weights.band_softness,
+            time_softness=weights.time_softness,
+        )
         swing = jnp.mean(sol.theta**2)
         weight = scenario.params.payload_mass * scenario.params.gravity
-        slack = jax.nn.softplus((weights.tension_margin * weight - sol.tension) / weight)
+        slack = jax.nn.softplus(
+            (weights.tension_margin * weight - sol.tension) / weight
+        )
         failed = jnp.where(sol.ok, 0.0, 1.0)
         return ts, swing, jnp.mean(slack**2), jnp.min(sol.tension), failed
 
     ts, swing, slack, min_t, failed = jax.vmap(one)(scenarios)
     ts = jnp.where(failed > 0, t1, ts)
     worst = weights.time_softness * jax.nn.logsumexp(ts / weights.time_softness)
-    loss = (weights.settling * worst + weights.swing * jnp.mean(swing)
-            + weights.tension * jnp.mean(slack) + 1e3 * jnp.sum(failed))
+    loss = (
+        weights.settling * worst
+        + weights.swing * jnp.mean(swing)
+        + weights.tension * jnp.mean(slack)
+        + 1e3 * jnp.sum(failed)
+    )
     loss = jnp.where(jnp.isfinite(loss), loss, 1e6)
     return loss, {"soft_settling_time": ts, "mean_theta2": swing, "min_tension": min_t}
+
+
+@eqx.filter_jit
+def _value_and_grad(raw, scenarios, limits, weights, t1, n_samples, options):
+    def loss_of_raw(r):
+        return tuning_loss(
+            raw_to_gains(r),
+            scenarios,
+            limits,
+            weights,
+            t1=t1,
+            n_samples=n_samples,
+            options=options,
+        )
+
+    (loss, _), grad = jax.value_and_grad(loss_of_raw, has_aux=True)(raw)
+    grad = jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grad)
+    return loss, grad
+
+
+def tuning_value_and_grad(
+    raw,
+    scenarios: CraneScenario,
+    limits: ActuatorLimits,
+    weights: TuningWeights = TuningWeights(),
+    *,
+    t1: float = 20.0,
+    n_samples: int = 401,
+    options: SolverOptions = TUNING_OPTIONS,
+):
+    """(loss, gradient) of :func:`tuning_loss` in :func:`gains_to_raw` coordinates.
+
+    Jitted (one compilation per static configuration); non-finite gradient entries
+    (from a failed member) are set to 0. Each :func:`tune` step calls this.
+    """
+    return _value_and_grad(
+        raw, scenarios, limits, weights, float(t1), int(n_samples), options
+    )
 
 
 def tune(
@@ -170,7 +322,7 @@ def tune(
     scenarios: CraneScenario,
     limits: ActuatorLimits,
     *,
-    steps: int = 100,
+    steps: int = 150,
     optimiser: optax.GradientTransformation | None = None,
     weights: TuningWeights = TuningWeights(),
     t1: float = 20.0,
@@ -186,7 +338,8 @@ def tune(
         limits: actuator limits, applied as the smooth saturation to every run.
         steps: optimiser steps.
         optimiser: any optax transformation of the unconstrained gain coordinates
-            (:func:`gains_to_raw`); ``optax.adam(0.05)`` by default.
+            (:func:`gains_to_raw`); by default Adam with a cosine learning-rate decay
+            from 0.1 to 0.01 over ``steps``.
         weights: the objective (:func:`tuning_loss`).
         t1, n_samples, options: the simulation used inside the loss.
 
@@ -203,29 +356,32 @@ def tune(
     raw = gains_to_raw(gains)
     if not bool(jnp.all(jnp.isfinite(raw["log_diag"]))):
         raise DifffunInputError(
-            "tune needs a positive-definite K_v (both damping channels > 0) to start from"
+            "tune needs a positive-definite K_v (both damping channels > 0) to "
+            "start from"
         )
-    opt = optax.adam(0.05) if optimiser is None else optimiser
-
-    def loss_of_raw(r):
-        return tuning_loss(raw_to_gains(r), scenarios, limits, weights, t1=t1,
-                           n_samples=n_samples, options=options)
+    if optimiser is None:
+        optimiser = optax.adam(optax.cosine_decay_schedule(0.1, steps, alpha=0.1))
+    opt = optimiser
 
     @eqx.filter_jit
-    def step(r, state):
-        (loss, _), grad = jax.value_and_grad(loss_of_raw, has_aux=True)(r)
-        grad = jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grad)
+    def update(r, grad, state):
         updates, state = opt.update(grad, state, r)
-        return optax.apply_updates(r, updates), state, loss
+        return optax.apply_updates(r, updates), state
 
     state = opt.init(raw)
     best_raw, best_loss, best_step = raw, jnp.inf, 0
     losses = []
     for k in range(steps):
-        new_raw, state, loss = step(raw, state)
+        loss, grad = tuning_value_and_grad(
+            raw, scenarios, limits, weights, t1=t1, n_samples=n_samples, options=options
+        )
+        new_raw, state = update(raw, grad, state)
         losses.append(loss)
         if float(loss) < float(best_loss):
             best_raw, best_loss, best_step = raw, loss, k
         raw = new_raw
-    return TuneResult(gains=raw_to_gains(best_raw), losses=jnp.stack(losses),
-                      best_step=jnp.asarray(best_step))
+    return TuneResult(
+        gains=raw_to_gains(best_raw),
+        losses=jnp.stack(losses),
+        best_step=jnp.asarray(best_step),
+    )
