@@ -106,7 +106,10 @@ class FreeFormDeceleration(AbstractMotionLaw):
         j = jnp.clip(jnp.floor(tc / h), 0, m - 1).astype(int)
         r = tc / h - j
         a = alpha[j]  # (..., 4)
-        rp = r[..., None] ** _POW
+        # Powers by repeated products, not r ** [0, 1, 2, 3]: the derivative of
+        # r ** 0 at r = 0 is 0 * inf = NaN in JAX, which poisons every jvp in t.
+        r1 = r[..., None]
+        rp = jnp.concatenate([jnp.ones_like(r1), r1, r1 * r1, r1 * r1 * r1], axis=-1)
         g = jnp.sum(a * rp, axis=-1)
         dg = jnp.sum(a[..., 1:] * _POW[1:] * rp[..., :-1], axis=-1)
         i1 = jnp.sum(a * rp * r[..., None] / (_POW + 1), axis=-1)
