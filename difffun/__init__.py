@@ -24,6 +24,7 @@ from ._laws import Cycloidal as Cycloidal  # noqa: E402
 from ._laws import Kinematics as Kinematics  # noqa: E402
 from ._laws import FourierDeceleration as FourierDeceleration  # noqa: E402
 from ._laws import FreeFormDeceleration as FreeFormDeceleration  # noqa: E402
+from ._laws import FreeFormStop as FreeFormStop  # noqa: E402
 from ._laws import InputShaped as InputShaped  # noqa: E402
 from ._laws import Polynomial345 as Polynomial345  # noqa: E402
 from ._laws import Polynomial4567 as Polynomial4567  # noqa: E402

@@ -17,6 +17,7 @@ from ._laws import (
     Cycloidal,
     FourierDeceleration,
     FreeFormDeceleration,
+    FreeFormStop,
     InputShaped,
     Polynomial345,
     Polynomial4567,
@@ -51,6 +52,13 @@ LAW_KINDS: dict[str, tuple[type, dict[str, tuple[str, object]]]] = {
         {
             "coefficients": ("-, N numbers", (0.0, 0.0, 0.0, 0.0)),
             "duration": ("s", 12.0),
+        },
+    ),
+    "free_form_stop": (
+        FreeFormStop,
+        {
+            "coefficients": ("-, N numbers", (0.0, 0.0, 0.0, 0.0)),
+            "distance": ("m", 18.0),
         },
     ),
     "fourier": (

@@ -132,7 +132,7 @@ def _run(
         duration,
         save,
         options=options,
-        jump_ts=breaks if breaks.shape[0] > 0 else None,
+        jump_ts=_solver_jumps(drive, v0, breaks) if breaks.shape[0] > 0 else None,
     )
     if breaks.shape[0] > 0:
         ys, ys_breaks = sol.ys
@@ -196,6 +196,32 @@ def _run(
     return _to_solution(
         ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol
     )
+
+
+def _solver_jumps(drive, v0, breaks):
+    """The breakpoints as declared to the step-size controller.
+
+    Where the law's speed or acceleration really jumps, the breakpoint keeps its
+    derivative with respect to the law's parameters: moving a discontinuity changes the
+    solution (the jump term), and diffrax accounts for it through the step times. Where
+    the law is smooth enough for the vector field to be continuous (a change of formula
+    only, as at the knots of a spline), the breakpoint's derivative is cut: it carries
+    no information, and letting it into the step times made diffrax's derivatives
+    wrong by orders of magnitude (seen with FreeFormDeceleration's knots).
+    """
+    law = getattr(drive, "law", None)
+    if law is None:
+        return breaks
+    eps = 1e-9 * (1.0 + jnp.abs(breaks))
+    after = law.kinematics(breaks + eps, v0)
+    before = law.kinematics(breaks - eps, v0)
+
+    def jumps(a, b):
+        return jnp.abs(a - b) > 1e-6 * (1.0 + jnp.abs(a) + jnp.abs(b))
+
+    real = jumps(after.acceleration, before.acceleration) | jumps(after.speed, before.speed)
+    real = jax.lax.stop_gradient(real)
+    return jnp.where(real, breaks, jax.lax.stop_gradient(breaks))
 
 
 def _to_solution(ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy, sol):

@@ -175,7 +175,8 @@ class TuneResult:
         objective: its true (not smoothed) aggregated objective.
         constraints: {name: worst true value over scenarios}.
         history: per step: ``step``, ``objective`` (true, aggregated), ``lagrangian``,
-            ``max_violation`` (scaled; ≤ 0 feasible), ``mu``.
+            ``max_violation`` (scaled; ≤ 0 feasible), ``mu``, ``constraints`` (the worst
+            true value of each constraint).
         wall_time_s, steps.
     """
 
@@ -358,7 +359,8 @@ def tune(
     opt_state = optimizer.init(u)
     lam = [jnp.zeros(n_scen) for _ in problem.constraints]
     mu_ = jnp.asarray(mu)
-    history = {"step": [], "objective": [], "lagrangian": [], "max_violation": [], "mu": []}
+    history = {"step": [], "objective": [], "lagrangian": [], "max_violation": [], "mu": [],
+               "constraints": []}
     best = None  # (feasible, objective, u, constraints)
     t0 = time.perf_counter()
     for k in range(steps + 1):
@@ -376,7 +378,7 @@ def tune(
             for c, v in zip(problem.constraints, true_g, strict=True)
         }
         record = {"step": k, "objective": f_val, "lagrangian": float(L),
-                  "max_violation": viol, "mu": float(mu_)}
+                  "max_violation": viol, "mu": float(mu_), "constraints": cons}
         for key, val in record.items():
             history[key].append(val)
         key = (feasible, -f_val if feasible else -viol)

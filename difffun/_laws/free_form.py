@@ -124,3 +124,38 @@ class FreeFormDeceleration(AbstractMotionLaw):
             acceleration=jnp.where(moving, -v0 * g / total, zero),
             jerk=jnp.where(moving, -v0 * dg / (h * total), zero),
         )
+
+
+class FreeFormStop(AbstractMotionLaw):
+    """A free-form stop that covers a given distance, whatever its shape.
+
+    The shape is that of :class:`FreeFormDeceleration` (a non-negative cubic B-spline
+    deceleration with N free coefficients). Its stop distance is |v0|·T·(1 − ρ), with ρ
+    the normalised centroid of the shape, so the duration follows from the distance:
+    T = D / (|v0|·(1 − ρ)). An optimiser can then trade the shape against comfort
+    while the imposed body always stops in exactly ``distance`` metres (formulation 1
+    of the tuning problem becomes much better conditioned than with T free).
+
+    Attributes:
+        coefficients: c, shape (N,), as for :class:`FreeFormDeceleration`.
+        distance: D > 0, m.
+    """
+
+    coefficients: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
+    distance: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
+
+    def _law(self, v0) -> FreeFormDeceleration:
+        unit = FreeFormDeceleration(self.coefficients, 1.0)
+        _, g1, g2, _ = unit._tables()
+        rho = g2[-1] / g1[-1]
+        duration = self.distance / (jnp.abs(jnp.asarray(v0, dtype=float)) * (1.0 - rho))
+        return FreeFormDeceleration(self.coefficients, duration)
+
+    def end_time(self, v0):
+        return self._law(v0).end_time(v0)
+
+    def breakpoints(self, v0):
+        return self._law(v0).breakpoints(v0)
+
+    def profile(self, t, v0) -> Kinematics:
+        return self._law(v0).profile(t, v0)
