@@ -14,14 +14,14 @@ WORST_IS_MIN = ("wire1_min_tension", "wire2_min_tension")
 
 def add_parser(sub) -> None:
     p = sub.add_parser("tune", help="tune a deceleration law by gradient descent")
-    p.add_argument("--law", default="cycloidal", help="law kind (see [law] kinds)")
+    p.add_argument("--law", default="free_form_stop", help="law kind (see [law] kinds)")
     p.add_argument("--cases", default="A,B,C")
     p.add_argument("--loads", default="0,75,150", help="passengers_1 values")
     p.add_argument("--max-distance", type=float, default=18.0, help="m")
     p.add_argument("--min-tension", type=float, default=5e3, help="N")
     p.add_argument("--max-residual", type=float, default=5e-3, help="m")
     p.add_argument("--steps", type=int, default=150)
-    p.add_argument("--learning-rate", type=float, default=0.02)
+    p.add_argument("--learning-rate", type=float, default=0.03)
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--per-case", dest="per_case", action="store_true", default=True)
     mode.add_argument("--one-law", dest="per_case", action="store_false")
@@ -54,13 +54,25 @@ def initial_law(kind: str, v0: float, max_distance: float):
 
     if kind not in LAW_KINDS:
         raise DifffunInputError(f"--law: unknown kind {kind!r}; use one of {', '.join(LAW_KINDS)}")
+    import jax.numpy as jnp
+
     from . import _laws
 
-    starter = getattr(_laws, "starting_law", None)
-    if starter is not None:
-        law = starter(kind, abs(v0), 0.9 * max_distance)
-        if law is not None:
-            return law
+    d = 0.99 * max_distance
+    v = abs(v0)
+    starts = {
+        # a plateau shape that stops just inside the limit
+        "free_form_stop": lambda: _laws.FreeFormStop(jnp.zeros(8), d),
+        "free_form": lambda: _laws.FreeFormDeceleration(jnp.zeros(8), 2 * d / v),
+        "cycloidal": lambda: _laws.Cycloidal(2 * d / v),
+        "polynomial_345": lambda: _laws.Polynomial345(2 * d / v),
+        "polynomial_4567": lambda: _laws.Polynomial4567(2 * d / v),
+        "constant_deceleration": lambda: _laws.ConstantDeceleration(v * v / (2 * d)),
+        "fourier": lambda: _laws.FourierDeceleration(jnp.array([[1.0, 0.0], [0.0, 0.0]]),
+                                                     2 * d / v),
+    }
+    if kind in starts:
+        return starts[kind]()
     law, _ = law_from_table({"kind": kind, "on": "car1"})
     return law
 
