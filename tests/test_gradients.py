@@ -96,3 +96,19 @@ def test_known_issue_jit_jacrev_through_planner_torque():
     jac = jax.jit(jax.jacrev(f))(params, 12.0)
     grad = jax.jit(jax.grad(lambda p, d: f(p, d)[0]))(params, 12.0)
     assert float(jac.wire_damping[0]) == pytest.approx(float(grad.wire_damping), rel=1e-6)
+
+
+def test_gradient_through_spline_knots_is_right():
+    """Regression: the knots of a free-form law are declared breakpoints whose
+    derivative must not leak into diffrax's step times (it gave 1e10 instead of -1.5)."""
+    params, v0 = df.paper_case("A")
+
+    def f(duration):
+        law = df.FreeFormDeceleration(jnp.zeros(6), duration)
+        sol = df.simulate(params, v0, law, options=TIGHT, dt_save=0.05)
+        return sol.car2_position[-1]
+
+    ad = float(jax.grad(f)(12.0))
+    fd = float(_fd(f, 12.0, 1e-3))
+    assert ad == pytest.approx(fd, rel=1e-4)
+    assert ad == pytest.approx(-1.5, rel=0.01)  # distance = v0·T/2 for a symmetric shape
