@@ -40,6 +40,7 @@ def _laws():
         "scurve_plateau": SCurve(0.25, 0.1),  # |v0| >= a²/j: a_max is reached
         "scurve_triangle": SCurve(0.5, 0.05),  # |v0| < a²/j = 5 m/s
         "free_form": FreeFormDeceleration([0.3, -1.0, 2.0, 0.5, -0.2], 11.0),
+        "free_form_stop": df.FreeFormStop([0.3, -1.0, 2.0, 0.5, -0.2], 17.0),
         "fourier": FourierDeceleration([[1.0, 0.3], [0.4, -0.2], [-0.1, 0.05]], 12.0),
         "shaped_zvd_varying": InputShaped.for_span(base, PARAMS_A, 2, "ZVD"),
         "shaped_ei_fixed": InputShaped.for_span(
@@ -536,6 +537,7 @@ def _all_kinds():
     laws = dict(LAWS)
     laws["constant"] = df.ConstantDeceleration(0.3)
     laws["cycloidal"] = df.Cycloidal(9.0)
+    laws["free_form_stop"] = df.FreeFormStop(jnp.array([0.4, -0.3, 1.2, 0.0]), 17.5)
     laws["shaped_twice"] = InputShaped.for_span(
         LAWS["shaped_zvd_varying"], PARAMS_A, 1, "EI", tolerance=0.07
     )
@@ -700,3 +702,10 @@ def test_constructor_errors():
     )
     with pytest.raises(df.DifffunInputError, match="free length"):
         short.end_time(3.0)  # wire would be 10 - 18 m long at the stop
+
+
+def test_free_form_stop_covers_its_distance_in_both_directions():
+    law = df.FreeFormStop(jnp.array([0.3, -1.0, 2.0, 0.5, -0.2]), 17.0)
+    for v0 in (3.0, -2.0):
+        assert float(law.travel(v0)) == pytest.approx(17.0 * np.sign(v0), rel=1e-12)
+        assert float(law.kinematics(law.end_time(v0), v0).speed) == 0.0

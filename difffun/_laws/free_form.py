@@ -148,7 +148,12 @@ class FreeFormStop(AbstractMotionLaw):
         unit = FreeFormDeceleration(self.coefficients, 1.0)
         _, g1, g2, _ = unit._tables()
         rho = g2[-1] / g1[-1]
-        duration = self.distance / (jnp.abs(jnp.asarray(v0, dtype=float)) * (1.0 - rho))
+        speed = jnp.abs(jnp.asarray(v0, dtype=float))
+        moving = speed > 0
+        # v0 = 0: nothing to stop; any finite duration gives the zero profile.
+        duration = jnp.where(
+            moving, self.distance / (jnp.where(moving, speed, 1.0) * (1.0 - rho)), 1.0
+        )
         return FreeFormDeceleration(self.coefficients, duration)
 
     def end_time(self, v0):
