@@ -18,6 +18,9 @@ from ._drives import Planner as Planner  # noqa: E402
 from ._errors import DifffunError as DifffunError  # noqa: E402
 from ._errors import DifffunInputError as DifffunInputError  # noqa: E402
 from ._errors import SimulationError as SimulationError  # noqa: E402
+from ._identify import IdentifiabilityWarning as IdentifiabilityWarning  # noqa: E402
+from ._identify import IdentificationResult as IdentificationResult  # noqa: E402
+from ._identify import identify as identify  # noqa: E402
 from ._laws import AbstractMotionLaw as AbstractMotionLaw  # noqa: E402
 from ._laws import ConstantDeceleration as ConstantDeceleration  # noqa: E402
 from ._laws import Cycloidal as Cycloidal  # noqa: E402
@@ -30,6 +33,10 @@ from ._laws import Polynomial345 as Polynomial345  # noqa: E402
 from ._laws import Polynomial4567 as Polynomial4567  # noqa: E402
 from ._laws import SCurve as SCurve  # noqa: E402
 from ._laws import TabulatedLaw as TabulatedLaw  # noqa: E402
+from ._logs import Log as Log  # noqa: E402
+from ._logs import SmoothingSplineLaw as SmoothingSplineLaw  # noqa: E402
+from ._logs import read_log as read_log  # noqa: E402
+from ._logs import synthetic_log as synthetic_log  # noqa: E402
 from ._model import Statics as Statics  # noqa: E402
 from ._model import initial_statics as initial_statics  # noqa: E402
 from ._objectives import METRIC_NAMES as METRIC_NAMES  # noqa: E402

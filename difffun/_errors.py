@@ -61,6 +61,6 @@ def one_line(exc: BaseException) -> str:
             break
     for line in text.splitlines():
         line = line.strip()
-        if line and not line.startswith("-") and not line.startswith("Above is"):
+        if line and set(line) != {"-"} and not line.startswith("Above is"):
             return line
     return type(exc).__name__

@@ -48,12 +48,19 @@ def _impulses(sol) -> list[dict]:
     ]
 
 
-def _run_and_write(named_scenarios: dict, out: str, *, csv_prefix: str) -> dict:
-    """Run every scenario, then write summary.json, CSVs and figures."""
+def _run_and_write(
+    named_scenarios: dict, out: str, *, csv_prefix: str, then=None
+) -> dict:
+    """Run every scenario, then write summary.json, CSVs and figures.
+
+    ``then(solutions)``, if given, runs after the simulations and before anything is
+    written, and returns a callable that writes its own output last.
+    """
     from ._io import write_json
     from .plotting import plot_solution
 
     solutions = {name: sc.run() for name, sc in named_scenarios.items()}
+    extra_write = then(solutions) if then is not None else None
     first = next(iter(named_scenarios.values()))
     summary = {
         "cases": {name: sol.metrics() for name, sol in solutions.items()},
@@ -68,6 +75,8 @@ def _run_and_write(named_scenarios: dict, out: str, *, csv_prefix: str) -> dict:
         sol.to_csv(os.path.join(out, f"{csv_prefix}{name}.csv"))
         plot_solution(sol, os.path.join(out, f"{csv_prefix}{name}.png"), title=f"{name}")
     write_json(os.path.join(out, "summary.json"), summary)
+    if extra_write is not None:
+        extra_write()
     return summary
 
 
@@ -88,16 +97,91 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
+    from ._errors import DifffunInputError
     from ._scenario import load_scenario
 
+    noise = None
+    if args.noise is not None:
+        from ._logs import parse_noise
+
+        noise = parse_noise(args.noise)
+    if args.log is None and (noise is not None or args.seed is not None):
+        raise DifffunInputError(
+            "the noise and seed options need --log PATH (where to write the "
+            "synthetic log)"
+        )
     sc = load_scenario(args.scenario)
     name = os.path.splitext(os.path.basename(args.scenario))[0]
-    summary = _run_and_write({name: sc}, args.out, csv_prefix="")
+
+    def make_log(solutions):
+        # A synthetic log of the run: t and the channels named in --noise (with that
+        # white noise), or every column, noise-free, without --noise.
+        from ._logs import synthetic_log
+
+        label = os.path.splitext(os.path.basename(args.log))[0]
+        log = synthetic_log(solutions[name], noise, seed=args.seed or 0, name=label)
+        return lambda: log.to_csv(args.log)
+
+    then = make_log if args.log is not None else None
+    summary = _run_and_write({name: sc}, args.out, csv_prefix="", then=then)
     m = summary["cases"][name]
     print(
         f"{name}: car1 peak {m['car1_peak_acceleration']:.3f} m/s^2, car2 peak "
         f"{m['car2_peak_acceleration']:.3f} m/s^2; wrote {args.out}"
+        + (f" and the log {args.log}" if args.log is not None else "")
     )
+    return 0
+
+
+def _cmd_identify(args) -> int:
+    """Fit parameters to logs; write result.json and one figure per experiment."""
+    from ._errors import DifffunInputError
+    from ._identify import identify, plot_identification
+    from ._io import write_json
+    from ._logs import parse_noise, read_log
+    from ._params import check_names
+    from ._scenario import load_scenario
+
+    fit = [f.strip() for f in args.fit.split(",") if f.strip()]
+    if not fit:
+        raise DifffunInputError(
+            "fit: name at least one parameter, e.g. --fit wire_modulus"
+        )
+    check_names(fit, "parameter")
+    noise = parse_noise(args.noise) if args.noise is not None else None
+    if len(args.scenario) not in (1, len(args.logs)):
+        raise DifffunInputError(
+            f"scenario: give one scenario for all logs or one per log "
+            f"({len(args.logs)} logs, {len(args.scenario)} scenarios)"
+        )
+    logs = [read_log(path) for path in args.logs]
+    scenarios = [load_scenario(path) for path in args.scenario]
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # listed in the result and printed below
+        result = identify(
+            logs,
+            scenarios,
+            fit=fit,
+            input=args.input,
+            noise=noise,
+            starts=args.starts,
+            smoothing=args.smoothing,
+            input_correction=args.input_correction or None,
+        )
+    # Everything is computed: now write, each file atomically, result.json last.
+    os.makedirs(args.out, exist_ok=True)
+    for i, name in enumerate(result.experiments):
+        plot_identification(result, i, os.path.join(args.out, f"{name}.png"))
+    doc = result.to_json()
+    write_json(os.path.join(args.out, "result.json"), doc)
+    print(result.summary())
+    print(f"wrote {os.path.join(args.out, 'result.json')}")
+    if not result.converged:
+        print(f"difffun: warning: the fit did not converge: {result.message}",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -111,7 +195,38 @@ def _build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run a scenario TOML file")
     sim.add_argument("scenario")
     sim.add_argument("--out", default=os.path.join("results", "simulate"))
+    sim.add_argument("--log", default=None, metavar="PATH",
+                     help="also write a synthetic log CSV of the run (model.md "
+                     "columns)")
+    sim.add_argument("--noise", default=None, metavar="CH=SIGMA,...",
+                     help="the log's channels and their white-noise std (SI units); "
+                     "default every column, noise-free")
+    sim.add_argument("--seed", type=int, default=None, help="noise seed (default 0)")
     sim.set_defaults(func=_cmd_simulate)
+    ide = sub.add_parser(
+        "identify", help="fit parameters to measured logs (grey-box identification)",
+        description="Fit FunicularParams fields to logs; exit 0 converged, 1 not "
+        "converged (result written), 2 bad input (nothing written).",
+    )
+    ide.add_argument("logs", nargs="+", metavar="LOG.csv")
+    ide.add_argument("--scenario", nargs="+", required=True, metavar="S.toml",
+                     help="known values (one for all logs, or one per log); the values "
+                     "of the fitted parameters are the starting guess")
+    ide.add_argument("--fit", required=True, metavar="NAME,...",
+                     help="parameters to fit, e.g. wire_modulus,wire_damping")
+    ide.add_argument("--input", choices=("capstan", "torque"), default="capstan",
+                     help="what drives the model: the logged capstan motion (default) "
+                     "or the logged motor torque")
+    ide.add_argument("--noise", default=None, metavar="CH=SIGMA,...",
+                     help="known noise std per channel (SI units); others estimated")
+    ide.add_argument("--starts", type=int, default=1,
+                     help="number of starts (multi-start)")
+    ide.add_argument("--smoothing", type=float, default=None,
+                     help="smoothing spline lambda (s^3) of the input; default GCV")
+    ide.add_argument("--input-correction", type=float, default=0.5, metavar="SECONDS",
+                     help="knot spacing of the fitted input correction; 0 for none")
+    ide.add_argument("--out", default=os.path.join("results", "identify"))
+    ide.set_defaults(func=_cmd_identify)
     from . import _tune_cli
 
     _tune_cli.add_parser(sub)
