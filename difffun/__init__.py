@@ -10,6 +10,12 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from . import _model as model  # noqa: E402
+from ._batch import Grid as Grid  # noqa: E402
+from ._batch import SweepTable as SweepTable  # noqa: E402
+from ._batch import compare_tables as compare_tables  # noqa: E402
+from ._batch import fixed_step_deviation as fixed_step_deviation  # noqa: E402
+from ._batch import grid as grid  # noqa: E402
+from ._batch import sweep as sweep  # noqa: E402
 from ._drives import AbstractDrive as AbstractDrive  # noqa: E402
 from ._drives import CapstanKinematics as CapstanKinematics  # noqa: E402
 from ._drives import CapstanState as CapstanState  # noqa: E402

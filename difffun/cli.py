@@ -230,6 +230,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from . import _tune_cli
 
     _tune_cli.add_parser(sub)
+    from . import _sweep_cli
+
+    _sweep_cli.add_parser(sub)
     try:
         from .crane import _cli as crane_cli
     except ImportError:  # pragma: no cover - crane subpackage absent

@@ -1,0 +1,1600 @@
+"""Scenario sweeps at scale: chunked, vmapped, sharded batches of metrics-only runs.
+
+:func:`sweep` runs one :class:`~difffun.Scenario` over many parameter sets (a grid or a
+list) and returns a :class:`SweepTable`: the swept values, ``ok`` and the requested
+metrics per point. Points go in chunks through one compiled function; each chunk is
+split across every device of a 1-D mesh (``jax.shard_map`` over ``NamedSharding``
+inputs, the chunk padded to a multiple of the device count) and vmapped on each.
+
+Engines. Both compute :func:`difffun.metrics` of the run sampled every ``dt_save``:
+
+* ``"fast"`` (the default for explicit FSAL Runge–Kutta solvers such as the default
+  ``diffrax.Tsit5()``): a metrics-only loop over the chunk. It takes the solver's
+  Butcher tableau, error estimate and dense interpolant from diffrax and calls the
+  same ``drive.vector_field`` / ``drive.motion`` as :func:`~difffun.simulate`: no
+  model equation is written here. Per step it writes the interpolant at the sample
+  times into a small per-point buffer; after the loop the samples are observed as
+  ``simulate`` does and reduced in one pass. Asking only for stop distances skips
+  the samples. Why it is faster than ``vmap(simulate)``: the state is a tuple of
+  scalars, so XLA fuses each stage over the batch without the array-of-structs
+  concatenations of a ``(batch, 4)`` state (4-6x per vector-field evaluation); the
+  loop condition is "any point still running", so only the small state is selected
+  per iteration, not diffrax's save buffers; the stages are unrolled instead of
+  diffrax's inner stage loop; samples are observed once, vectorised, after the loop.
+* ``"core"``: ``jax.vmap`` of :func:`~difffun.simulate` / :func:`~difffun.plan` with
+  ``throw=False``; for other solvers (implicit ones such as ``diffrax.Kvaerno5()``)
+  and as the reference in tests.
+
+Fixed steps (``SolverOptions(fixed_dt=...)``): constant steps, clipped to the law's
+breakpoints, on a time grid shared by the chunk whenever no swept value moves the
+breakpoints (law parameters and initial_speed are not swept). The law and its
+trigonometry are then evaluated once per stage for the whole chunk, and no step-size
+control runs: about 3x the adaptive throughput. :func:`fixed_step_deviation`
+measures the accuracy cost on a few points first.
+
+Chunk size. A power of two per device, at most 1024 points per CPU device and 65 536
+per GPU (the fast engine; 256 / 4096 for the core one), capped so that a chunk stays
+within half the free memory of a device. The per-point memory is first estimated
+(fast engine: the state plus the sample buffer, ~(n_samples + 16) x 4 x 8 B, 77 kB
+at dt_save = 0.01 s, plus the observation's temporaries; core: every sampled signal)
+and then read from XLA's ``memory_analysis`` of the compiled chunk; a chunk over
+budget is halved and recompiled. Larger chunks do not run faster on a CPU, and every
+member of a chunk iterates until its slowest member is done, so a stiff point (short
+wires) slows only its own chunk.
+
+Failures. A point whose solve fails (diverges, exceeds ``max_steps``) has ``ok =
+False``, NaN metrics and a status; a point that :func:`difffun.check_scenario` would
+reject (slack wire at t = 0, a wire shorter than the travel) is run as a feasible
+point and reported as ``"invalid:<reason>"`` with check_scenario's message. Neither
+changes the other points' results.
+
+Devices. On a CPU-only machine JAX shows one device; to shard over N cores set
+``XLA_FLAGS=--xla_force_host_platform_device_count=N`` in the environment before
+Python starts (``import difffun`` starts JAX). Multi-host: call
+``jax.distributed.initialize()`` in every process first; the mesh then spans
+``jax.devices()`` of all processes, every process builds the same points and feeds
+only its own shards (``jax.make_array_from_callback``), and every process receives the
+whole table (``multihost_utils.process_allgather``)::
+
+    import jax
+    jax.distributed.initialize()  # coordinator address, process count and id: env
+    import numpy as np
+    import difffun as df
+    from difffun._batch import grid, sweep
+    base = df.load_scenario("scenario.toml")
+    table = sweep(base, grid({"wire_length_1": np.linspace(39, 1283, 512),
+                              "passengers_1": np.linspace(0, 150, 64)}))
+    if jax.process_index() == 0:
+        table.to_csv("sweep.csv")
+"""
+
+from __future__ import annotations
+
+import collections
+import csv
+import dataclasses
+import functools
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from . import _model as model
+from ._drives import AbstractDrive, CapstanKinematics, Planner
+from ._errors import DifffunInputError
+from ._objectives import METRIC_NAMES
+from ._objectives import metrics as core_metrics
+from ._params import PARAM_UNITS, FunicularParams
+from ._scenario import Scenario
+from ._simulate import _n_samples, check_scenario
+from ._solve import SolverOptions
+
+__all__ = [
+    "sweep",
+    "grid",
+    "Grid",
+    "SweepTable",
+    "fixed_step_deviation",
+    "compare_tables",
+    "sweep_names",
+    "WORST_IS_MIN",
+    "SAMPLES_PER_STEP",
+]
+
+#: Metrics whose worst value is the smallest (the others: the largest).
+WORST_IS_MIN: tuple[str, ...] = ("wire1_min_tension", "wire2_min_tension")
+
+#: Adaptive fast engine: at most this many output samples fall inside one solver step
+#: (a longer step is clipped to the K-th pending sample). Every step interpolates K
+#: samples for every member, so K trades clipped steps against wasted slots; 16 was
+#: the fastest of 8/12/16/24/32 for dt_save = 0.01 s at rtol = 1e-6 on 2 CPU cores.
+SAMPLES_PER_STEP = 16
+
+_STATUS = ("ok", "max_steps_reached", "dt_min_reached", "nonfinite")
+_INVALID = 100  # status codes >= this are infeasible inputs (see _PROBLEMS)
+
+# Infeasible-scenario checks, in check_scenario's order: (code, short reason).
+_PROBLEMS = (
+    ("slack_wire_1", "wire 1 is slack at t = 0"),
+    ("slack_wire_2", "wire 2 is slack at t = 0"),
+    ("law_end_time", "the motion law ends at a negative or infinite time"),
+    ("wire_1_too_short", "wire_length_1 is shorter than the travel of car 1"),
+    ("wire_2_too_short", "wire_length_2 is shorter than the travel of car 2"),
+)
+
+_LENGTHS = ("wire_length_1", "wire_length_2")
+
+
+# ------------------------------------------------------------------------------------
+# Points: grids and lists of parameter sets
+
+
+def sweep_names(base: Scenario) -> tuple[str, ...]:
+    """The names a sweep over ``base`` accepts.
+
+    Every :class:`~difffun.FunicularParams` field, ``initial_speed`` (m/s) and
+    ``law.<field>`` for each scalar parameter of the base law (e.g. ``law.duration``
+    for :class:`~difffun.Cycloidal`, ``law.deceleration`` for
+    :class:`~difffun.ConstantDeceleration`).
+    """
+    return (*FunicularParams.field_names(), "initial_speed", *_law_fields(base.law))
+
+
+def _law_fields(law) -> tuple[str, ...]:
+    out = []
+    for f in dataclasses.fields(law):
+        value = getattr(law, f.name, None)
+        if isinstance(value, jax.Array | np.ndarray) and np.ndim(value) == 0:
+            out.append(f"law.{f.name}")
+    return tuple(out)
+
+
+def _unit(name: str) -> str:
+    if name == "initial_speed":
+        return "m/s"
+    if name.startswith("law."):
+        return "law units"
+    return PARAM_UNITS.get(name, "-")
+
+
+def _check_sweep_names(base: Scenario, names) -> None:
+    known = sweep_names(base)
+    for name in names:
+        if name not in known:
+            import difflib
+
+            close = difflib.get_close_matches(name, known, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise DifffunInputError(
+                f"unknown sweep name {name!r}{hint} Sweepable: any parameter name, "
+                f"initial_speed, or {', '.join(_law_fields(base.law)) or 'no law.*'}"
+            )
+
+
+def _as_values(name: str, values) -> np.ndarray:
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise DifffunInputError(
+            f"{name}: sweep values must be numbers ({_unit(name)}); got {values!r}"
+        ) from None
+    if arr.ndim != 1 or arr.size == 0:
+        raise DifffunInputError(f"{name}: give a non-empty 1-D sequence of values")
+    if not np.all(np.isfinite(arr)):
+        raise DifffunInputError(f"{name}: sweep values must be finite ({_unit(name)})")
+    return arr
+
+
+@dataclasses.dataclass(frozen=True)
+class Grid:
+    """The Cartesian product of 1-D axes (the first axis varies slowest).
+
+    Attributes:
+        axes: name -> 1-D values, in order.
+    """
+
+    axes: dict[str, np.ndarray]
+
+    def __post_init__(self):
+        if not self.axes:
+            raise DifffunInputError("a sweep grid needs at least one axis")
+        fixed = {k: _as_values(k, v) for k, v in self.axes.items()}
+        object.__setattr__(self, "axes", fixed)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(v.size for v in self.axes.values())
+
+    def points(self) -> dict[str, np.ndarray]:
+        """The flattened points: name -> values, one entry per grid point."""
+        mesh = np.meshgrid(*self.axes.values(), indexing="ij")
+        return {k: m.ravel() for k, m in zip(self.axes, mesh, strict=True)}
+
+
+def grid(axes: Mapping[str, Sequence[float]] | None = None, /, **more) -> Grid:
+    """A :class:`Grid` from ``{name: values}`` and/or keyword axes.
+
+    Example::
+
+        grid({"law.duration": [8, 12, 16]}, passengers_1=np.linspace(0, 150, 16))
+    """
+    merged = dict(axes or {})
+    merged.update(more)
+    return Grid(merged)
+
+
+def _points(
+    points,
+) -> tuple[dict[str, np.ndarray], tuple[int, ...] | None, dict | None]:
+    """Normalise the ``points`` argument: (columns, grid shape or None, grid axes)."""
+    if isinstance(points, Grid):
+        return points.points(), points.shape, dict(points.axes)
+    if isinstance(points, Mapping):
+        cols = {k: _as_values(k, v) for k, v in points.items()}
+        sizes = {v.size for v in cols.values()}
+        if len(sizes) != 1:
+            raise DifffunInputError(
+                "a list of points needs equal-length columns (use difffun grid() for a "
+                "Cartesian product); got lengths "
+                + ", ".join(f"{k}={v.size}" for k, v in cols.items())
+            )
+        return cols, None, None
+    if (
+        isinstance(points, Sequence)
+        and points
+        and all(isinstance(p, Mapping) for p in points)
+    ):
+        names = list(points[0])
+        for i, pt in enumerate(points):
+            if list(pt) != names:
+                raise DifffunInputError(
+                    f"point {i} sets {sorted(pt)}; every point must set the same names "
+                    f"{sorted(names)}"
+                )
+        return {k: _as_values(k, [pt[k] for pt in points]) for k in names}, None, None
+    raise DifffunInputError(
+        "points must be a difffun grid(...), a mapping name -> values, or a list of "
+        "{name: value} dicts"
+    )
+
+
+# ------------------------------------------------------------------------------------
+# The table
+
+
+@dataclasses.dataclass
+class SweepTable:
+    """The result of :func:`sweep`: one row per point.
+
+    Attributes:
+        columns: name -> NumPy array, in order: the swept values (plus a derived
+            ``wire_length_2``/``wire_length_1`` when the total length is kept), ``ok``
+            (bool), the metrics (NaN where not ok), ``num_steps`` (accepted solver
+            steps) and ``status`` (``"ok"``, a solver failure such as
+            ``"max_steps_reached"``, or ``"invalid:<reason>"`` for an infeasible input).
+        parameters: the parameter column names (swept and derived).
+        metrics: the metric column names.
+        shape: the grid's shape (None for a list of points); rows are in C order.
+        axes: the grid's axes (None for a list of points).
+        info: how it ran: engine, devices, chunk size, wall and compile time, sims/s,
+            the messages of infeasible points.
+    """
+
+    columns: dict[str, np.ndarray]
+    parameters: tuple[str, ...]
+    metrics: tuple[str, ...]
+    shape: tuple[int, ...] | None = None
+    axes: dict[str, np.ndarray] | None = None
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.columns["ok"].size)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.columns["ok"]
+
+    def as_grid(self, name: str) -> np.ndarray:
+        """A column reshaped to the grid (``shape``)."""
+        if self.shape is None:
+            raise ValueError("as_grid needs a sweep over a grid, not a list of points")
+        return np.asarray(self.columns[name]).reshape(self.shape)
+
+    def worst(self) -> dict[str, dict]:
+        """The worst ok point of each metric: ``{metric: {"value", "index", params}}``.
+
+        Worst is the minimum for :data:`WORST_IS_MIN`, the maximum otherwise.
+        """
+        out = {}
+        ok = self.columns["ok"]
+        for name in self.metrics:
+            vals = np.where(ok, self.columns[name], np.nan)
+            if not np.any(np.isfinite(vals)):
+                out[name] = None
+                continue
+            i = int(np.nanargmin(vals) if name in WORST_IS_MIN else np.nanargmax(vals))
+            out[name] = {
+                "value": float(vals[i]),
+                "index": i,
+                **{p: float(self.columns[p][i]) for p in self.parameters},
+            }
+        return out
+
+    def to_csv(self, path) -> None:
+        """Write one row per point (header: the column names; SI units), atomically."""
+        path = os.fspath(path)
+        directory = os.path.dirname(os.path.abspath(path))
+        os.makedirs(directory, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".csv")
+        names = list(self.columns)
+        try:
+            with os.fdopen(fd, "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(names)
+                cols = [self.columns[n] for n in names]
+                for row in zip(*cols, strict=True):
+                    w.writerow([_cell(v) for v in row])
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+
+def _cell(v) -> str:
+    if isinstance(v, str | np.str_):
+        return str(v)
+    if isinstance(v, bool | np.bool_):
+        return "1" if v else "0"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    return f"{float(v):.12g}"
+
+
+# ------------------------------------------------------------------------------------
+# Static description of one compiled chunk
+
+
+class _Plan(eqx.Module):
+    """Everything that fixes the compiled chunk (all static, hashable)."""
+
+    engine: str = eqx.field(static=True)
+    on: str = eqx.field(static=True)
+    algebraic: bool = eqx.field(static=True)
+    duration: float = eqx.field(static=True)
+    n_samples: int = eqx.field(static=True)
+    options: SolverOptions = eqx.field(static=True)
+    metrics: tuple[str, ...] = eqx.field(static=True)
+    param_names: tuple[str, ...] = eqx.field(static=True)
+    law_names: tuple[str, ...] = eqx.field(static=True)
+    speed: bool = eqx.field(static=True)
+    samples_per_step: int = eqx.field(static=True)
+
+
+def _drive(plan: _Plan, law) -> AbstractDrive:
+    if plan.on == "capstan":
+        return CapstanKinematics(law)
+    return Planner(law, car=int(plan.on[-1]), algebraic=plan.algebraic)
+
+
+def _point(plan: _Plan, base: tuple, values: dict):
+    """(params, v0, law) of one point: the base with the swept values put in."""
+    params, v0, law = base
+    if plan.param_names:
+        params = dataclasses.replace(params, **{n: values[n] for n in plan.param_names})
+    if plan.speed:
+        v0 = values["initial_speed"]
+    if plan.law_names:
+        fields = [n[len("law.") :] for n in plan.law_names]
+        law = eqx.tree_at(
+            lambda lw: [getattr(lw, f) for f in fields],
+            law,
+            [jnp.asarray(values[n], dtype=float) for n in plan.law_names],
+        )
+    return params, jnp.asarray(v0, dtype=float), law
+
+
+# ------------------------------------------------------------------------------------
+# Per-point feasibility (the value checks of check_scenario, as a code, not an error)
+
+
+def _problem_code(plan: _Plan, base: tuple, values: dict):
+    """0 if check_scenario accepts the point, else _INVALID + index into _PROBLEMS.
+
+    The same conditions as :func:`difffun.check_scenario` (after the per-field checks,
+    which :func:`sweep` makes eagerly), evaluated as a boolean per point so that an
+    infeasible point is reported rather than failing the whole batch. A test keeps
+    the two in step.
+    """
+    p, v0, law = _point(plan, base, values)
+    drive = _drive(plan, law)
+    st = model.initial_statics(p, v0)
+    end = drive.end_time(v0)
+    lo, hi = drive.imposed_travel(v0, plan.duration)
+    bad = [
+        st.tension1 <= 0,
+        st.tension2 <= 0,
+        ~jnp.isfinite(end) | (end < 0),
+        p.wire_length_1 <= hi,
+        p.wire_length_2 <= -lo,
+    ]
+    code = jnp.asarray(0)
+    for i in reversed(range(len(bad))):  # the first failing check wins
+        code = jnp.where(bad[i], _INVALID + i, code)
+    return code
+
+
+# ------------------------------------------------------------------------------------
+# Metrics from samples: the core's own definitions
+
+
+def _needs_samples(names) -> bool:
+    """Whether any metric needs the sampled trajectory (stop distances need only the
+    final state)."""
+    return any(not n.endswith("_stop_distance") for n in names)
+
+
+class _Sampled(eqx.Module):
+    """The signals :func:`difffun.metrics` reads, at the samples of one run."""
+
+    t: jax.Array
+    car1_position: jax.Array
+    car2_position: jax.Array
+    car1_acceleration: jax.Array
+    car2_acceleration: jax.Array
+    car1_jerk: jax.Array
+    car2_jerk: jax.Array
+    wire1_tension: jax.Array
+    wire2_tension: jax.Array
+    motor_torque: jax.Array
+    end_time: jax.Array
+
+
+def _reduce_metrics(s: _Sampled, names) -> dict:
+    """:func:`difffun.metrics` of the samples, in one pass over them.
+
+    The same definitions (peaks of |.| over the samples, min/max tensions, |x| at the
+    last sample, half the peak-to-peak of x after the law's end), written as one
+    variadic ``lax.reduce`` so that XLA computes the observed signals once for every
+    metric instead of once per metric: 2.3x less work for all 13 (measured on CPU).
+    ``tests/test_batch_sweep.py`` checks it against :func:`difffun.metrics`.
+    """
+    after = s.t >= s.end_time
+    ops: dict[str, jax.Array] = {}  # every operand is reduced with max
+    for n in names:
+        if n.endswith("_stop_distance"):
+            continue
+        car = "car1" if n.startswith("car1") else "car2"
+        if n.endswith("_peak_acceleration"):
+            ops[n] = jnp.abs(getattr(s, f"{car}_acceleration"))
+        elif n.endswith("_peak_jerk"):
+            ops[n] = jnp.abs(getattr(s, f"{car}_jerk"))
+        elif n.endswith("_min_tension"):
+            ops[n] = -getattr(s, n.replace("_min_tension", "_tension"))
+        elif n.endswith("_max_tension"):
+            ops[n] = getattr(s, n.replace("_max_tension", "_tension"))
+        elif n == "motor_peak_torque":
+            ops[n] = jnp.abs(s.motor_torque)
+        elif n.endswith("_residual_amplitude"):
+            x = getattr(s, f"{car}_position")
+            ops[n + ":hi"] = jnp.where(after, x, -jnp.inf)
+            ops[n + ":lo"] = jnp.where(after, -x, -jnp.inf)
+        else:  # pragma: no cover - METRIC_NAMES and this function must agree
+            raise AssertionError(f"no reduction for metric {n!r}")
+    keys = list(ops)
+    red = {}
+    if keys:
+        vals = jax.lax.reduce(
+            tuple(ops[k] for k in keys),
+            tuple(jnp.asarray(-jnp.inf, dtype=ops[k].dtype) for k in keys),
+            lambda a, b: tuple(jnp.maximum(x, y) for x, y in zip(a, b, strict=True)),
+            (ops[keys[0]].ndim - 1,),
+        )
+        red = dict(zip(keys, vals, strict=True))
+    out = {}
+    for n in names:
+        if n == "car1_stop_distance":
+            out[n] = jnp.abs(s.car1_position[..., -1])
+        elif n == "car2_stop_distance":
+            out[n] = jnp.abs(s.car2_position[..., -1])
+        elif n.endswith("_min_tension"):
+            out[n] = -red[n]
+        elif n.endswith("_residual_amplitude"):
+            hi, lo = red[n + ":hi"], -red[n + ":lo"]
+            out[n] = jnp.where(jnp.isfinite(hi), 0.5 * (hi - lo), 0.0)
+        else:
+            out[n] = red[n]
+    return out
+
+
+# ------------------------------------------------------------------------------------
+# The fast engine: an explicit Runge–Kutta loop over the drive's vector field
+
+
+def _tableau(solver):
+    tab = solver.tableau
+    a = [np.asarray(row, dtype=float) for row in tab.a_lower]
+    b = np.asarray(tab.b_sol, dtype=float)
+    e = None if tab.b_error is None else np.asarray(tab.b_error, dtype=float)
+    c = np.asarray(tab.c, dtype=float)
+    return a, b, e, c
+
+
+def fast_engine_supports(solver) -> bool:
+    """Whether the fast engine can run ``solver``: an explicit, FSAL Runge–Kutta
+    method with an embedded error estimate (Tsit5, Dopri5, Dopri8, Bosh3, ...)."""
+    if not isinstance(solver, diffrax.AbstractERK):
+        return False
+    tab = getattr(solver, "tableau", None)
+    return (
+        isinstance(tab, diffrax.ButcherTableau) and tab.fsal and tab.b_error is not None
+    )
+
+
+def _lincomb(coefs, vecs):
+    """Σ c_j v_j over tuples of scalars (skipping zero coefficients)."""
+    out = None
+    for cj, vj in zip(coefs, vecs, strict=False):
+        if cj == 0.0:
+            continue
+        term = tuple(float(cj) * x for x in vj)
+        out = (
+            term
+            if out is None
+            else tuple(o + x for o, x in zip(out, term, strict=True))
+        )
+    if out is None:
+        out = tuple(jnp.zeros_like(x) for x in vecs[0])
+    return out
+
+
+def _axpy(y, h, d):
+    return tuple(a + h * b for a, b in zip(y, d, strict=True))
+
+
+def _rms(xs):
+    return jnp.sqrt(sum(x * x for x in xs) / len(xs))
+
+
+class _Lane(eqx.Module):
+    """One point's scenario inside the fast engine (recomputed where needed; cheap)."""
+
+    p: FunicularParams
+    v0: jax.Array
+    drive: AbstractDrive
+    st: model.Statics
+
+    def field(self, t, y):
+        d = self.drive.vector_field(t, jnp.stack(y), self.p, self.st, self.v0)
+        return tuple(d[i] for i in range(len(y)))
+
+
+def _lane(plan: _Plan, base: tuple, values: dict) -> _Lane:
+    p, v0, law = _point(plan, base, values)
+    return _Lane(p, v0, _drive(plan, law), model.initial_statics(p, v0))
+
+
+def _shared_time(plan: _Plan) -> bool:
+    """Fixed steps whose grid no swept value can move: t is one scalar for the chunk."""
+    return plan.options.fixed_dt is not None and not plan.law_names and not plan.speed
+
+
+def _slots(plan: _Plan) -> int:
+    """Sample rows written per step (0: only the final state is needed)."""
+    if not _needs_samples(plan.metrics):
+        return 0
+    if plan.options.fixed_dt is None:
+        return plan.samples_per_step
+    spacing = plan.duration / (plan.n_samples - 1)
+    # Samples in a half-open interval of length fixed_dt: at most this many.
+    return int(math.floor(float(plan.options.fixed_dt) / spacing + 1e-9)) + 1
+
+
+def _fast_chunk(plan: _Plan, base: tuple, values: dict):
+    """Metrics of a chunk of points (the local shard): the fast engine.
+
+    The loop runs over the whole chunk (its condition: any member still running), so
+    only the small per-member state is selected each iteration. Each step integrates
+    the drive's vector field with the solver's tableau and writes the dense
+    interpolant at the sample times ``linspace(0, duration, n_samples)`` into a
+    per-member buffer (``slots`` rows per step, one windowed scatter). After the loop
+    the samples are observed exactly as :func:`~difffun.simulate` does
+    (``drive.motion`` and the jerk along the flow) and reduced by
+    :func:`difffun.metrics`. The sample times are shared by the chunk, so the law is
+    evaluated once per sample for all members.
+    """
+    opts = plan.options
+    solver = opts.solver
+    duration = plan.duration
+    n_s = plan.n_samples
+    ts = jnp.linspace(0.0, duration, n_s)
+    slots = _slots(plan)
+    shared = _shared_time(plan)
+    adaptive = opts.fixed_dt is None
+    a_tab, b_tab, e_tab, c_tab = _tableau(solver)
+    n_lanes = next(iter(values.values())).shape[0] if values else 1
+
+    def ends_of(lane: _Lane):
+        breaks = jnp.clip(lane.drive.breakpoints(lane.v0), 0.0, duration)
+        return jnp.concatenate([breaks, jnp.asarray([duration])])
+
+    def segment_end(ends, t):
+        # The first breakpoint (or the end of the run) strictly after t.
+        return jnp.min(jnp.where(ends > t, ends, duration))
+
+    def stages(lane, t, y, f_first, h, t_limit):
+        ks = [f_first]
+        for i, row in enumerate(a_tab):
+            yi = _axpy(y, h, _lincomb(row, ks))
+            ti = jnp.minimum(t + c_tab[i] * h, t_limit)
+            ks.append(lane.field(ti, yi))
+        return ks, _axpy(y, h, _lincomb(b_tab, ks))
+
+    def fresh_f(lane, fresh, t, y, f_prev):
+        # After a breakpoint the FSAL derivative is the left limit: evaluate the field
+        # again, but only on iterations where some member of the chunk needs it.
+        need = jax.lax.pmax(fresh.astype(jnp.int32), "lane") > 0
+        return jax.lax.cond(
+            need,
+            lambda: tuple(
+                jnp.where(fresh, a, b)
+                for a, b in zip(lane.field(t, y), f_prev, strict=True)
+            ),
+            lambda: f_prev,
+        )
+
+    def sample_rows(t0, t1, h, y, y1, ks, next_k):
+        """The dense interpolant at ts[next_k], ..., ts[next_k + slots - 1] and how
+        many of those lie in (t0, t1]."""
+        k_stack = tuple(jnp.stack([h * k[i] for k in ks]) for i in range(len(y)))
+        interp = solver.interpolation_cls(t0=t0, t1=t1, y0=y, y1=y1, k=k_stack)
+        idx = next_k + jnp.arange(slots)
+        tk = ts[jnp.minimum(idx, n_s - 1)]
+        rows = jax.vmap(interp.evaluate)(tk)
+        count = jnp.sum(((idx < n_s) & (tk <= t1)).astype(jnp.int32))
+        return rows, count
+
+    # ---- initial state, per member
+    def lane_init(v):
+        lane = _lane(plan, base, v)
+        y0 = tuple(lane.drive.initial_state(lane.p, lane.st, lane.v0))
+        f0 = lane.field(jnp.asarray(0.0), y0)
+        S = {
+            "y": y0,
+            "f": f0,
+            "accepted": jnp.asarray(0, jnp.int32),
+            "status": jnp.asarray(0, jnp.int32),
+        }
+        if adaptive:
+            rtol, atol = opts.rtol, opts.atol
+            # Initial step: Hairer, Nørsett & Wanner's algorithm, as diffrax's PID.
+            scale = tuple(atol + rtol * jnp.abs(a) for a in y0)
+            d0 = _rms([a / s for a, s in zip(y0, scale, strict=True)])
+            d1 = _rms([a / s for a, s in zip(f0, scale, strict=True)])
+            small = (d0 < 1e-5) | (d1 < 1e-5)
+            h0 = jnp.where(small, 1e-6, 0.01 * d0 / jnp.where(small, 1.0, d1))
+            f1 = lane.field(h0, _axpy(y0, h0, f0))
+            d2 = _rms([(a - b) / s for a, b, s in zip(f1, f0, scale, strict=True)]) / h0
+            max_d = jnp.maximum(d1, d2)
+            tiny = max_d <= 1e-15
+            h1 = jnp.where(
+                tiny,
+                jnp.maximum(1e-6, h0 * 1e-3),
+                (0.01 / jnp.where(tiny, 1.0, max_d)) ** expo,
+            )
+            S["dt"] = (
+                jnp.minimum(100 * h0, h1)
+                if opts.dt0 is None
+                else jnp.asarray(opts.dt0, float)
+            )
+        return S, y0
+
+    expo = (
+        1.0 / float(solver.error_order(diffrax.ODETerm(lambda t, y, args: y)))
+        if adaptive
+        else 0.0
+    )
+    S, y0 = jax.vmap(lane_init, axis_name="lane")(values)
+    T0 = {
+        "t": jnp.asarray(0.0),
+        "next_k": jnp.asarray(1, jnp.int32),
+        "fresh": jnp.asarray(False),
+        "steps": jnp.asarray(0, jnp.int32),
+    }
+    if not shared:
+        T0 = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_lanes,)), T0)
+    buf = (
+        tuple(jnp.zeros((n_lanes, n_s + slots)).at[:, 0].set(a) for a in y0)
+        if slots
+        else ()
+    )
+    t_axes = None if shared else 0
+
+    # ---- one step, per member
+    def adaptive_step(v, S, T):
+        lane = _lane(plan, base, v)
+        rtol, atol = opts.rtol, opts.atol
+        t, y, dt, next_k = T["t"], S["y"], S["dt"], T["next_k"]
+        f_first = fresh_f(lane, T["fresh"], t, y, S["f"])
+        seg = segment_end(ends_of(lane), t)
+        lim = seg
+        if slots:  # at most `slots` samples per step
+            last = next_k + slots - 1
+            lim = jnp.where(
+                last < n_s, jnp.minimum(seg, ts[jnp.minimum(last, n_s - 1)]), seg
+            )
+        clipped = dt >= lim - t
+        h = jnp.where(clipped, lim - t, dt)
+        t1 = jnp.where(clipped, lim, t + h)
+        ks, y1 = stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
+        en = _rms(
+            [
+                h * e / (atol + rtol * jnp.maximum(jnp.abs(a), jnp.abs(b)))
+                for e, a, b in zip(_lincomb(e_tab, ks), y, y1, strict=True)
+            ]
+        )
+        # The I-controller of diffrax's PIDController with its defaults: safety 0.9,
+        # factor in [0.2, 10], never shrinking after an accepted step.
+        finite = jnp.isfinite(en)
+        accept = finite & (en < 1)
+        inv = jnp.where(en > 0, 1.0 / jnp.where(en > 0, en, 1.0), jnp.inf)
+        factor = jnp.clip(
+            0.9 * inv**expo, jnp.where(accept, 1.0, 0.2), jnp.where(accept, 10.0, 0.9)
+        )
+        factor = jnp.where(finite, factor, 0.2)
+        # A step shortened to land on a breakpoint or a sample does not shrink the next.
+        dt_next = jnp.where(accept & clipped, jnp.maximum(factor * h, dt), factor * h)
+        steps = T["steps"] + 1
+        status = jnp.where(~accept & (t + dt_next <= t), jnp.where(finite, 2, 3), 0)
+        status = jnp.where(
+            (status == 0) & (steps >= opts.max_steps) & ~(accept & (t1 >= duration)),
+            1,
+            status,
+        ).astype(jnp.int32)
+        rows, count = sample_rows(t, t1, h, y, y1, ks, next_k) if slots else ((), 0)
+        S_new = {
+            "y": tuple(jnp.where(accept, a, b) for a, b in zip(y1, y, strict=True)),
+            "f": tuple(
+                jnp.where(accept, a, b) for a, b in zip(ks[-1], f_first, strict=True)
+            ),
+            "dt": dt_next,
+            "accepted": S["accepted"] + accept.astype(jnp.int32),
+            "status": status,
+        }
+        T_new = {
+            "t": jnp.where(accept, t1, t),
+            "next_k": (next_k + jnp.where(accept, count, 0)).astype(jnp.int32),
+            "fresh": accept & clipped & (t1 == seg) & (seg < duration),
+            "steps": steps,
+        }
+        return S_new, T_new, rows, accept
+
+    fdt = None if adaptive else float(opts.fixed_dt)
+
+    def fixed_step(v, S, T):
+        lane = _lane(plan, base, v)
+        t, y, next_k = T["t"], S["y"], T["next_k"]
+        f_first = fresh_f(lane, T["fresh"], t, y, S["f"])
+        seg = segment_end(ends_of(lane), t)
+        # Land on a breakpoint instead of leaving a sliver shorter than 1e-9 dt.
+        clipped = fdt * (1 + 1e-9) >= seg - t
+        h = jnp.where(clipped, seg - t, fdt)
+        t1 = jnp.where(clipped, seg, t + h)
+        ks, y1 = stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
+        finite = jnp.all(jnp.stack([jnp.isfinite(a) for a in y1]))
+        ok = S["status"] == 0
+        steps = T["steps"] + 1
+        status = jnp.where(ok & ~finite, 3, S["status"])
+        status = jnp.where(
+            (status == 0) & (steps >= opts.max_steps) & (t1 < duration), 1, status
+        ).astype(jnp.int32)
+        rows, count = sample_rows(t, t1, h, y, y1, ks, next_k) if slots else ((), 0)
+        S_new = {
+            "y": y1,
+            "f": tuple(ks[-1]),
+            "status": status,
+            "accepted": S["accepted"] + (status == 0).astype(jnp.int32),
+        }
+        T_new = {
+            "t": t1,
+            "next_k": (next_k + count).astype(jnp.int32),
+            "fresh": clipped & (seg < duration),
+            "steps": steps,
+        }
+        return S_new, T_new, rows, jnp.asarray(True)
+
+    step = jax.vmap(
+        adaptive_step if adaptive else fixed_step,
+        in_axes=(0, 0, t_axes),
+        out_axes=(0, t_axes, 0, 0),
+        axis_name="lane",
+    )
+
+    def running(S, T):
+        t = T["t"]
+        if adaptive:
+            return (t < duration) & (S["status"] == 0)
+        return (t < duration) & (T["steps"] < opts.max_steps)
+
+    def cond(carry):
+        S, T, _ = carry
+        return jnp.any(running(S, T))
+
+    def body(carry):
+        S, T, buf = carry
+        active = running(S, T)
+        if shared:
+            active = jnp.broadcast_to(active, (n_lanes,))
+        S_new, T_new, rows, _ = step(values, S, T)
+        if slots:
+            if shared:
+                # One window for everybody: a plain in-place dynamic-update-slice.
+                buf = tuple(
+                    jax.lax.dynamic_update_slice(b, r, (jnp.int32(0), T["next_k"]))
+                    for b, r in zip(buf, rows, strict=True)
+                )
+            else:
+                # Finished members write into the spare rows past the samples.
+                start = jnp.where(active, T["next_k"], n_s)
+                buf = tuple(
+                    jax.vmap(
+                        lambda bi, ri, si: jax.lax.dynamic_update_slice(bi, ri, (si,))
+                    )(b, r, start)
+                    for b, r in zip(buf, rows, strict=True)
+                )
+
+        def keep(new, old):
+            return jnp.where(
+                active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old
+            )
+
+        S = jax.tree_util.tree_map(keep, S_new, S)
+        T = T_new if shared else jax.tree_util.tree_map(keep, T_new, T)
+        return S, T, buf
+
+    S, T, buf = jax.lax.while_loop(cond, body, (S, T0, buf))
+
+    # ---- metrics, per member
+    def lane_metrics(v, S, buf):
+        lane = _lane(plan, base, v)
+        ok = S["status"] == 0
+        if slots:
+            ys = tuple(b[:n_s] for b in buf)
+            sampled = _observe(lane.drive, lane.p, lane.st, lane.v0, ts, ys)
+        else:  # stop distances only: the state at the end of the run
+            m_end = lane.drive.motion(
+                jnp.asarray(duration), jnp.stack(S["y"]), lane.p, lane.st, lane.v0
+            )
+            zero = jnp.zeros((1,))
+            sampled = _Sampled(
+                t=jnp.asarray([duration]),
+                car1_position=m_end.x1[None],
+                car2_position=m_end.x2[None],
+                car1_acceleration=zero,
+                car2_acceleration=zero,
+                car1_jerk=zero,
+                car2_jerk=zero,
+                wire1_tension=zero,
+                wire2_tension=zero,
+                motor_torque=zero,
+                end_time=jnp.asarray(lane.drive.end_time(lane.v0), dtype=float),
+            )
+        ms = _reduce_metrics(sampled, plan.metrics)
+        out = {k: jnp.where(ok, ms[k], jnp.nan) for k in plan.metrics}
+        out["status"] = S["status"]
+        out["num_steps"] = S["accepted"]
+        return out
+
+    return jax.vmap(lane_metrics, axis_name="lane")(values, S, buf)
+
+
+def _observe(drive, p, st, v0, ts, ys) -> _Sampled:
+    """Every signal the metrics read, at the samples: as ``simulate`` observes them.
+
+    ``ys`` is a tuple of per-component sample arrays (kept apart so that XLA never
+    materialises a (samples, state) array of structs).
+    """
+
+    def observe(t, *y):
+        ya = jnp.stack(y)
+        m = drive.motion(t, ya, p, st, v0)
+        f = drive.vector_field(t, ya, p, st, v0)
+
+        # Jerk: exact derivative of the car accelerations along the flow.
+        def acc(tt, *yy):
+            mm = drive.motion(tt, jnp.stack(yy), p, st, v0)
+            return mm.a1, mm.a2
+
+        _, jerk = jax.jvp(
+            acc, (t, *y), (jnp.ones_like(t), *(f[i] for i in range(len(y))))
+        )
+        return m, jerk
+
+    m, (j1, j2) = jax.vmap(observe)(ts, *ys)
+    return _Sampled(
+        t=ts,
+        car1_position=m.x1,
+        car2_position=m.x2,
+        car1_acceleration=m.a1,
+        car2_acceleration=m.a2,
+        car1_jerk=j1,
+        car2_jerk=j2,
+        wire1_tension=m.tension1,
+        wire2_tension=m.tension2,
+        motor_torque=m.torque,
+        end_time=jnp.asarray(drive.end_time(v0), dtype=float),
+    )
+
+
+def _core_point(plan: _Plan, base: tuple, values: dict):
+    """Metrics of one point through simulate()/plan() (the reference engine)."""
+    from ._simulate import plan as plan_run
+    from ._simulate import simulate
+
+    p, v0, law = _point(plan, base, values)
+    dt_save = plan.duration / (plan.n_samples - 1)
+    kwargs = dict(
+        duration=plan.duration, dt_save=dt_save, options=plan.options, throw=False
+    )
+    if plan.on == "capstan":
+        sol = simulate(p, v0, law, **kwargs)
+    else:
+        sol = plan_run(
+            p, v0, law, car=int(plan.on[-1]), algebraic=plan.algebraic, **kwargs
+        )
+    ms = core_metrics(sol)
+    index = sol.result._value
+    names = list(diffrax.RESULTS._name_to_item)
+    # diffrax result -> our status codes (0 ok, 1 max steps, 2 dt min, 3 nonfinite)
+    table = np.zeros(len(names), dtype=np.int32)
+    for i, name in enumerate(names):
+        if name == "successful":
+            table[i] = 0
+        elif name == "max_steps_reached":
+            table[i] = 1
+        elif name == "dt_min_reached":
+            table[i] = 2
+        else:
+            table[i] = 3
+    status = jnp.asarray(table)[index]
+    ok = status == 0
+    out = {k: jnp.where(ok, ms[k], jnp.nan) for k in plan.metrics}
+    out["status"] = status
+    out["num_steps"] = sol.num_steps.astype(jnp.int32)
+    return out
+
+
+# ------------------------------------------------------------------------------------
+# Compilation, chunking and sharding
+
+_TRACES = {"count": 0}  # how often a chunk function was traced (tests: no retrace)
+_COMPILED: collections.OrderedDict = collections.OrderedDict()  # LRU of executables
+_COMPILED_MAX = 32
+
+
+def _chunk_function(plan: _Plan, mesh: Mesh):
+    def local(base, values):
+        _TRACES["count"] += 1
+        if plan.engine == "fast":
+            return _fast_chunk(plan, base, values)
+        return jax.vmap(lambda v: _core_point(plan, base, v))(values)
+
+    sharded = jax.shard_map(
+        local,
+        mesh=mesh,
+        in_specs=(P(), P("points")),
+        out_specs=P("points"),
+        check_vma=False,
+    )
+    return jax.jit(sharded)
+
+
+@functools.lru_cache(maxsize=64)
+def _problem_function(plan: _Plan):
+    return jax.jit(
+        jax.vmap(lambda base, v: _problem_code(plan, base, v), in_axes=(None, 0))
+    )
+
+
+def _memory_budget(devices) -> int:
+    """Bytes one chunk may use on one device: half of what is free."""
+    dev = devices[0]
+    try:
+        stats = dev.memory_stats()
+    except Exception:  # noqa: BLE001 - CPU devices may not implement it
+        stats = None
+    if stats and "bytes_limit" in stats:
+        free = stats["bytes_limit"] - stats.get("bytes_in_use", 0)
+        return max(int(0.5 * free), 1 << 26)
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except OSError:
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            avail = 4 << 30
+    # CPU devices share the host memory.
+    return max(int(0.5 * avail / max(len(devices), 1)), 1 << 26)
+
+
+def _estimate_point_bytes(plan: _Plan, n_state: int) -> int:
+    """A-priori memory per point (bytes) before the compiled figure is known."""
+    small = 8 * n_state * 24 + 4096  # state, FSAL derivative, stages, scalars
+    if plan.engine == "fast":
+        if not _needs_samples(plan.metrics):
+            return small
+        # the sample buffer, and ~16 observed signals over the samples afterwards
+        rows = plan.n_samples + _slots(plan)
+        return small + 8 * rows * n_state + 8 * plan.n_samples * 16
+    # core: simulate() keeps every sample of every signal (and diffrax its buffers).
+    return small + 8 * plan.n_samples * (3 * n_state + 3 * 16)
+
+
+def _lanes_per_device(n_points: int, n_dev: int, target: int, cap: int) -> int:
+    per = max(1, math.ceil(n_points / n_dev))
+    lanes = 1 << max(0, math.ceil(math.log2(per)))  # powers of two: reuse compiles
+    return max(1, min(lanes, target, cap))
+
+
+def _default_target(platform: str, plan: _Plan) -> int:
+    if platform == "cpu":
+        return 1024 if plan.engine == "fast" else 256
+    return 1 << 16 if plan.engine == "fast" else 4096
+
+
+def _to_mesh(arrays: dict[str, np.ndarray], sharding: NamedSharding) -> dict:
+    """Put a chunk on the mesh with its point axis split across the devices."""
+    if jax.process_count() == 1:
+        return {k: jax.device_put(v, sharding) for k, v in arrays.items()}
+    return {
+        k: jax.make_array_from_callback(v.shape, sharding, lambda idx, v=v: v[idx])
+        for k, v in arrays.items()
+    }
+
+
+def _from_mesh(tree):
+    if jax.process_count() == 1:
+        return jax.tree_util.tree_map(np.asarray, tree)
+    from jax.experimental import multihost_utils
+
+    return jax.tree_util.tree_map(
+        np.asarray, multihost_utils.process_allgather(tree, tiled=True)
+    )
+
+
+class _Progress:
+    """A text progress bar over the chunks, on stderr."""
+
+    def __init__(self, total: int, points: int, stream=None):
+        self.total, self.points = total, points
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+
+    def __call__(self, done: int, points_done: int):
+        width = 30
+        filled = int(width * done / max(self.total, 1))
+        dt = time.perf_counter() - self.t0
+        rate = points_done / dt if dt > 0 else 0.0
+        self.stream.write(
+            f"\rsweep [{'#' * filled}{'.' * (width - filled)}] chunk "
+            f"{done}/{self.total}, {points_done}/{self.points} points, "
+            f"{rate:,.0f} sims/s"
+        )
+        if done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+# ------------------------------------------------------------------------------------
+# The public entry point
+
+
+def sweep(
+    base: Scenario,
+    points,
+    *,
+    metrics: Sequence[str] | None = None,
+    dt_save: float = 0.01,
+    options: SolverOptions | None = None,
+    keep_total_length: bool | None = None,
+    engine: str = "auto",
+    chunk_size: int | None = None,
+    devices: Sequence | None = None,
+    samples_per_step: int = SAMPLES_PER_STEP,
+    progress: bool | Callable[[int, int], None] = False,
+) -> SweepTable:
+    """Run ``base`` at every point and tabulate the metrics.
+
+    Args:
+        base: the scenario every point starts from (its law, target, duration, solver
+            options).
+        points: a :func:`grid` (Cartesian product), a mapping ``name -> values`` of
+            equal lengths (a list of points), or a list of ``{name: value}`` dicts.
+            Names: any :class:`~difffun.FunicularParams` field, ``initial_speed``
+            (m/s) and ``law.<field>`` (:func:`sweep_names`).
+        metrics: metric names (default: all of :data:`difffun.METRIC_NAMES`). Peaks
+            are over samples every ``dt_save`` s, exactly as :func:`difffun.metrics` of
+            a run with that ``dt_save``; asking only for stop distances skips the
+            sampling altogether.
+        dt_save: sample interval of the metrics, s.
+        options: solver options (default: the scenario's). ``fixed_dt`` selects
+            constant steps (see :func:`fixed_step_deviation`).
+        keep_total_length: keep wire_length_1 + wire_length_2 at the base's total, so
+            that sweeping one wire length moves the stop position along the track: the
+            other length becomes a derived column. ``None`` (default) turns it on when
+            exactly one of the two wire lengths is swept.
+        engine: ``"fast"`` (explicit Runge–Kutta solvers), ``"core"``
+            (vmapped :func:`~difffun.simulate`), or ``"auto"`` (fast when the solver
+            allows it).
+        chunk_size: points per compiled call (rounded up to a multiple of the device
+            count). Default: a power of two per device, at most 1024 per CPU device
+            (65 536 per GPU) for the fast engine, within half the free memory by the
+            compiled per-point estimate (``memory_analysis``).
+        devices: the devices of the 1-D mesh (default: ``jax.devices()``, every device
+            of every process).
+        samples_per_step: sample slots per adaptive step (:data:`SAMPLES_PER_STEP`).
+        progress: ``True`` for a progress bar on stderr, or ``f(chunks_done,
+            points_done)``.
+
+    Returns:
+        A :class:`SweepTable`. A point whose solve fails (diverges, runs out of steps)
+        has ``ok=False``, NaN metrics and a ``status``; so does an infeasible point
+        (slack wire at t = 0, a wire shorter than the travel), with
+        ``status="invalid:<reason>"`` and the full message in ``info["invalid"]``.
+        Neither affects the other points.
+
+    Raises:
+        DifffunInputError: unknown names, non-finite values, a parameter value that is
+            invalid on its own (negative mass, ...), inconsistent point lists.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(base, Scenario):
+        raise DifffunInputError(
+            f"base must be a difffun.Scenario; got {type(base).__name__}"
+        )
+    cols, shape, axes = _points(points)
+    _check_sweep_names(base, cols)
+    swept = list(cols)
+    derived = _keep_total_length(base, cols, keep_total_length)
+    metric_names = _check_metrics(metrics)
+    options = base.options if options is None else options
+    plan = _make_plan(
+        base, cols, metric_names, dt_save, options, engine, samples_per_step
+    )
+    base_tree = (base.params, jnp.asarray(base.initial_speed, dtype=float), base.law)
+    values = {
+        k: np.asarray(v, dtype=float)
+        for k, v in cols.items()
+        if k in (*plan.param_names, *plan.law_names, "initial_speed")
+    }
+
+    # Per-point feasibility: infeasible points run as a feasible one (so that they
+    # cannot fail the batch) and are reported afterwards.
+    codes, invalid_info = _feasibility(plan, base_tree, values)
+    invalid = codes >= _INVALID
+    if np.any(invalid):
+        good = int(np.flatnonzero(~invalid)[0])
+        values = {k: np.where(invalid, v[good], v) for k, v in values.items()}
+
+    out, run = _execute(plan, base, base_tree, values, devices, chunk_size, progress)
+
+    status = np.where(invalid, codes, out["status"].astype(int))
+    ok = status == 0
+    columns: dict[str, np.ndarray] = {
+        k: np.asarray(cols[k], dtype=float) for k in (*swept, *derived)
+    }
+    columns["ok"] = ok
+    for m in metric_names:
+        columns[m] = np.where(ok, out[m], np.nan)
+    columns["num_steps"] = np.where(invalid, 0, out["num_steps"]).astype(int)
+    columns["status"] = np.array([_status_name(int(c)) for c in status], dtype=object)
+    n_points = int(ok.size)
+    info = {
+        "engine": plan.engine,
+        "points": n_points,
+        "ok": int(ok.sum()),
+        "failed": int((~ok & ~invalid).sum()),
+        "invalid": invalid_info,
+        **run,
+        "wall_s": time.perf_counter() - t_start,
+        "sims_per_s": n_points / run["run_s"] if run["run_s"] > 0 else float("inf"),
+        "dt_save": plan.duration / (plan.n_samples - 1),
+        "n_samples": plan.n_samples,
+        "rtol": options.rtol,
+        "atol": options.atol,
+        "fixed_dt": options.fixed_dt,
+        "solver": type(options.solver).__name__,
+        "keep_total_length": bool(derived),
+        "mean_steps": float(np.mean(columns["num_steps"][ok])) if ok.any() else None,
+    }
+    return SweepTable(
+        columns=columns,
+        parameters=(*swept, *derived),
+        metrics=metric_names,
+        shape=shape,
+        axes=axes,
+        info=info,
+    )
+
+
+def _keep_total_length(base: Scenario, cols: dict, keep: bool | None) -> list[str]:
+    """Add the other wire length (total − swept) to ``cols``; return the added name."""
+    swept = [n for n in _LENGTHS if n in cols]
+    if keep is None:
+        keep = len(swept) == 1
+    if not keep:
+        return []
+    if len(swept) != 1:
+        raise DifffunInputError(
+            "keep_total_length needs exactly one of wire_length_1, wire_length_2 in "
+            f"the sweep; got {' and '.join(swept) or 'neither'}"
+        )
+    name = swept[0]
+    other = _LENGTHS[1 - _LENGTHS.index(name)]
+    total = float(base.params.wire_length_1) + float(base.params.wire_length_2)
+    rest = total - cols[name]
+    if np.any(rest <= 0):
+        raise DifffunInputError(
+            f"{name} up to {cols[name].max():g} m leaves {other} = total - {name} "
+            f"<= 0 m (total {total:g} m); keep {name} below {total:g} m or turn "
+            "keep_total_length off"
+        )
+    cols[other] = rest
+    return [other]
+
+
+def _check_metrics(metrics) -> tuple[str, ...]:
+    names = tuple(METRIC_NAMES if metrics is None else metrics)
+    if not names:
+        raise DifffunInputError("give at least one metric")
+    for m in names:
+        if m not in METRIC_NAMES:
+            import difflib
+
+            close = difflib.get_close_matches(m, METRIC_NAMES, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise DifffunInputError(
+                f"unknown metric {m!r}{hint} Known: {', '.join(METRIC_NAMES)}"
+            )
+    return names
+
+
+def _make_plan(base, cols, metric_names, dt_save, options, engine, samples_per_step):
+    try:
+        dt_save = float(dt_save)
+    except (TypeError, ValueError):
+        raise DifffunInputError(
+            f"dt_save must be a number of seconds; got {dt_save!r}"
+        ) from None
+    if not (0 < dt_save <= base.duration):
+        raise DifffunInputError(f"dt_save must be in (0, duration] s; got {dt_save}")
+    if not isinstance(options, SolverOptions):
+        raise DifffunInputError("options must be a difffun.SolverOptions")
+    if engine not in ("auto", "fast", "core"):
+        raise DifffunInputError(
+            f"engine must be 'auto', 'fast' or 'core'; got {engine!r}"
+        )
+    if engine == "auto":
+        engine = "fast" if fast_engine_supports(options.solver) else "core"
+    elif engine == "fast" and not fast_engine_supports(options.solver):
+        raise DifffunInputError(
+            "the fast engine needs an explicit FSAL Runge-Kutta solver with an error "
+            f"estimate (Tsit5, Dopri5, ...); got {type(options.solver).__name__}: use "
+            "engine='core'"
+        )
+    if int(samples_per_step) < 1:
+        raise DifffunInputError("samples_per_step must be >= 1")
+    param_names = tuple(n for n in cols if n in FunicularParams.field_names())
+    # Per-field checks, eagerly and for every point at once (the values are concrete):
+    # a value that is invalid on its own is an input error, not an infeasible point.
+    base.params.replace(**{n: jnp.asarray(cols[n]) for n in param_names}).validate()
+    # The planner's algebraic form, chosen as plan() does: wire_damping concretely 0.
+    sigma = cols.get("wire_damping", np.asarray(float(base.params.wire_damping)))
+    return _Plan(
+        engine=engine,
+        on=base.on,
+        algebraic=base.on != "capstan" and bool(np.all(np.asarray(sigma) == 0)),
+        duration=float(base.duration),
+        n_samples=_n_samples(float(base.duration), dt_save),
+        options=options,
+        metrics=metric_names,
+        param_names=param_names,
+        law_names=tuple(n for n in cols if n.startswith("law.")),
+        speed="initial_speed" in cols,
+        samples_per_step=int(samples_per_step),
+    )
+
+
+def _feasibility(plan, base_tree, values):
+    """Per-point problem codes, and check_scenario's message for each kind found."""
+    fn = _problem_function(plan)
+    codes = np.asarray(fn(base_tree, {k: jnp.asarray(v) for k, v in values.items()}))
+    info = {}
+    for code in np.unique(codes[codes >= _INVALID]):
+        idx = int(np.flatnonzero(codes == code)[0])
+        key = _PROBLEMS[int(code) - _INVALID][0]
+        info[key] = {
+            "count": int(np.sum(codes == code)),
+            "first_index": idx,
+            "message": _message_of(plan, base_tree, values, idx, key),
+        }
+    if codes.size and np.all(codes >= _INVALID):
+        first = next(iter(info.values()))
+        raise DifffunInputError(
+            "every point of the sweep is infeasible; e.g. point "
+            f"{first['first_index']}: {first['message']}"
+        )
+    return codes, info
+
+
+def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
+    """Run every point: chunks of the compiled function over the device mesh."""
+    n_points = next(iter(values.values())).size if values else 1
+    devices = list(jax.devices() if devices is None else devices)
+    n_dev = len(devices)
+    mesh = Mesh(np.array(devices), ("points",))
+    platform = devices[0].platform
+    v0 = base_tree[1]
+    n_state = int(
+        _drive(plan, base.law)
+        .initial_state(base.params, model.initial_statics(base.params, v0), v0)
+        .shape[0]
+    )
+    budget = _memory_budget(devices)
+    if chunk_size is not None:
+        if int(chunk_size) < 1:
+            raise DifffunInputError("chunk_size must be >= 1")
+        lanes = math.ceil(int(chunk_size) / n_dev)
+    else:
+        cap = max(1, budget // _estimate_point_bytes(plan, n_state))
+        lanes = _lanes_per_device(n_points, n_dev, _default_target(platform, plan), cap)
+    compiled, compile_s, per_point, lanes = _compiled(
+        plan, mesh, base_tree, values, lanes, budget, adjustable=chunk_size is None
+    )
+    chunk = lanes * n_dev
+    n_chunks = math.ceil(n_points / chunk)
+    padded = n_chunks * chunk
+    pad = {
+        k: np.concatenate([v, np.full(padded - n_points, v[0])])
+        for k, v in values.items()
+    }
+    sharding = NamedSharding(mesh, P("points"))
+    replicated = NamedSharding(mesh, P())
+    base_dev = jax.tree_util.tree_map(
+        lambda x: jax.device_put(x, replicated), base_tree
+    )
+    if callable(progress):
+        report = progress
+    else:
+        report = _Progress(n_chunks, n_points) if progress else None
+
+    outs: list = []
+    shards: dict = {}
+    pending: list = []
+
+    def collect(out):
+        if not shards:
+            for piece in out["status"].addressable_shards:
+                shards[str(piece.device)] = int(piece.data.shape[0])
+        outs.append(_from_mesh(out))
+        if report is not None:
+            report(len(outs), min(len(outs) * chunk, n_points))
+
+    t_run = time.perf_counter()
+    for i in range(n_chunks):
+        piece = {k: v[i * chunk : (i + 1) * chunk] for k, v in pad.items()}
+        pending.append(compiled(base_dev, _to_mesh(piece, sharding)))  # asynchronous
+        if len(pending) == 2:  # keep one chunk queued while the previous one finishes
+            collect(pending.pop(0))
+    while pending:
+        collect(pending.pop(0))
+    run_s = time.perf_counter() - t_run
+    merged = {k: np.concatenate([o[k] for o in outs])[:n_points] for k in outs[0]}
+    run = {
+        "devices": [str(d) for d in devices],
+        "device_kind": devices[0].device_kind,
+        "platform": platform,
+        "process_count": jax.process_count(),
+        "chunk_size": chunk,
+        "chunks": n_chunks,
+        "padded_points": padded - n_points,
+        "points_per_device": shards,
+        "bytes_per_point": per_point,
+        "memory_budget_bytes": budget,
+        "compile_s": compile_s,
+        "run_s": run_s,
+    }
+    return merged, run
+
+
+def _status_name(code: int) -> str:
+    if code >= _INVALID:
+        return "invalid:" + _PROBLEMS[code - _INVALID][0]
+    return _STATUS[code]
+
+
+def _message_of(plan, base_tree, values, idx, key) -> str:
+    """check_scenario's own message for one infeasible point (eager)."""
+    point = {k: jnp.asarray(v[idx]) for k, v in values.items()}
+    p, v0, law = _point(plan, base_tree, point)
+    try:
+        check_scenario(p, v0, _drive(plan, law), plan.duration)
+    except DifffunInputError as e:
+        return str(e)
+    return dict(_PROBLEMS)[key]  # pragma: no cover - the two checks disagree
+
+
+def _compiled(plan, mesh, base_tree, values, lanes, budget, *, adjustable):
+    """The compiled chunk function for ``lanes`` points per device (cached).
+
+    The per-point memory comes from XLA's ``memory_analysis`` of the compiled chunk;
+    if a chunk would exceed ``budget`` bytes per device, the lanes are halved and the
+    chunk recompiled (``adjustable``).
+    """
+    n_dev = mesh.devices.size
+    while True:
+        key = (
+            plan,
+            tuple(d.id for d in mesh.devices.flat),
+            lanes,
+            jax.tree_util.tree_structure(base_tree),
+            tuple(jnp.shape(x) for x in jax.tree_util.tree_leaves(base_tree)),
+            tuple(sorted(values)),
+        )
+        hit = _COMPILED.get(key)
+        if hit is not None:
+            _COMPILED.move_to_end(key)
+            compiled, per_point = hit
+            return compiled, 0.0, per_point, lanes
+        fn = _chunk_function(plan, mesh)
+        spec = {
+            k: jax.ShapeDtypeStruct(
+                (lanes * n_dev,), jnp.float64, sharding=NamedSharding(mesh, P("points"))
+            )
+            for k in values
+        }
+        base_spec = jax.tree_util.tree_map(
+            lambda x: jax.ShapeDtypeStruct(
+                jnp.shape(x), jnp.result_type(x), sharding=NamedSharding(mesh, P())
+            ),
+            base_tree,
+        )
+        t0 = time.perf_counter()
+        compiled = fn.lower(base_spec, spec).compile()
+        compile_s = time.perf_counter() - t0
+        per_point = None
+        try:
+            ma = compiled.memory_analysis()
+            total = (
+                ma.temp_size_in_bytes
+                + ma.argument_size_in_bytes
+                + ma.output_size_in_bytes
+            )
+            per_point = int(math.ceil(total / lanes))
+        except Exception:  # noqa: BLE001 - not every backend reports it
+            per_point = None
+        if adjustable and per_point and lanes > 1 and per_point * lanes > budget:
+            lanes = max(1, lanes // 2)
+            continue
+        _COMPILED[key] = (compiled, per_point)
+        while len(_COMPILED) > _COMPILED_MAX:
+            _COMPILED.popitem(last=False)
+        return compiled, compile_s, per_point, lanes
+
+
+# ------------------------------------------------------------------------------------
+# Accuracy of fixed steps
+
+
+def compare_tables(test: SweepTable, reference: SweepTable) -> dict:
+    """Metric-by-metric deviation of one sweep from another over the same points.
+
+    Returns:
+        ``{"points", "ok_mismatch", "metrics": {name: {"max_abs", "max_rel",
+        "index"}}, "max_rel"}``: ``max_rel`` is ``|test − reference| /
+        max(|reference|, scale)`` with ``scale`` = 1e-6 × the metric's largest
+        magnitude, over the points ok in both; ``ok_mismatch`` counts points ok in
+        only one of them.
+    """
+    if len(test) != len(reference):
+        raise DifffunInputError("compare_tables needs two sweeps over the same points")
+    both = test.ok & reference.ok
+    out = {
+        "points": len(test),
+        "ok_mismatch": int(np.sum(test.ok != reference.ok)),
+        "metrics": {},
+    }
+    worst = 0.0
+    for m in test.metrics:
+        if m not in reference.columns:
+            continue
+        x, y = reference[m][both], test[m][both]
+        if x.size == 0:
+            out["metrics"][m] = None
+            continue
+        d = np.abs(y - x)
+        scale = max(1e-6 * float(np.max(np.abs(x))), 1e-300)
+        rel = d / np.maximum(np.abs(x), scale)
+        i = int(np.argmax(rel))
+        out["metrics"][m] = {
+            "max_abs": float(d.max()),
+            "max_rel": float(rel[i]),
+            "index": int(np.flatnonzero(both)[i]),
+        }
+        worst = max(worst, float(rel[i]))
+    out["max_rel"] = worst
+    return out
+
+
+def fixed_step_deviation(
+    base: Scenario,
+    points,
+    fixed_dt: float,
+    *,
+    metrics: Sequence[str] | None = None,
+    reference: SolverOptions | None = None,
+    **kwargs,
+) -> dict:
+    """How far a fixed-step sweep is from the adaptive one, metric by metric.
+
+    Runs :func:`sweep` twice on the same points: with the reference options (default:
+    the scenario's, adaptive) and with constant steps of ``fixed_dt`` (s) of the same
+    solver. Use it before a large fixed-step sweep, on a few points that include the
+    stiffest (shortest wires): a step too large for them shows up as ``ok_mismatch``
+    (unstable, non-finite) or as a large ``max_rel``.
+
+    Returns:
+        :func:`compare_tables` of the fixed-step sweep against the reference, plus
+        ``fixed_dt``, ``fixed_steps`` and ``reference_mean_steps`` (solver steps per
+        point) and both sweeps' sims/s.
+
+    Measured (experiments/bench_batch.py: case A, cycloidal capstan stop, a 16 x 4
+    grid over wire_length_1 = 39...1283 m and passengers_1 = 0...150, all 13 metrics at
+    dt_save = 0.01 s, against adaptive Tsit5 at rtol = atol = 1e-9):
+
+    * fixed_dt = 0.05 s: every metric within 1.2e-4 (relative);
+    * fixed_dt = 0.1 s: peaks, tensions, torque and jerks within 3.3e-3, residual
+      amplitudes within 1.4e-2, stop distances within 3e-10, i.e. as close as the
+      adaptive solve at rtol = 1e-6 is (jerks 2.6e-2, residuals 0.39 of a 0.3 um
+      amplitude) at 3x its speed;
+    * fixed_dt = 0.2 s: unstable for the 39 m wire (deviations ~1e12) while staying
+      finite, so check the deviation, not only ``ok``.
+    """
+    ref_opts = base.options if reference is None else reference
+    if ref_opts.fixed_dt is not None:
+        raise DifffunInputError(
+            "the reference run of fixed_step_deviation must be adaptive"
+        )
+    fixed = dataclasses.replace(ref_opts, fixed_dt=float(fixed_dt))
+    a = sweep(base, points, metrics=metrics, options=ref_opts, **kwargs)
+    b = sweep(base, points, metrics=metrics, options=fixed, **kwargs)
+    out = compare_tables(b, a)
+    out.update(
+        fixed_dt=float(fixed_dt),
+        fixed_steps=b.info["mean_steps"],
+        reference_mean_steps=a.info["mean_steps"],
+        reference_sims_per_s=a.info["sims_per_s"],
+        fixed_sims_per_s=b.info["sims_per_s"],
+    )
+    return out

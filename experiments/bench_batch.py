@@ -1,0 +1,512 @@
+"""Batch throughput of difffun against its machine limit and against peers.
+
+Workloads (paper preset, case A, rtol = atol = 1e-6):
+
+* forward stop: the cycloidal capstan law (12 s stop), 24 s run, final state only
+  (``df.simulate(..., dt_save=24.0)``; for the sweep engine: the stop distances);
+* planner: the paper's 0.25 m/s^2 law imposed on car 1, 24 s, final state only.
+
+For batch sizes 1, 16, 256, 1024, 4096 it measures, after compilation and best of
+several repeats (the machine may be shared: treat single figures loosely):
+
+* ``core``: ``jax.jit(jax.vmap(simulate))`` (the batch helpers of the core);
+* ``sweep``: :func:`difffun._batch.sweep`, the metrics-only fast engine, sharded over
+  every device (adaptive steps, and constant steps of ``--fixed-dt``);
+* for 1024 points also every metric at dt_save = 0.01 s.
+
+Then: compile times, peak memory (``resource.getrusage`` and XLA's
+``memory_analysis`` per point), solver steps per simulation, a machine-limit estimate
+(RHS evaluations x flops per RHS evaluation from XLA's ``cost_analysis`` of the jitted
+vector field, over the peak flop/s of a float64 matmul / fused-FMA microbenchmark) and
+the achieved fraction; SciPy ``solve_ivp`` RK45 in a Python loop and over 2 processes,
+CasADi CVODES ``map`` over 2 threads; ratios. On a GPU the same table is produced.
+
+Usage: python experiments/bench_batch.py [--out experiments/results/bench_batch.json]
+       [--quick] [--devices N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import sys
+import time
+
+_DEFAULT_DEVICES = (
+    len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+)
+
+
+def _split_cpu(n: int) -> None:
+    """One JAX CPU device per core (must run before JAX starts)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}"
+
+
+if __name__ == "__main__":
+    _pre = argparse.ArgumentParser(add_help=False)
+    _pre.add_argument("--devices", type=int, default=_DEFAULT_DEVICES)
+    _split_cpu(_pre.parse_known_args()[0].devices)
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import difffun as df  # noqa: E402
+from difffun import _model as model  # noqa: E402
+from difffun._batch import compare_tables, grid, sweep  # noqa: E402
+
+TOL = 1e-6
+OPTS = df.SolverOptions(rtol=TOL, atol=TOL)
+FINAL = ("car1_stop_distance", "car2_stop_distance")
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def best(fn, repeat):
+    times, out = [], None
+    for r in range(repeat):
+        t0 = time.perf_counter()
+        out = fn(r)
+        times.append(time.perf_counter() - t0)
+    return min(times), out
+
+
+def repeats(n: int, quick: bool) -> int:
+    if quick:
+        return 2
+    return 7 if n <= 256 else 4
+
+
+# ----------------------------------------------------------------------------------
+# difffun
+
+
+def core_batch(kind: str, n: int, repeat: int) -> dict:
+    """jit(vmap(simulate / plan)) with dt_save = duration: the core's batch path."""
+    params, v0 = df.paper_case("A")
+
+    def run(p):
+        if kind == "forward":
+            s = df.simulate(
+                p, v0, df.Cycloidal(12.0), options=OPTS, dt_save=24.0, throw=False
+            )
+        else:
+            s = df.plan(
+                p,
+                v0,
+                df.ConstantDeceleration(0.25),
+                options=OPTS,
+                dt_save=24.0,
+                throw=False,
+            )
+        return s.car2_position[-1], s.num_steps
+
+    batch = params.replace(passengers_1=jnp.linspace(0.0, 150.0, n))
+    f = jax.jit(jax.vmap(run, in_axes=(df.batch_axes(batch, "passengers_1"),)))
+    t0 = time.perf_counter()
+    jax.block_until_ready(f(batch))
+    compile_s = time.perf_counter() - t0
+    t, out = best(
+        lambda r: jax.block_until_ready(f(batch.replace(car_mass=12_000.0 + r + 1))),
+        repeat,
+    )
+    return {
+        "compile_s": compile_s,
+        "time_s": t,
+        "sims_per_s": n / t,
+        "steps_per_sim": float(np.mean(np.asarray(out[1]))),
+        "peak_rss_mb": peak_rss_mb(),
+    }
+
+
+def sweep_batch(
+    kind: str, n: int, repeat: int, *, fixed_dt=None, metrics=FINAL
+) -> dict:
+    params, v0 = df.paper_case("A")
+    if kind == "forward":
+        base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan", options=OPTS)
+    else:
+        base = df.Scenario(
+            params, v0, df.ConstantDeceleration(0.25), on="car1", options=OPTS
+        )
+    opts = df.SolverOptions(rtol=TOL, atol=TOL, fixed_dt=fixed_dt)
+    first = sweep(
+        base,
+        {"passengers_1": np.linspace(0.0, 150.0, n)},
+        metrics=metrics,
+        options=opts,
+    )
+    runs = []
+    for r in range(repeat):
+        tab = sweep(
+            base,
+            {"passengers_1": np.linspace(0.0, 150.0, n) + 1e-3 * (r + 1)},
+            metrics=metrics,
+            options=opts,
+        )
+        runs.append(tab.info)
+    fastest = min(runs, key=lambda i: i["run_s"])
+    return {
+        "compile_s": first.info["compile_s"],
+        "time_s": fastest["run_s"],
+        "sims_per_s": n / fastest["run_s"],
+        "wall_s": min(i["wall_s"] for i in runs),
+        "steps_per_sim": fastest["mean_steps"],
+        "chunk_size": fastest["chunk_size"],
+        "chunks": fastest["chunks"],
+        "devices": len(fastest["devices"]),
+        "bytes_per_point": fastest["bytes_per_point"],
+        "ok": fastest["ok"],
+        "peak_rss_mb": peak_rss_mb(),
+    }
+
+
+def rhs_cost(kind: str) -> dict:
+    """XLA's cost analysis of one vector-field evaluation (statics as arguments)."""
+    params, v0 = df.paper_case("A")
+    v0 = jnp.asarray(v0)
+    if kind == "forward":
+        drive = df.CapstanKinematics(df.Cycloidal(12.0))
+    else:
+        drive = df.Planner(df.ConstantDeceleration(0.25), car=1)
+    st = model.initial_statics(params, v0)
+    y = drive.initial_state(params, st, v0)
+    f = jax.jit(lambda t, y, p, st, v0: drive.vector_field(t, y, p, st, v0))
+    ca = f.lower(jnp.asarray(3.0), y, params, st, v0).compile().cost_analysis()
+    if isinstance(ca, list):  # older JAX
+        ca = ca[0]
+    return {
+        "flops": float(ca.get("flops", 0.0)),
+        "transcendentals": float(ca.get("transcendentals", 0.0)),
+    }
+
+
+def peak_flops(quick: bool) -> dict:
+    """Measured float64 peak: a matmul, and a long fused FMA chain, on all devices."""
+    devices = jax.devices()
+    n = 1024 if quick else 2048
+    a = jnp.ones((n, n)) * 1.0001
+    mm = jax.jit(lambda a: a @ a)
+    jax.block_until_ready(mm(a))
+    t, _ = best(lambda r: jax.block_until_ready(mm(a)), 3 if quick else 5)
+    matmul = 2 * n**3 / t
+
+    # Independent FMA chains: every device runs its share (shard_map), 64 FMAs deep.
+    from jax.sharding import Mesh, NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    mesh = Mesh(np.array(devices), ("d",))
+    m = 1 << 16
+    depth, reps = 64, 20
+
+    def chain(x):
+        def body(i, x):
+            for _ in range(depth):
+                x = x * 0.999999 + 1e-7
+            return x
+
+        return jax.lax.fori_loop(0, reps, body, x)
+
+    g = jax.jit(jax.shard_map(chain, mesh=mesh, in_specs=P("d"), out_specs=P("d")))
+    x = jax.device_put(jnp.ones((m * len(devices),)), NamedSharding(mesh, P("d")))
+    jax.block_until_ready(g(x))
+    t, _ = best(lambda r: jax.block_until_ready(g(x)), 3 if quick else 5)
+    fma = 2 * depth * reps * m * len(devices) / t
+    return {"matmul_flops": matmul, "fma_chain_flops": fma, "peak": max(matmul, fma)}
+
+
+# ----------------------------------------------------------------------------------
+# Peers
+
+
+def _scipy_one(args):
+    import _peers as pe
+
+    p, v0, kind = args
+    if kind == "forward":
+        return pe.scipy_forward(p, v0, method="RK45", rtol=TOL, atol=TOL, n_out=2)[
+            "nfev"
+        ]
+    return pe.scipy_plan(p, v0, method="RK45", rtol=TOL, atol=TOL, n_out=2)["nfev"]
+
+
+def scipy_figures(quick: bool) -> dict:
+    import multiprocessing as mp
+
+    import _peers as pe
+
+    p, v0 = pe.paper_params("A")
+    res = {}
+    for kind in ("forward", "planner"):
+        loop_n = 3 if quick else 8
+        t, nfev = best(lambda r: [_scipy_one((p, v0, kind)) for _ in range(loop_n)], 2)
+        per = t / loop_n
+        res[f"{kind}_RK45_loop"] = {
+            "time_per_sim_s": per,
+            "sims_per_s": 1 / per,
+            "rhs_evaluations": int(nfev[0]),
+        }
+        n = 8 if quick else 32
+        pts = []
+        for k in range(n):
+            q = dict(p)
+            q["passengers_1"] = 150.0 * k / max(n - 1, 1)
+            pts.append((q, v0, kind))
+        with mp.get_context("spawn").Pool(2) as pool:
+            pool.map(_scipy_one, pts[:2])  # warm up the workers
+            t, _ = best(lambda r: pool.map(_scipy_one, pts), 2)
+        res[f"{kind}_RK45_2_processes"] = {"sims": n, "time_s": t, "sims_per_s": n / t}
+    return res
+
+
+def casadi_figures(batches, quick: bool) -> dict:
+    try:
+        import _peers as pe
+        import casadi  # noqa: F401
+    except ImportError:
+        return {"skipped": "casadi is not installed (pip install -e '.[bench]')"}
+    p, v0 = pe.paper_params("A")
+    res = {}
+    for n in batches:
+        if n < 16 or (quick and n > 256):
+            continue
+        mapped = pe.casadi_forward_map(n, 2, rtol=TOL, atol=TOL)
+        values = np.linspace(0.0, 150.0, n)
+        pe.casadi_forward_batch(
+            p, v0, "passengers_1", values, 2, rtol=TOL, atol=TOL, mapped=mapped
+        )
+        t, _ = best(
+            lambda r: pe.casadi_forward_batch(
+                p, v0, "passengers_1", values, 2, rtol=TOL, atol=TOL, mapped=mapped
+            ),
+            2,
+        )
+        res[f"forward_map_{n}_threads_2"] = {"time_s": t, "sims_per_s": n / t}
+    return res
+
+
+# ----------------------------------------------------------------------------------
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--out", default=os.path.join("experiments", "results", "bench_batch.json")
+    )
+    ap.add_argument(
+        "--quick", action="store_true", help="batches 1/16/256, few repeats"
+    )
+    ap.add_argument(
+        "--devices",
+        type=int,
+        default=_DEFAULT_DEVICES,
+        help="CPU devices to split the host into (before JAX starts)",
+    )
+    ap.add_argument(
+        "--fixed-dt",
+        type=float,
+        default=0.1,
+        help="constant step of the fixed-step rows, s",
+    )
+    args = ap.parse_args(argv)
+    batches = [1, 16, 256] if args.quick else [1, 16, 256, 1024, 4096]
+    devices = jax.devices()
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    print(
+        f"devices: {len(devices)} x {devices[0].device_kind} ({devices[0].platform}); "
+        f"load average {load}; rtol = atol = {TOL:g}"
+    )
+
+    table: dict = {"forward": {}, "planner": {}}
+    for kind in ("forward", "planner"):
+        for n in batches:
+            rep = repeats(n, args.quick)
+            row = {"core": core_batch(kind, n, rep), "sweep": sweep_batch(kind, n, rep)}
+            if kind == "forward":
+                row["sweep_fixed"] = sweep_batch(kind, n, rep, fixed_dt=args.fixed_dt)
+            table[kind][str(n)] = row
+            print(
+                f"  {kind:8s} batch {n:5d}: "
+                + "  ".join(
+                    f"{k} {v['sims_per_s']:9.0f}/s (compile {v['compile_s']:4.1f} s, "
+                    f"{v['steps_per_sim']:.0f} steps)"
+                    for k, v in row.items()
+                )
+            )
+    n_all = 256 if args.quick else 1024
+    metrics_rows = {
+        "adaptive": sweep_batch("forward", n_all, 2 if args.quick else 3, metrics=None),
+        "fixed": sweep_batch(
+            "forward",
+            n_all,
+            2 if args.quick else 3,
+            metrics=None,
+            fixed_dt=args.fixed_dt,
+        ),
+    }
+    for k, v in metrics_rows.items():
+        print(
+            f"  all 13 metrics (dt_save 0.01 s), {k:8s} batch {n_all}: "
+            f"{v['sims_per_s']:8.0f}/s, compile {v['compile_s']:.1f} s"
+        )
+
+    # Accuracy on a 16 x 4 grid that includes the stiffest points (39 m wires), against
+    # an adaptive reference at rtol = atol = 1e-9: adaptive 1e-6 and fixed steps.
+    params, v0 = df.paper_case("A")
+    ref_opts = df.SolverOptions(rtol=1e-9, atol=1e-9)
+    base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan", options=ref_opts)
+    pts = grid(
+        wire_length_1=np.linspace(39.0, 1283.0, 16),
+        passengers_1=np.linspace(0.0, 150.0, 4),
+    )
+    reference = sweep(base, pts)
+    accuracy = {
+        "reference": "adaptive Tsit5, rtol = atol = 1e-9",
+        "adaptive_1e-6": compare_tables(sweep(base, pts, options=OPTS), reference),
+    }
+    for dt in sorted({0.05, args.fixed_dt, 0.2}):
+        opts = df.SolverOptions(rtol=TOL, atol=TOL, fixed_dt=dt)
+        accuracy[f"fixed_{dt:g}"] = compare_tables(
+            sweep(base, pts, options=opts), reference
+        )
+    for k, v in accuracy.items():
+        if isinstance(v, dict):
+            per = {
+                m: (f"{x['max_rel']:.1e}" if x else "-")
+                for m, x in v["metrics"].items()
+            }
+            print(
+                f"  accuracy {k:14s}: ok mismatch {v['ok_mismatch']}, max rel "
+                f"{v['max_rel']:.2e}; " + ", ".join(f"{m} {x}" for m, x in per.items())
+            )
+
+    # Machine limit.
+    peak = peak_flops(args.quick)
+    limits = {}
+    for kind in ("forward", "planner"):
+        cost = rhs_cost(kind)
+        big = table[kind][str(batches[-1])]
+        rows = {"sweep": big["sweep"]}
+        if "sweep_fixed" in big:
+            rows["sweep_fixed"] = big["sweep_fixed"]
+        for name, r in rows.items():
+            # Tsit5: 6 new stages per step (FSAL), plus the initial step's 2.
+            evals = 6 * r["steps_per_sim"] + 2
+            flops_per_sim = evals * cost["flops"]
+            limit = peak["peak"] / flops_per_sim
+            limits[f"{kind}_{name}"] = {
+                "rhs_flops": cost["flops"],
+                "rhs_transcendentals": cost["transcendentals"],
+                "rhs_evaluations_per_sim": evals,
+                "flops_per_sim": flops_per_sim,
+                "limit_sims_per_s": limit,
+                "achieved_sims_per_s": r["sims_per_s"],
+                "fraction": r["sims_per_s"] / limit,
+            }
+    print(
+        f"  peak float64: matmul {peak['matmul_flops'] / 1e9:.1f} GFLOP/s, FMA chains "
+        f"{peak['fma_chain_flops'] / 1e9:.1f} GFLOP/s"
+    )
+    for k, v in limits.items():
+        print(
+            f"  limit {k:20s}: {v['rhs_flops']:.0f} flops + "
+            f"{v['rhs_transcendentals']:.0f} transcendentals per RHS x "
+            f"{v['rhs_evaluations_per_sim']:.0f} RHS = {v['flops_per_sim']:.3g} "
+            f"flops/sim -> {v['limit_sims_per_s']:.3g} sims/s; achieved "
+            f"{v['fraction']:.1%}"
+        )
+
+    s = scipy_figures(args.quick)
+    c = casadi_figures(batches, args.quick)
+    rk45 = s["forward_RK45_loop"]["sims_per_s"]
+    ratios = {}
+    for n in batches:
+        row = table["forward"][str(n)]
+        for name in ("core", "sweep", "sweep_fixed"):
+            ratios[f"forward_{n}_{name}_vs_scipy_RK45_loop"] = (
+                row[name]["sims_per_s"] / rk45
+            )
+            ratios[f"forward_{n}_{name}_vs_scipy_RK45_2_processes"] = (
+                row[name]["sims_per_s"] / s["forward_RK45_2_processes"]["sims_per_s"]
+            )
+            key = f"forward_map_{n}_threads_2"
+            if key in c:
+                ratios[f"forward_{n}_{name}_vs_casadi_map"] = (
+                    row[name]["sims_per_s"] / c[key]["sims_per_s"]
+                )
+        prow = table["planner"][str(n)]
+        for name in ("core", "sweep"):
+            ratios[f"planner_{n}_{name}_vs_scipy_RK45_loop"] = (
+                prow[name]["sims_per_s"] / s["planner_RK45_loop"]["sims_per_s"]
+            )
+    big = [n for n in batches if n >= 1024]
+    targets = {}
+    if big:
+        targets = {
+            "sweep_6000_per_s_for_batches_ge_1024": all(
+                table["forward"][str(n)]["sweep"]["sims_per_s"] >= 6000 for n in big
+            ),
+            "sweep_fixed_25000_per_s_for_batches_ge_1024 (goal)": all(
+                table["forward"][str(n)]["sweep_fixed"]["sims_per_s"] >= 25000
+                for n in big
+            ),
+            "sweep_300x_scipy_RK45_loop_at_1024": ratios[
+                "forward_1024_sweep_vs_scipy_RK45_loop"
+            ]
+            >= 300,
+            "compile_le_5_s": max(
+                table["forward"][str(n)]["sweep"]["compile_s"] for n in batches
+            )
+            <= 5,
+        }
+    print("peers:")
+    for k, v in s.items():
+        print(f"  scipy {k:24s} {v['sims_per_s']:9.1f} sims/s")
+    for k, v in c.items():
+        print(f"  casadi {k:24s} {v['sims_per_s'] if isinstance(v, dict) else v}")
+    print("ratios (difffun sims/s over peer sims/s):")
+    for k, v in ratios.items():
+        print(f"  {k:52s} {v:10.1f}")
+    print("targets:", json.dumps(targets))
+    report = {
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "load_average_at_start": load,
+            "jax": jax.__version__,
+            "devices": [str(d) for d in devices],
+            "device_kind": devices[0].device_kind,
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        },
+        "tolerance": TOL,
+        "fixed_dt": args.fixed_dt,
+        "batches": table,
+        "all_metrics_1024": metrics_rows,
+        "accuracy": accuracy,
+        "peak_flops": peak,
+        "machine_limit": limits,
+        "scipy": s,
+        "casadi": c,
+        "ratios": ratios,
+        "targets_met": targets,
+        "peak_rss_mb": peak_rss_mb(),
+    }
+    from difffun._io import write_json
+
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    write_json(args.out, report)
+    print(f"peak RSS {peak_rss_mb():.0f} MB; wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

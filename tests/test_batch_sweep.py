@@ -1,0 +1,463 @@
+"""Scenario sweeps: engine vs simulate(), vmap vs loop, sharding, failures, fixed steps,
+the CLI.
+
+The default tests share one compiled chunk (same plan, 4 points per call) so that they
+fit in well under a minute on 2 cores; the slow ones are marked.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+import difffun as df
+from difffun import _batch
+from difffun._batch import fixed_step_deviation, grid, sweep
+
+TOL = df.SolverOptions(rtol=1e-9, atol=1e-9, max_steps=20_000)
+CHUNK = 4  # every default test runs chunks of 4 points: one compile for all of them
+AXES = {"wire_length_1": [300.0, 1283.0], "passengers_1": [0.0, 150.0]}
+
+
+@pytest.fixture(scope="module")
+def base():
+    params, v0 = df.paper_case("A")
+    return df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan", options=TOL)
+
+
+@pytest.fixture(scope="module")
+def table(base):
+    return sweep(base, grid(AXES), chunk_size=CHUNK)
+
+
+def _point_params(base, table, i):
+    return base.params.replace(
+        **{
+            k: float(table[k][i])
+            for k in ("wire_length_1", "wire_length_2", "passengers_1")
+        }
+    )
+
+
+def test_grid_table_and_kept_total_length(base, table):
+    assert table.shape == (2, 2) and len(table) == 4
+    assert table.parameters == ("wire_length_1", "passengers_1", "wire_length_2")
+    total = float(base.params.wire_length_1 + base.params.wire_length_2)
+    np.testing.assert_allclose(table["wire_length_1"] + table["wire_length_2"], total)
+    np.testing.assert_array_equal(table["passengers_1"], [0.0, 150.0, 0.0, 150.0])
+    assert table.ok.all() and list(table["status"]) == ["ok"] * 4
+    assert table.as_grid("car2_peak_acceleration").shape == (2, 2)
+    assert set(table.metrics) == set(df.METRIC_NAMES)
+
+
+def test_sweep_equals_simulate_metrics(base, table):
+    """The fast engine reproduces df.metrics(df.simulate(...)) point by point."""
+    for i in (3,):
+        sol = df.simulate(
+            _point_params(base, table, i), base.initial_speed, base.law, options=TOL
+        )
+        want = sol.metrics()
+        for name, value in want.items():
+            # positions to ~1e-9 m; forces, accelerations, jerks to ~1e-6 relative
+            np.testing.assert_allclose(
+                table[name][i], value, rtol=2e-6, atol=1e-8, err_msg=name
+            )
+
+
+def test_vmapped_chunk_equals_a_loop_of_single_points(base, table):
+    cols = {k: table[k] for k in ("wire_length_1", "passengers_1")}
+    for i in range(len(table)):
+        one = sweep(base, {k: [v[i]] for k, v in cols.items()}, chunk_size=CHUNK)
+        for name in table.metrics:
+            assert one[name][0] == table[name][i], name  # bitwise: same lane program
+        assert one["num_steps"][0] == table["num_steps"][i]
+
+
+def test_new_values_do_not_retrace(base, table):
+    before = _batch._TRACES["count"]
+    shifted = {"wire_length_1": [400.0, 900.0], "passengers_1": [10.0, 75.0]}
+    again = sweep(base, grid(shifted), chunk_size=CHUNK)
+    assert _batch._TRACES["count"] == before
+    assert again.info["compile_s"] == 0.0
+    assert not np.array_equal(
+        again["car1_peak_acceleration"], table["car1_peak_acceleration"]
+    )
+
+
+def test_failing_and_infeasible_points_do_not_poison_the_batch(base, table):
+    # 18.002 m of wire 2 for car 2's 18.005 m stop: the free wire shrinks to nothing,
+    # its stiffness EA/l diverges and the solver gives up (max_steps); 10 m is
+    # shorter than the law's travel: infeasible before anything runs.
+    bad = {
+        "wire_length_1": [300.0, 1303.998, 1312.0, 1283.0],
+        "passengers_1": [0.0, 0.0, 0.0, 150.0],
+    }
+    out = sweep(base, bad, chunk_size=CHUNK)
+    assert out.ok.tolist() == [True, False, False, True]
+    assert out["status"][1] == "max_steps_reached"
+    assert out["status"][2] == "invalid:wire_2_too_short"
+    assert (
+        "wire_length_2 (m) is shorter"
+        in out.info["invalid"]["wire_2_too_short"]["message"]
+    )
+    assert np.isnan(out["car2_peak_acceleration"][1:3]).all()
+    for j, i in ((0, 0), (3, 3)):  # the good points are exactly as in a clean batch
+        for name in table.metrics:
+            assert out[name][j] == table[name][i], name
+
+
+def test_infeasibility_codes_agree_with_check_scenario(base):
+    from difffun._simulate import check_scenario
+
+    pts = {"wire_length_2": [39.0, 10.0, 39.0], "slope_angle": [0.12, 0.12, 0.0005]}
+    plan = _batch._make_plan(
+        base, dict(pts), _batch._check_metrics(None), 0.01, base.options, "auto", 16
+    )
+    values = {k: np.asarray(v) for k, v in pts.items()}
+    tree = (base.params, base.initial_speed, base.law)
+    codes, _ = _batch._feasibility(plan, tree, values)
+    assert [_batch._status_name(int(c)) for c in codes] == [
+        "ok",
+        "invalid:wire_2_too_short",
+        "invalid:slack_wire_1",
+    ]
+    for i, code in enumerate(codes):
+        p = base.params.replace(**{k: v[i] for k, v in pts.items()})
+        if code == 0:
+            check_scenario(p, base.initial_speed, df.CapstanKinematics(base.law), 24.0)
+        else:
+            with pytest.raises(df.DifffunInputError):
+                check_scenario(
+                    p, base.initial_speed, df.CapstanKinematics(base.law), 24.0
+                )
+
+
+def test_input_errors(base):
+    with pytest.raises(df.DifffunInputError, match="unknown sweep name 'pasengers_1'"):
+        sweep(base, {"pasengers_1": [1.0]})
+    with pytest.raises(df.DifffunInputError, match="unknown metric"):
+        sweep(base, {"passengers_1": [1.0]}, metrics=["peak"])
+    with pytest.raises(df.DifffunInputError, match="car_mass must be > 0 kg"):
+        sweep(base, {"car_mass": [1e4, -1.0]})
+    with pytest.raises(df.DifffunInputError, match="finite"):
+        sweep(base, {"passengers_1": [np.nan]})
+    with pytest.raises(df.DifffunInputError, match="equal-length"):
+        sweep(base, {"passengers_1": [1.0, 2.0], "car_mass": [1e4]})
+    with pytest.raises(df.DifffunInputError, match="leaves wire_length_2"):
+        sweep(base, {"wire_length_1": [1400.0]})
+    with pytest.raises(df.DifffunInputError, match="keep_total_length needs exactly"):
+        sweep(base, {"passengers_1": [1.0]}, keep_total_length=True)
+    with pytest.raises(df.DifffunInputError, match="every point of the sweep"):
+        sweep(base, {"wire_length_2": [5.0, 10.0]})
+
+
+def test_fixed_step_accuracy_check(base):
+    """Fixed steps of 0.05 s against the adaptive solve, over the same points."""
+    pts = {
+        "wire_length_1": [300.0, 1283.0, 300.0, 1283.0],
+        "passengers_1": [0.0, 0.0, 150.0, 150.0],
+    }
+    dev = fixed_step_deviation(base, pts, 0.05, chunk_size=CHUNK)
+    assert dev["ok_mismatch"] == 0 and dev["fixed_steps"] == 480
+    # Documented accuracy of 0.05 s steps (README): every metric within 1e-3.
+    assert dev["max_rel"] < 1e-3, dev["metrics"]
+    assert dev["metrics"]["car1_stop_distance"]["max_rel"] < 1e-6
+
+
+def _cli(argv):
+    """difffun.cli.main with the sweep sub-command registered (until cli.py has it)."""
+    from difffun import _sweep_cli, cli
+
+    orig = cli._build_parser
+
+    def build():
+        parser = orig()
+        action = parser._subparsers._group_actions[0]
+        if "sweep" not in action.choices:
+            _sweep_cli.add_parser(action)
+        return parser
+
+    cli._build_parser = build
+    try:
+        return cli.main(argv)
+    finally:
+        cli._build_parser = orig
+
+
+SCENARIO = """\
+case = "A"
+[law]
+kind = "cycloidal"
+duration = 12.0
+on = "capstan"
+[run]
+duration = 24.0
+rtol = 1e-9
+atol = 1e-9
+max_steps = 20000
+"""
+
+
+def test_cli_sweep_writes_csv_summary_and_heatmaps(tmp_path, table):
+    scen = tmp_path / "a.toml"
+    scen.write_text(SCENARIO)
+    out = tmp_path / "out"
+    rc = _cli(
+        [
+            "sweep",
+            str(scen),
+            "--grid",
+            "wire_length_1=300:1283:2",
+            "--grid",
+            "passengers_1=0,150",
+            "--chunk-size",
+            str(CHUNK),
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    lines = (out / "sweep.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[:4] == ["wire_length_1", "passengers_1", "wire_length_2", "ok"]
+    assert len(lines) == 5
+    row = dict(zip(header, lines[4].split(","), strict=True))
+    np.testing.assert_allclose(
+        float(row["car2_peak_acceleration"]),
+        table["car2_peak_acceleration"][3],
+        rtol=1e-11,
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["points"] == 4 and summary["ok"] == 4
+    assert summary["devices_used"] >= 1 and summary["sims_per_s"] > 0
+    assert summary["shape"] == [2, 2] and summary["keep_total_length"] is True
+    worst = summary["worst"]["wire2_min_tension"]
+    assert worst["value"] == pytest.approx(float(np.min(table["wire2_min_tension"])))
+    assert (out / "heatmap.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "grid_args, message",
+    [
+        (["--grid", "wire_lenght_1=39:1283:64"], "unknown name 'wire_lenght_1'"),
+        (["--grid", "passengers_1=0:150:0"], "N must be >= 1"),
+        (["--grid", "passengers_1=0:150"], "a range is START:STOP:N"),
+        (["--grid", "passengers_1=0:150:x"], "N must be a whole number"),
+        (["--grid", "passengers_1=a,b"], "is not a number"),
+        (["--grid", "passengers_1=1", "--grid", "passengers_1=2"], "given twice"),
+        (["--grid", "passengers_1=-5:150:4"], "passengers_1 must be >= 0"),
+        ([], "give at least one --grid"),
+    ],
+)
+def test_cli_errors_are_one_line_exit_2(tmp_path, capsys, grid_args, message):
+    scen = tmp_path / "a.toml"
+    scen.write_text(SCENARIO)
+    rc = _cli(["sweep", str(scen), *grid_args, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert not (tmp_path / "o").exists()
+
+
+SHARDING = textwrap.dedent(
+    """
+    import json, sys
+    import jax, numpy as np
+    import difffun as df
+    from difffun._batch import sweep, _to_mesh
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+    assert len(jax.devices()) == 4, jax.devices()
+    params, v0 = df.paper_case("A")
+    base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan",
+                       options=df.SolverOptions(rtol=1e-6, atol=1e-6))
+    pts = {"passengers_1": np.linspace(0, 150, 13)}
+    metrics = ("car2_peak_acceleration", "wire1_min_tension", "car1_stop_distance")
+    # 4 devices x 4 points per call; the unsharded reference runs 4-point chunks on
+    # one device: the same per-point programs, compiled separately.
+    sharded = sweep(base, pts, metrics=metrics, chunk_size=16)
+    single = sweep(base, pts, metrics=metrics, chunk_size=4, devices=jax.devices()[:1])
+    mesh = Mesh(np.array(jax.devices()), ("points",))
+    x = _to_mesh({"a": np.arange(16.0)}, NamedSharding(mesh, P("points")))["a"]
+    print(json.dumps({
+        "same_steps": all(np.array_equal(sharded[k], single[k])
+                          for k in ("num_steps", "ok", "status")),
+        "max_rel": max(float(np.max(np.abs(sharded[k] - single[k]) / np.abs(single[k])))
+                       for k in metrics),
+        "per_device": sharded.info["points_per_device"],
+        "chunks": sharded.info["chunks"],
+        "padded": sharded.info["padded_points"],
+        "shards": sorted((str(s.device), s.data.shape[0])
+                         for s in x.addressable_shards),
+        "ok": int(sharded.ok.sum()),
+    }))
+    """
+)
+
+
+def test_sharded_sweep_equals_unsharded_and_is_split_across_4_devices():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    proc = subprocess.run(
+        [sys.executable, "-c", SHARDING],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    # Same steps and statuses; metrics equal to rounding (the two compiled programs
+    # may order a floating-point sum differently).
+    assert res["same_steps"] and res["ok"] == 13
+    assert res["max_rel"] < 1e-10
+    assert res["per_device"] == {f"TFRT_CPU_{i}": 4 for i in range(4)} or res[
+        "per_device"
+    ] == {f"cpu:{i}": 4 for i in range(4)}
+    assert res["chunks"] == 1 and res["padded"] == 3  # 13 points padded to 16
+    assert [n for _, n in res["shards"]] == [4, 4, 4, 4]
+    assert len({d for d, _ in res["shards"]}) == 4
+
+
+@pytest.mark.slow
+def test_planner_sweep_equals_plan(base):
+    params, v0 = df.paper_case("C")
+    sc = df.Scenario(params, v0, df.ConstantDeceleration(0.25), on="car1", options=TOL)
+    pts = {"law.deceleration": [0.2, 0.3], "passengers_1": [0.0, 150.0]}
+    out = sweep(sc, pts)
+    for i in range(2):
+        sol = df.plan(
+            params.replace(passengers_1=pts["passengers_1"][i]),
+            v0,
+            df.ConstantDeceleration(pts["law.deceleration"][i]),
+            options=TOL,
+        )
+        for name, value in sol.metrics().items():
+            np.testing.assert_allclose(
+                out[name][i], value, rtol=2e-6, atol=1e-8, err_msg=name
+            )
+
+
+@pytest.mark.slow
+def test_core_engine_equals_a_loop_of_simulate(base):
+    pts = {"passengers_1": [0.0, 150.0]}
+    metrics = ("car2_peak_acceleration", "motor_peak_torque", "car1_residual_amplitude")
+    out = sweep(base, pts, metrics=metrics, engine="core")
+    for i, n1 in enumerate(pts["passengers_1"]):
+        sol = df.simulate(
+            base.params.replace(passengers_1=n1),
+            base.initial_speed,
+            base.law,
+            options=TOL,
+        )
+        for name in metrics:
+            np.testing.assert_allclose(out[name][i], sol.metrics()[name], rtol=1e-10)
+
+
+@pytest.mark.slow
+def test_too_large_fixed_step_shows_in_the_deviation(base):
+    pts = {"passengers_1": [0.0, 150.0]}
+    dev = fixed_step_deviation(base, pts, 0.3, metrics=("car2_peak_acceleration",))
+    assert dev["ok_mismatch"] > 0 or dev["max_rel"] > 1e-2
+
+
+@pytest.mark.slow
+def test_cli_64_by_16_sweep_with_heatmaps_within_60_s(tmp_path):
+    scen = tmp_path / "a.toml"
+    scen.write_text(SCENARIO.replace("1e-9", "1e-6").replace("20000", "100000"))
+    driver = textwrap.dedent(
+        """
+        import sys
+        from difffun import _sweep_cli, cli
+        orig = cli._build_parser
+        def build():
+            parser = orig()
+            action = parser._subparsers._group_actions[0]
+            if "sweep" not in action.choices:
+                _sweep_cli.add_parser(action)
+            return parser
+        cli._build_parser = build
+        sys.exit(cli.main(sys.argv[1:]))
+        """
+    )
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            driver,
+            "sweep",
+            str(scen),
+            "--grid",
+            "wire_length_1=39:1283:64",
+            "--grid",
+            "passengers_1=0:150:16",
+            "--out",
+            str(tmp_path / "out"),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    wall = time.perf_counter() - t0
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert wall <= 60, wall
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["points"] == 1024 and summary["ok"] == 1024
+    assert (tmp_path / "out" / "heatmap.png").exists()
+
+
+MULTIHOST = textwrap.dedent(
+    """
+    import json, os, sys
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    import jax
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator_address=sys.argv[2], num_processes=2,
+                               process_id=int(sys.argv[1]))
+    import numpy as np
+    import difffun as df
+    from difffun._batch import sweep
+    params, v0 = df.paper_case("A")
+    base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan",
+                       options=df.SolverOptions(rtol=1e-6, atol=1e-6))
+    tab = sweep(base, {"passengers_1": np.linspace(0, 150, 10)},
+                metrics=("car2_peak_acceleration", "car1_stop_distance"))
+    print(json.dumps({"devices": len(jax.devices()),
+                      "local": tab.info["points_per_device"],
+                      "x": tab["car1_stop_distance"].tolist(),
+                      "ok": int(tab.ok.sum())}))
+    """
+)
+
+
+@pytest.mark.slow
+def test_two_process_sweep_with_jax_distributed(tmp_path):
+    """jax.distributed on localhost: 2 processes x 2 CPU devices = one 4-device mesh."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        address = f"localhost:{sock.getsockname()[1]}"
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", MULTIHOST, str(i), address],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+    res = [json.loads(o.strip().splitlines()[-1]) for o, _ in outs]
+    assert all(r["devices"] == 4 and r["ok"] == 10 for r in res)
+    assert res[0]["x"] == res[1]["x"]  # every process gets the whole table
+    assert all(list(r["local"].values()) == [4, 4] for r in res)  # its own 2 shards
