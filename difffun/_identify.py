@@ -768,15 +768,7 @@ def identify(
         zip(logs, params_list, scen, names, strict=True)
     ):
         opts = options or opts
-        opts = SolverOptions(
-            rtol=opts.rtol,
-            atol=opts.atol,
-            solver=opts.solver,
-            max_steps=opts.max_steps,
-            dt0=opts.dt0,
-            fixed_dt=opts.fixed_dt,
-            adjoint=diffrax.ForwardMode(),
-        )
+        opts = dataclasses.replace(opts, adjoint=diffrax.ForwardMode())
         p_guess = p.replace(**guess)
         radius = float(p_guess.capstan_radius)
         if input == "capstan":

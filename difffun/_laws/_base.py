@@ -68,3 +68,14 @@ class AbstractMotionLaw(eqx.Module):
     def travel(self, v0):
         """Distance covered (m, signed) by the end of the manoeuvre."""
         return self.kinematics(self.end_time(v0), v0).position
+
+
+def timed_stop_end(duration, v0):
+    """End time (s) of a stop that lasts ``duration`` whatever v0 (broadcast to v0)."""
+    return duration + 0.0 * jnp.asarray(v0, dtype=float)
+
+
+def timed_stop_breakpoints(duration, v0):
+    """Breakpoints [0, T] of a stop that lasts ``duration`` (s)."""
+    end = timed_stop_end(duration, v0)
+    return jnp.stack([jnp.zeros_like(end), end])

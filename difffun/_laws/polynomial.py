@@ -6,7 +6,12 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ._base import AbstractMotionLaw, Kinematics
+from ._base import (
+    AbstractMotionLaw,
+    Kinematics,
+    timed_stop_breakpoints,
+    timed_stop_end,
+)
 
 
 def _polynomial_stop(powers, coeffs, t, v0, duration) -> Kinematics:
@@ -53,11 +58,10 @@ class Polynomial345(AbstractMotionLaw):
     duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 
     def end_time(self, v0):
-        return self.duration + 0.0 * jnp.asarray(v0, dtype=float)
+        return timed_stop_end(self.duration, v0)
 
     def breakpoints(self, v0):
-        end = self.end_time(v0)
-        return jnp.stack([jnp.zeros_like(end), end])
+        return timed_stop_breakpoints(self.duration, v0)
 
     def profile(self, t, v0) -> Kinematics:
         return _polynomial_stop((3, 4, 5), (10.0, -15.0, 6.0), t, v0, self.duration)
@@ -80,11 +84,10 @@ class Polynomial4567(AbstractMotionLaw):
     duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 
     def end_time(self, v0):
-        return self.duration + 0.0 * jnp.asarray(v0, dtype=float)
+        return timed_stop_end(self.duration, v0)
 
     def breakpoints(self, v0):
-        end = self.end_time(v0)
-        return jnp.stack([jnp.zeros_like(end), end])
+        return timed_stop_breakpoints(self.duration, v0)
 
     def profile(self, t, v0) -> Kinematics:
         return _polynomial_stop(
