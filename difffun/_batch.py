@@ -3,8 +3,10 @@
 :func:`sweep` runs one :class:`~difffun.Scenario` over many parameter sets (a grid or a
 list) and returns a :class:`SweepTable`: the swept values, ``ok`` and the requested
 metrics per point. Points go in chunks through one compiled function; each chunk is
-split across every device of a 1-D mesh (``jax.shard_map`` over ``NamedSharding``
-inputs, the chunk padded to a multiple of the device count) and vmapped on each.
+split across every device (the chunk padded to a multiple of the device count) and
+vmapped on each. Every device runs the same single-device program (one compile of one
+HLO module per device, not an SPMD program over a mesh), so a sweep's results are
+bit-identical whatever the number of devices, for the same points per device.
 
 Engines. Both compute :func:`difffun.metrics` of the run sampled every ``dt_save``:
 
@@ -52,9 +54,10 @@ Devices. On a CPU-only machine JAX shows one device; to shard over N cores set
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` in the environment before
 Python starts (``import difffun`` starts JAX). Multi-host: call
 ``jax.distributed.initialize()`` in every process first; the mesh then spans
-``jax.devices()`` of all processes, every process builds the same points and feeds
-only its own shards (``jax.make_array_from_callback``), and every process receives the
-whole table (``multihost_utils.process_allgather``)::
+``jax.devices()`` of all processes, every process builds the same points and runs
+only its own devices' shares, and every process receives the whole table (the shares
+assembled with ``jax.make_array_from_single_device_arrays``, then
+``multihost_utils.process_allgather``)::
 
     import jax
     jax.distributed.initialize()  # coordinator address, process count and id: env
@@ -983,24 +986,30 @@ def _core_point(plan: _Plan, base: tuple, values: dict):
 
 _TRACES = {"count": 0}  # how often a chunk function was traced (tests: no retrace)
 _COMPILED: collections.OrderedDict = collections.OrderedDict()  # LRU of executables
-_COMPILED_MAX = 32
+_COMPILED_MAX = 128  # (plan, device, lanes) entries
 
 
-def _chunk_function(plan: _Plan, mesh: Mesh):
+@functools.lru_cache(maxsize=64)
+def _chunk_function(plan: _Plan):
+    """The jitted single-device chunk function (one device's share of a chunk).
+
+    There is deliberately no ``shard_map`` here: every device runs this very program,
+    compiled for one device (:func:`_compiled`), so that a point's result does not
+    depend on how many devices share the chunk. An SPMD program over an N-device mesh
+    is compiled through XLA's SPMD partitioner pipeline, whose clean-up passes (CSE,
+    DCE) run before the algebraic simplifier; the simplifier's value-changing
+    rewrites (re-association of products and quotients) then land elsewhere than in
+    the single-device compile, and results differ in the last bits (1e-11 relative in
+    peak accelerations, which are differences of large tensions).
+    """
+
     def local(base, values):
         _TRACES["count"] += 1
         if plan.engine == "fast":
             return _fast_chunk(plan, base, values)
         return jax.vmap(lambda v: _core_point(plan, base, v))(values)
 
-    sharded = jax.shard_map(
-        local,
-        mesh=mesh,
-        in_specs=(P(), P("points")),
-        out_specs=P("points"),
-        check_vma=False,
-    )
-    return jax.jit(sharded)
+    return jax.jit(local)
 
 
 @functools.lru_cache(maxsize=64)
@@ -1063,23 +1072,26 @@ def _default_target(platform: str, plan: _Plan) -> int:
     return 1 << 16 if plan.engine == "fast" else 4096
 
 
-def _to_mesh(arrays: dict[str, np.ndarray], sharding: NamedSharding) -> dict:
-    """Put a chunk on the mesh with its point axis split across the devices."""
-    if jax.process_count() == 1:
-        return {k: jax.device_put(v, sharding) for k, v in arrays.items()}
-    return {
-        k: jax.make_array_from_callback(v.shape, sharding, lambda idx, v=v: v[idx])
-        for k, v in arrays.items()
-    }
+def _from_devices(outs: list[dict], sharding: NamedSharding) -> dict:
+    """One chunk's result as NumPy, from the per-device results of this process.
 
-
-def _from_mesh(tree):
+    ``outs`` are the results of this process's devices, in mesh order. On one process
+    they are the whole chunk; on several, they are assembled into global arrays
+    sharded like the chunk and gathered, so that every process gets the whole chunk.
+    """
     if jax.process_count() == 1:
-        return jax.tree_util.tree_map(np.asarray, tree)
+        return {k: np.concatenate([np.asarray(o[k]) for o in outs]) for k in outs[0]}
     from jax.experimental import multihost_utils
 
+    n = sharding.mesh.devices.size * int(outs[0]["status"].shape[0])
+    glob = {
+        k: jax.make_array_from_single_device_arrays(
+            (n,), sharding, [o[k] for o in outs]
+        )
+        for k in outs[0]
+    }
     return jax.tree_util.tree_map(
-        np.asarray, multihost_utils.process_allgather(tree, tiled=True)
+        np.asarray, multihost_utils.process_allgather(glob, tiled=True)
     )
 
 
@@ -1151,8 +1163,8 @@ def sweep(
             count). Default: a power of two per device, at most 1024 per CPU device
             (65 536 per GPU) for the fast engine, within half the free memory by the
             compiled per-point estimate (``memory_analysis``).
-        devices: the devices of the 1-D mesh (default: ``jax.devices()``, every device
-            of every process).
+        devices: the devices to split each chunk over (default: ``jax.devices()``,
+            every device of every process); each runs the same single-device program.
         samples_per_step: sample slots per adaptive step (:data:`SAMPLES_PER_STEP`).
         progress: ``True`` for a progress bar on stderr, or ``f(chunks_done,
             points_done)``.
@@ -1349,11 +1361,19 @@ def _feasibility(plan, base_tree, values):
 
 
 def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
-    """Run every point: chunks of the compiled function over the device mesh."""
+    """Run every point: chunks split over the devices, each share through the same
+    single-device program (see :func:`_chunk_function`)."""
     n_points = next(iter(values.values())).size if values else 1
     devices = list(jax.devices() if devices is None else devices)
     n_dev = len(devices)
     mesh = Mesh(np.array(devices), ("points",))
+    # This process's devices and their positions in the mesh (all of them on one
+    # process): device `pos` runs rows pos * lanes ... (pos + 1) * lanes of a chunk.
+    mine = [
+        (i, d) for i, d in enumerate(devices) if d.process_index == jax.process_index()
+    ]
+    if not mine:
+        raise DifffunInputError("none of the sweep's devices belongs to this process")
     platform = devices[0].platform
     v0 = base_tree[1]
     n_state = int(
@@ -1369,8 +1389,14 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
     else:
         cap = max(1, budget // _estimate_point_bytes(plan, n_state))
         lanes = _lanes_per_device(n_points, n_dev, _default_target(platform, plan), cap)
-    compiled, compile_s, per_point, lanes = _compiled(
-        plan, mesh, base_tree, values, lanes, budget, adjustable=chunk_size is None
+    executables, compile_s, per_point, lanes = _compiled(
+        plan,
+        [d for _, d in mine],
+        base_tree,
+        values,
+        lanes,
+        budget,
+        adjustable=chunk_size is None,
     )
     chunk = lanes * n_dev
     n_chunks = math.ceil(n_points / chunk)
@@ -1380,10 +1406,7 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
         for k, v in values.items()
     }
     sharding = NamedSharding(mesh, P("points"))
-    replicated = NamedSharding(mesh, P())
-    base_dev = jax.tree_util.tree_map(
-        lambda x: jax.device_put(x, replicated), base_tree
-    )
+    base_on = [jax.device_put(base_tree, d) for _, d in mine]
     if callable(progress):
         report = progress
     else:
@@ -1393,18 +1416,30 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
     shards: dict = {}
     pending: list = []
 
-    def collect(out):
+    def launch(i):
+        # Every device's share of chunk i, asynchronously: the same executable code
+        # (one compile per device of one HLO module) on `lanes` points each.
+        start = i * chunk
+        res = []
+        for (pos, d), exe, b in zip(mine, executables, base_on, strict=True):
+            lo = start + pos * lanes
+            share = {k: jax.device_put(v[lo : lo + lanes], d) for k, v in pad.items()}
+            res.append(exe(b, share))
+        return res
+
+    def collect(res):
         if not shards:
-            for piece in out["status"].addressable_shards:
-                shards[str(piece.device)] = int(piece.data.shape[0])
-        outs.append(_from_mesh(out))
+            # Where each share actually ran: the device that holds its result.
+            for r in res:
+                for piece in r["status"].addressable_shards:
+                    shards[str(piece.device)] = int(piece.data.shape[0])
+        outs.append(_from_devices(res, sharding))
         if report is not None:
             report(len(outs), min(len(outs) * chunk, n_points))
 
     t_run = time.perf_counter()
     for i in range(n_chunks):
-        piece = {k: v[i * chunk : (i + 1) * chunk] for k, v in pad.items()}
-        pending.append(compiled(base_dev, _to_mesh(piece, sharding)))  # asynchronous
+        pending.append(launch(i))
         if len(pending) == 2:  # keep one chunk queued while the previous one finishes
             collect(pending.pop(0))
     while pending:
@@ -1445,45 +1480,44 @@ def _message_of(plan, base_tree, values, idx, key) -> str:
     return dict(_PROBLEMS)[key]  # pragma: no cover - the two checks disagree
 
 
-def _compiled(plan, mesh, base_tree, values, lanes, budget, *, adjustable):
-    """The compiled chunk function for ``lanes`` points per device (cached).
+def _compiled(plan, devices, base_tree, values, lanes, budget, *, adjustable):
+    """The compiled chunk function for ``lanes`` points, one executable per device.
 
-    The per-point memory comes from XLA's ``memory_analysis`` of the compiled chunk;
-    if a chunk would exceed ``budget`` bytes per device, the lanes are halved and the
-    chunk recompiled (``adjustable``).
+    Every executable is compiled from the same single-device HLO module (the jitted
+    :func:`_chunk_function`, traced once), differing only in the device it is bound
+    to, so that every device runs the same code. The per-point memory comes from
+    XLA's ``memory_analysis`` of the compiled chunk; if a chunk would exceed
+    ``budget`` bytes per device, the lanes are halved and the chunk recompiled
+    (``adjustable``). The devices' executables compile concurrently where the host
+    has cores to spare (XLA releases the GIL) and are cached (LRU) per device; N
+    devices cost N compiles of the same module, once per process.
     """
-    n_dev = mesh.devices.size
-    while True:
-        key = (
+    fn = _chunk_function(plan)
+
+    def key_of(device, lanes):
+        return (
             plan,
-            tuple(d.id for d in mesh.devices.flat),
+            device.id,
             lanes,
             jax.tree_util.tree_structure(base_tree),
             tuple(jnp.shape(x) for x in jax.tree_util.tree_leaves(base_tree)),
             tuple(sorted(values)),
         )
-        hit = _COMPILED.get(key)
-        if hit is not None:
-            _COMPILED.move_to_end(key)
-            compiled, per_point = hit
-            return compiled, 0.0, per_point, lanes
-        fn = _chunk_function(plan, mesh)
+
+    def lower_for(device, lanes):
+        one = jax.sharding.SingleDeviceSharding(device)
         spec = {
-            k: jax.ShapeDtypeStruct(
-                (lanes * n_dev,), jnp.float64, sharding=NamedSharding(mesh, P("points"))
-            )
-            for k in values
+            k: jax.ShapeDtypeStruct((lanes,), jnp.float64, sharding=one) for k in values
         }
         base_spec = jax.tree_util.tree_map(
             lambda x: jax.ShapeDtypeStruct(
-                jnp.shape(x), jnp.result_type(x), sharding=NamedSharding(mesh, P())
+                jnp.shape(x), jnp.result_type(x), sharding=one
             ),
             base_tree,
         )
-        t0 = time.perf_counter()
-        compiled = fn.lower(base_spec, spec).compile()
-        compile_s = time.perf_counter() - t0
-        per_point = None
+        return fn.lower(base_spec, spec)
+
+    def per_point_of(compiled, lanes):
         try:
             ma = compiled.memory_analysis()
             total = (
@@ -1491,16 +1525,50 @@ def _compiled(plan, mesh, base_tree, values, lanes, budget, *, adjustable):
                 + ma.argument_size_in_bytes
                 + ma.output_size_in_bytes
             )
-            per_point = int(math.ceil(total / lanes))
+            return int(math.ceil(total / lanes))
         except Exception:  # noqa: BLE001 - not every backend reports it
-            per_point = None
+            return None
+
+    def compile_all(devs, lanes):
+        # Lower in this thread (tracing is not thread-safe), compile in a pool.
+        lowered = [lower_for(d, lanes) for d in devs]
+        if len(lowered) == 1:
+            return [lowered[0].compile()]
+        import concurrent.futures
+
+        # XLA's CPU compiler already splits its code generation over threads: on a
+        # small host, concurrent compiles only contend (measured on 2 cores: 3
+        # compiles in 2 threads took 1.4x the serial time).
+        workers = min(len(lowered), max(1, (os.cpu_count() or 1) // 2))
+        if workers == 1:
+            return [lw.compile() for lw in lowered]
+        with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+            return list(pool.map(lambda lw: lw.compile(), lowered))
+
+    t0 = time.perf_counter()
+    compiled_any = False
+    while True:
+        missing = [d for d in devices if key_of(d, lanes) not in _COMPILED]
+        if not missing:
+            break
+        compiled_any = True
+        built = compile_all(missing, lanes)
+        per_point = per_point_of(built[0], lanes)
         if adjustable and per_point and lanes > 1 and per_point * lanes > budget:
             lanes = max(1, lanes // 2)
             continue
-        _COMPILED[key] = (compiled, per_point)
-        while len(_COMPILED) > _COMPILED_MAX:
-            _COMPILED.popitem(last=False)
-        return compiled, compile_s, per_point, lanes
+        for d, c in zip(missing, built, strict=True):
+            _COMPILED[key_of(d, lanes)] = (c, per_point)
+        break
+    per_point = _COMPILED[key_of(devices[0], lanes)][1]
+    executables = []
+    for d in devices:
+        _COMPILED.move_to_end(key_of(d, lanes))
+        executables.append(_COMPILED[key_of(d, lanes)][0])
+    while len(_COMPILED) > _COMPILED_MAX:
+        _COMPILED.popitem(last=False)
+    compile_s = time.perf_counter() - t0 if compiled_any else 0.0
+    return executables, compile_s, per_point, lanes
 
 
 # ------------------------------------------------------------------------------------

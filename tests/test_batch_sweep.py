@@ -270,31 +270,28 @@ SHARDING = textwrap.dedent(
     import json, sys
     import jax, numpy as np
     import difffun as df
-    from difffun._batch import sweep, _to_mesh
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+    from difffun import _batch
+    from difffun._batch import sweep
 
     assert len(jax.devices()) == 4, jax.devices()
     params, v0 = df.paper_case("A")
     base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan",
                        options=df.SolverOptions(rtol=1e-6, atol=1e-6))
     pts = {"passengers_1": np.linspace(0, 150, 13)}
-    metrics = ("car2_peak_acceleration", "wire1_min_tension", "car1_stop_distance")
+    metrics = df.METRIC_NAMES
     # 4 devices x 4 points per call; the unsharded reference runs 4-point chunks on
-    # one device: the same per-point programs, compiled separately.
+    # one device, compiled afresh (the executables' cache emptied in between).
     sharded = sweep(base, pts, metrics=metrics, chunk_size=16)
+    _batch._COMPILED.clear()
     single = sweep(base, pts, metrics=metrics, chunk_size=4, devices=jax.devices()[:1])
-    mesh = Mesh(np.array(jax.devices()), ("points",))
-    x = _to_mesh({"a": np.arange(16.0)}, NamedSharding(mesh, P("points")))["a"]
     print(json.dumps({
-        "same_steps": all(np.array_equal(sharded[k], single[k])
-                          for k in ("num_steps", "ok", "status")),
-        "max_rel": max(float(np.max(np.abs(sharded[k] - single[k]) / np.abs(single[k])))
-                       for k in metrics),
+        "identical": {k: bool(np.array_equal(sharded[k], single[k]))
+                      for k in (*metrics, "num_steps", "ok", "status")},
+        "reference_compiled": single.info["compile_s"] > 0,
         "per_device": sharded.info["points_per_device"],
+        "reference_devices": single.info["points_per_device"],
         "chunks": sharded.info["chunks"],
         "padded": sharded.info["padded_points"],
-        "shards": sorted((str(s.device), s.data.shape[0])
-                         for s in x.addressable_shards),
         "ok": int(sharded.ok.sum()),
     }))
     """
@@ -312,16 +309,21 @@ def test_sharded_sweep_equals_unsharded_and_is_split_across_4_devices():
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     res = json.loads(proc.stdout.strip().splitlines()[-1])
-    # Same steps and statuses; metrics equal to rounding (the two compiled programs
-    # may order a floating-point sum differently).
-    assert res["same_steps"] and res["ok"] == 13
-    assert res["max_rel"] < 1e-10
-    assert res["per_device"] == {f"TFRT_CPU_{i}": 4 for i in range(4)} or res[
-        "per_device"
-    ] == {f"cpu:{i}": 4 for i in range(4)}
+    # Bit for bit: every device runs the single-device program (see _chunk_function),
+    # so a point's result does not depend on the number of devices.
+    assert res["identical"] == dict.fromkeys(res["identical"], True), res["identical"]
+    assert set(res["identical"]) >= set(df.METRIC_NAMES) | {"num_steps", "status"}
+    assert res["ok"] == 13 and res["reference_compiled"]
+    # Split 4 ways: where each share's result lives, i.e. where it ran.
+    per_device = res["per_device"]
+    assert len(per_device) == 4 and sorted(per_device.values()) == [4, 4, 4, 4]
+    assert set(per_device) in (
+        {f"TFRT_CPU_{i}" for i in range(4)},
+        {f"cpu:{i}" for i in range(4)},
+    )
+    assert len(res["reference_devices"]) == 1
+    assert list(res["reference_devices"].values()) == [4]
     assert res["chunks"] == 1 and res["padded"] == 3  # 13 points padded to 16
-    assert [n for _, n in res["shards"]] == [4, 4, 4, 4]
-    assert len({d for d, _ in res["shards"]}) == 4
 
 
 @pytest.mark.slow
