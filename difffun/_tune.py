@@ -40,6 +40,7 @@ __all__ = [
     "run_batch",
     "tuning_objective",
     "TuningObjective",
+    "fit_free_form_stop",
 ]
 
 
@@ -138,6 +139,61 @@ def shortest_stop_problem(
                        lower=min_tension, scale=1e3, report=obj.min_tension),
         ),
     )
+
+
+def fit_free_form_stop(t, deceleration, n_coefficients: int, distance: float, *,
+                       floor: float = 1e-2, level: float = 4.0):
+    """A :class:`~difffun.FreeFormStop` whose deceleration shape fits samples.
+
+    A warm start for :func:`tune`: the samples ``deceleration`` (≥ 0, any scale) at the
+    times ``t`` (s, from 0 to the end of the shape, the end last) are fitted by the
+    cubic B-spline of ``n_coefficients`` weights on [0, t[-1]] in the least-squares
+    sense, with the weights kept ≥ ``floor`` × the largest (non-negative least squares
+    by projected gradient on the normal equations), then scaled so that the largest
+    weight is ``level`` (softplus is nearly linear there, so every weight keeps a
+    useful gradient). The law stops in exactly ``distance`` metres, so its duration
+    matches ``t[-1]`` when ``distance`` is the shape's own stop distance.
+
+    Args:
+        t, deceleration: 1-D samples (s, m/s² or any unit).
+        n_coefficients: N ≥ 1.
+        distance: D > 0, m.
+
+    Raises:
+        DifffunInputError: bad shapes, N < 1, or no positive sample.
+    """
+    from ._laws import FreeFormStop
+    from ._laws.free_form import _PIECES
+
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(deceleration, dtype=float)
+    if t.ndim != 1 or t.shape != y.shape or t.size < 2 or not t[-1] > 0:
+        raise DifffunInputError(
+            "fit_free_form_stop: t and deceleration must be 1-D samples of one length, "
+            "from 0 to the end of the shape (> 0 s)"
+        )
+    if int(n_coefficients) < 1 or not np.any(y > 0):
+        raise DifffunInputError(
+            "fit_free_form_stop: needs n_coefficients >= 1 and a positive deceleration"
+        )
+    n = int(n_coefficients)
+    m = n + 3
+    s = np.clip(t / t[-1], 0.0, 1.0) * m
+    j = np.clip(np.floor(s), 0, m - 1).astype(int)
+    r = s - j
+    rp = np.stack([np.ones_like(r), r, r * r, r**3], axis=-1)
+    basis = np.zeros((t.size, n))
+    for q in range(4):  # segment j carries piece q of basis function j - q
+        i = j - q
+        ok = (i >= 0) & (i < n)
+        basis[np.nonzero(ok)[0], i[ok]] = rp[ok] @ _PIECES[q]
+    gram, rhs = basis.T @ basis, basis.T @ y
+    w = np.clip(np.linalg.lstsq(gram, rhs, rcond=None)[0], 0.0, None)
+    step = 1.0 / np.linalg.norm(gram, 2)
+    for _ in range(2000):
+        w = np.maximum(w - step * (gram @ w - rhs), floor * max(w.max(), 1e-300))
+    w = level * w / w.max()
+    return FreeFormStop(jnp.asarray(np.log(np.expm1(w))), distance)
 
 
 def stack_scenarios(scenarios: Sequence[Scenario]) -> tuple[FunicularParams, jnp.ndarray]:

@@ -36,3 +36,32 @@ def test_tuning_shortens_the_stop_under_comfort_limits():
     assert res.objective < 24.0 - 2.0  # 16 s cycloid from 3 m/s stops in 24 m
     assert res.constraints["peak_acceleration"] <= 0.5
     assert len(res.history["objective"]) == 31
+
+
+def test_fit_free_form_stop_fits_a_shape_and_keeps_its_distance():
+    """The warm-start fit: a smooth plateau shape is reproduced by the B-spline, the
+    law stops in exactly the distance asked for, and its duration is the shape's."""
+    import numpy as np
+
+    from difffun._tune import fit_free_form_stop
+
+    t = np.linspace(0.0, 12.5, 2501)
+
+    def smoothstep(x):
+        x = np.clip(x, 0, 1)
+        return x**3 * (10 - 15 * x + 6 * x * x)
+
+    y = smoothstep(t / 2.0) * (1 - smoothstep((t - 9.5) / 3.0))
+    y = y * 3.0 / np.trapezoid(y, t)
+    distance = float(np.trapezoid(t * y, t))  # the shape's own stop distance from 3 m/s
+    law = fit_free_form_stop(t, y, 20, distance)
+    assert law.coefficients.shape == (20,)
+    assert float(law.travel(3.0)) == pytest.approx(distance, rel=1e-12)
+    assert float(law.end_time(3.0)) == pytest.approx(12.5, rel=0.02)  # a fit, not exact
+    stretch = float(law.end_time(3.0)) / 12.5
+    a = -np.asarray(law.kinematics(jnp.asarray(t * stretch), 3.0).acceleration)
+    assert np.max(np.abs(a - y)) < 0.05 * np.max(y)
+    with pytest.raises(df.DifffunInputError, match="positive deceleration"):
+        fit_free_form_stop(t, np.zeros_like(t), 8, 17.0)
+    with pytest.raises(df.DifffunInputError, match="1-D samples"):
+        fit_free_form_stop(t, y[:-1], 8, 17.0)
