@@ -3,10 +3,25 @@
 :func:`sweep` runs one :class:`~difffun.Scenario` over many parameter sets (a grid or a
 list) and returns a :class:`SweepTable`: the swept values, ``ok`` and the requested
 metrics per point. Points go in chunks through one compiled function; each chunk is
-split across every device (the chunk padded to a multiple of the device count) and
-vmapped on each. Every device runs the same single-device program (one compile of one
-HLO module per device, not an SPMD program over a mesh), so a sweep's results are
-bit-identical whatever the number of devices, for the same points per device.
+put on a 1-D device mesh (``NamedSharding(mesh, P("points"))``, the chunk padded to a
+multiple of the device count) and vmapped on each device.
+
+Dispatch (``sweep(..., dispatch=...)``): how the devices run their shards.
+
+* ``"per_device"`` (the default): every device runs the same single-device program
+  on its shard of the chunk (one compile of one HLO module per device, not an SPMD
+  program), and the shards of the results are assembled into arrays with the chunk's
+  ``NamedSharding`` (``jax.make_array_from_single_device_arrays``). A sweep's results
+  are then bit-identical whatever the number of devices, for the same points per
+  device. Costs N compiles for N devices (once per process, cached).
+* ``"spmd"``: JAX's own SPMD engine: ``jax.shard_map`` over the mesh, the points split
+  on its axis and the base replicated, compiled once by XLA's SPMD partitioner for
+  every device of every process. The partitioner's pipeline orders XLA's passes
+  differently from the single-device one, so floating-point re-associations land
+  elsewhere: results agree with a one-device sweep to ~1e-11 relative (peak
+  accelerations, differences of large tensions; jerks to ~4e-10, residual amplitudes
+  to a few ulp of the car position), not bit for bit. One compile, and on 2 CPU
+  devices 7-13% more sims/s than ``"per_device"`` (1024 points of the forward stop).
 
 Engines. Both compute :func:`difffun.metrics` of the run sampled every ``dt_save``:
 
@@ -54,10 +69,10 @@ Devices. On a CPU-only machine JAX shows one device; to shard over N cores set
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` in the environment before
 Python starts (``import difffun`` starts JAX). Multi-host: call
 ``jax.distributed.initialize()`` in every process first; the mesh then spans
-``jax.devices()`` of all processes, every process builds the same points and runs
-only its own devices' shares, and every process receives the whole table (the shares
-assembled with ``jax.make_array_from_single_device_arrays``, then
-``multihost_utils.process_allgather``)::
+``jax.devices()`` of all processes, every process builds the same points and feeds
+only its own shards (``jax.make_array_from_callback``), its devices run only those
+(either dispatch), and every process receives the whole table
+(``multihost_utils.process_allgather`` of the sharded results)::
 
     import jax
     jax.distributed.initialize()  # coordinator address, process count and id: env
@@ -113,6 +128,7 @@ __all__ = [
     "sweep_names",
     "WORST_IS_MIN",
     "SAMPLES_PER_STEP",
+    "DISPATCHES",
 ]
 
 #: Metrics whose worst value is the smallest (the others: the largest).
@@ -123,6 +139,12 @@ WORST_IS_MIN: tuple[str, ...] = ("wire1_min_tension", "wire2_min_tension")
 #: samples for every member, so K trades clipped steps against wasted slots; 16 was
 #: the fastest of 8/12/16/24/32 for dt_save = 0.01 s at rtol = 1e-6 on 2 CPU cores.
 SAMPLES_PER_STEP = 16
+
+#: How :func:`sweep` runs a chunk on several devices: ``"per_device"`` (the default;
+#: every device runs the same single-device program, bit-identical across device
+#: counts, one compile per device) or ``"spmd"`` (one ``shard_map`` program over the
+#: mesh, one compile; agrees to ~1e-11 relative).
+DISPATCHES: tuple[str, ...] = ("per_device", "spmd")
 
 _STATUS = ("ok", "max_steps_reached", "dt_min_reached", "nonfinite")
 _INVALID = 100  # status codes >= this are infeasible inputs (see _PROBLEMS)
@@ -986,22 +1008,11 @@ def _core_point(plan: _Plan, base: tuple, values: dict):
 
 _TRACES = {"count": 0}  # how often a chunk function was traced (tests: no retrace)
 _COMPILED: collections.OrderedDict = collections.OrderedDict()  # LRU of executables
-_COMPILED_MAX = 128  # (plan, device, lanes) entries
+_COMPILED_MAX = 128  # (plan, device or mesh, lanes) entries
 
 
-@functools.lru_cache(maxsize=64)
-def _chunk_function(plan: _Plan):
-    """The jitted single-device chunk function (one device's share of a chunk).
-
-    There is deliberately no ``shard_map`` here: every device runs this very program,
-    compiled for one device (:func:`_compiled`), so that a point's result does not
-    depend on how many devices share the chunk. An SPMD program over an N-device mesh
-    is compiled through XLA's SPMD partitioner pipeline, whose clean-up passes (CSE,
-    DCE) run before the algebraic simplifier; the simplifier's value-changing
-    rewrites (re-association of products and quotients) then land elsewhere than in
-    the single-device compile, and results differ in the last bits (1e-11 relative in
-    peak accelerations, which are differences of large tensions).
-    """
+def _local_chunk(plan: _Plan):
+    """One device's share of a chunk, as a traceable function of (base, values)."""
 
     def local(base, values):
         _TRACES["count"] += 1
@@ -1009,7 +1020,44 @@ def _chunk_function(plan: _Plan):
             return _fast_chunk(plan, base, values)
         return jax.vmap(lambda v: _core_point(plan, base, v))(values)
 
-    return jax.jit(local)
+    return local
+
+
+@functools.lru_cache(maxsize=64)
+def _chunk_function(plan: _Plan):
+    """The jitted single-device chunk function (``dispatch="per_device"``).
+
+    There is deliberately no ``shard_map`` here: every device runs this very program,
+    compiled for one device (:func:`_compiled`), so that a point's result does not
+    depend on how many devices share the chunk. An SPMD program over an N-device mesh
+    (:func:`_spmd_chunk_function`) is compiled through XLA's SPMD partitioner
+    pipeline, whose clean-up passes (CSE, DCE) run before the algebraic simplifier;
+    the simplifier's value-changing rewrites (re-association of products and
+    quotients) then land elsewhere than in the single-device compile, and results
+    differ in the last bits (1e-11 relative in peak accelerations, which are
+    differences of large tensions).
+    """
+    return jax.jit(_local_chunk(plan))
+
+
+@functools.lru_cache(maxsize=16)
+def _spmd_chunk_function(plan: _Plan, mesh: Mesh):
+    """The jitted SPMD chunk function over a 1-D mesh (``dispatch="spmd"``).
+
+    ``jax.shard_map`` of the same per-device body, the points split over the mesh
+    axis ``"points"`` and the base replicated: one program, compiled once by XLA's
+    SPMD partitioner for every device of every process. Its results agree with the
+    single-device program's to ~1e-11 relative, not bit for bit (see
+    :func:`_chunk_function`).
+    """
+    sharded = jax.shard_map(
+        _local_chunk(plan),
+        mesh=mesh,
+        in_specs=(P(), P("points")),
+        out_specs=P("points"),
+        check_vma=False,
+    )
+    return jax.jit(sharded)
 
 
 @functools.lru_cache(maxsize=64)
@@ -1072,26 +1120,37 @@ def _default_target(platform: str, plan: _Plan) -> int:
     return 1 << 16 if plan.engine == "fast" else 4096
 
 
-def _from_devices(outs: list[dict], sharding: NamedSharding) -> dict:
-    """One chunk's result as NumPy, from the per-device results of this process.
-
-    ``outs`` are the results of this process's devices, in mesh order. On one process
-    they are the whole chunk; on several, they are assembled into global arrays
-    sharded like the chunk and gathered, so that every process gets the whole chunk.
-    """
+def _to_mesh(arrays: dict[str, np.ndarray], sharding: NamedSharding) -> dict:
+    """Put a chunk on the mesh: global arrays with the point axis split across the
+    devices (on several processes each process supplies only its own shards)."""
     if jax.process_count() == 1:
-        return {k: np.concatenate([np.asarray(o[k]) for o in outs]) for k in outs[0]}
-    from jax.experimental import multihost_utils
+        return {k: jax.device_put(v, sharding) for k, v in arrays.items()}
+    return {
+        k: jax.make_array_from_callback(v.shape, sharding, lambda idx, v=v: v[idx])
+        for k, v in arrays.items()
+    }
 
+
+def _assemble(outs: list[dict], sharding: NamedSharding) -> dict:
+    """This process's per-device results (``dispatch="per_device"``) as global arrays
+    sharded like the chunk (``jax.make_array_from_single_device_arrays``: no copy)."""
     n = sharding.mesh.devices.size * int(outs[0]["status"].shape[0])
-    glob = {
+    return {
         k: jax.make_array_from_single_device_arrays(
             (n,), sharding, [o[k] for o in outs]
         )
         for k in outs[0]
     }
+
+
+def _from_mesh(tree) -> dict:
+    """One chunk's result (global arrays on the mesh) as NumPy, on every process."""
+    if jax.process_count() == 1:
+        return jax.tree_util.tree_map(np.asarray, tree)
+    from jax.experimental import multihost_utils
+
     return jax.tree_util.tree_map(
-        np.asarray, multihost_utils.process_allgather(glob, tiled=True)
+        np.asarray, multihost_utils.process_allgather(tree, tiled=True)
     )
 
 
@@ -1133,6 +1192,7 @@ def sweep(
     engine: str = "auto",
     chunk_size: int | None = None,
     devices: Sequence | None = None,
+    dispatch: str = "per_device",
     samples_per_step: int = SAMPLES_PER_STEP,
     progress: bool | Callable[[int, int], None] = False,
 ) -> SweepTable:
@@ -1163,8 +1223,15 @@ def sweep(
             count). Default: a power of two per device, at most 1024 per CPU device
             (65 536 per GPU) for the fast engine, within half the free memory by the
             compiled per-point estimate (``memory_analysis``).
-        devices: the devices to split each chunk over (default: ``jax.devices()``,
-            every device of every process); each runs the same single-device program.
+        devices: the devices of the 1-D mesh each chunk is split over (default:
+            ``jax.devices()``, every device of every process).
+        dispatch: how the devices run their shards (:data:`DISPATCHES`).
+            ``"per_device"`` (default): every device runs the same single-device
+            program on its shard; results are bit-identical whatever the number of
+            devices (for the same points per device); one compile per device.
+            ``"spmd"``: one SPMD program (``jax.shard_map`` over the mesh, compiled
+            once by XLA's SPMD partitioner for all devices); results agree with a
+            one-device sweep to ~1e-11 relative, not bit for bit.
         samples_per_step: sample slots per adaptive step (:data:`SAMPLES_PER_STEP`).
         progress: ``True`` for a progress bar on stderr, or ``f(chunks_done,
             points_done)``.
@@ -1184,6 +1251,11 @@ def sweep(
     if not isinstance(base, Scenario):
         raise DifffunInputError(
             f"base must be a difffun.Scenario; got {type(base).__name__}"
+        )
+    if dispatch not in DISPATCHES:
+        raise DifffunInputError(
+            f"dispatch must be one of {', '.join(map(repr, DISPATCHES))}; got "
+            f"{dispatch!r}"
         )
     cols, shape, axes = _points(points)
     _check_sweep_names(base, cols)
@@ -1209,7 +1281,9 @@ def sweep(
         good = int(np.flatnonzero(~invalid)[0])
         values = {k: np.where(invalid, v[good], v) for k, v in values.items()}
 
-    out, run = _execute(plan, base, base_tree, values, devices, chunk_size, progress)
+    out, run = _execute(
+        plan, base, base_tree, values, devices, chunk_size, progress, dispatch
+    )
 
     status = np.where(invalid, codes, out["status"].astype(int))
     ok = status == 0
@@ -1360,15 +1434,21 @@ def _feasibility(plan, base_tree, values):
     return codes, info
 
 
-def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
-    """Run every point: chunks split over the devices, each share through the same
-    single-device program (see :func:`_chunk_function`)."""
+def _execute(plan, base, base_tree, values, devices, chunk_size, progress, dispatch):
+    """Run every point: chunks split over a 1-D mesh of the devices.
+
+    Each chunk goes on the mesh as ``NamedSharding(mesh, P("points"))`` arrays. With
+    ``dispatch="per_device"`` every device runs the same single-device program on its
+    shard (see :func:`_chunk_function`) and the shards of the results are assembled
+    into arrays with that same sharding; with ``"spmd"`` one SPMD program
+    (``shard_map``, :func:`_spmd_chunk_function`) runs on the whole mesh.
+    """
     n_points = next(iter(values.values())).size if values else 1
     devices = list(jax.devices() if devices is None else devices)
     n_dev = len(devices)
     mesh = Mesh(np.array(devices), ("points",))
     # This process's devices and their positions in the mesh (all of them on one
-    # process): device `pos` runs rows pos * lanes ... (pos + 1) * lanes of a chunk.
+    # process): device `pos` holds rows pos * lanes ... (pos + 1) * lanes of a chunk.
     mine = [
         (i, d) for i, d in enumerate(devices) if d.process_index == jax.process_index()
     ]
@@ -1389,15 +1469,26 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
     else:
         cap = max(1, budget // _estimate_point_bytes(plan, n_state))
         lanes = _lanes_per_device(n_points, n_dev, _default_target(platform, plan), cap)
-    executables, compile_s, per_point, lanes = _compiled(
-        plan,
-        [d for _, d in mine],
-        base_tree,
-        values,
-        lanes,
-        budget,
-        adjustable=chunk_size is None,
-    )
+    adjustable = chunk_size is None
+    sharding = NamedSharding(mesh, P("points"))
+    if dispatch == "spmd":
+        compiled, compile_s, per_point, lanes = _compiled_spmd(
+            plan, mesh, base_tree, values, lanes, budget, adjustable=adjustable
+        )
+        n_exe = 1
+        base_dev = jax.device_put(base_tree, NamedSharding(mesh, P()))
+    else:
+        executables, compile_s, per_point, lanes = _compiled(
+            plan,
+            [d for _, d in mine],
+            base_tree,
+            values,
+            lanes,
+            budget,
+            adjustable=adjustable,
+        )
+        n_exe = len(executables)
+        base_on = [jax.device_put(base_tree, d) for _, d in mine]
     chunk = lanes * n_dev
     n_chunks = math.ceil(n_points / chunk)
     padded = n_chunks * chunk
@@ -1405,8 +1496,6 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
         k: np.concatenate([v, np.full(padded - n_points, v[0])])
         for k, v in values.items()
     }
-    sharding = NamedSharding(mesh, P("points"))
-    base_on = [jax.device_put(base_tree, d) for _, d in mine]
     if callable(progress):
         report = progress
     else:
@@ -1417,23 +1506,31 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
     pending: list = []
 
     def launch(i):
-        # Every device's share of chunk i, asynchronously: the same executable code
-        # (one compile per device of one HLO module) on `lanes` points each.
-        start = i * chunk
-        res = []
-        for (pos, d), exe, b in zip(mine, executables, base_on, strict=True):
-            lo = start + pos * lanes
-            share = {k: jax.device_put(v[lo : lo + lanes], d) for k, v in pad.items()}
-            res.append(exe(b, share))
-        return res
+        # Chunk i on the mesh, computed asynchronously; the result is a dict of
+        # global arrays sharded like the chunk.
+        piece = _to_mesh(
+            {k: v[i * chunk : (i + 1) * chunk] for k, v in pad.items()}, sharding
+        )
+        if dispatch == "spmd":
+            return compiled(base_dev, piece)
+        # Every device's shard through the same single-device program (one compile
+        # per device of one HLO module), on `lanes` points each.
+        local = {
+            k: {s.device: s.data for s in a.addressable_shards}
+            for k, a in piece.items()
+        }
+        res = [
+            exe(b, {k: local[k][d] for k in piece})
+            for (_, d), exe, b in zip(mine, executables, base_on, strict=True)
+        ]
+        return _assemble(res, sharding)
 
-    def collect(res):
+    def collect(out):
         if not shards:
-            # Where each share actually ran: the device that holds its result.
-            for r in res:
-                for piece in r["status"].addressable_shards:
-                    shards[str(piece.device)] = int(piece.data.shape[0])
-        outs.append(_from_devices(res, sharding))
+            # Where each share lives: the devices that hold the result's shards.
+            for piece in out["status"].addressable_shards:
+                shards[str(piece.device)] = int(piece.data.shape[0])
+        outs.append(_from_mesh(out))
         if report is not None:
             report(len(outs), min(len(outs) * chunk, n_points))
 
@@ -1447,6 +1544,8 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress):
     run_s = time.perf_counter() - t_run
     merged = {k: np.concatenate([o[k] for o in outs])[:n_points] for k in outs[0]}
     run = {
+        "dispatch": dispatch,
+        "executables": n_exe,
         "devices": [str(d) for d in devices],
         "device_kind": devices[0].device_kind,
         "platform": platform,
@@ -1497,6 +1596,7 @@ def _compiled(plan, devices, base_tree, values, lanes, budget, *, adjustable):
     def key_of(device, lanes):
         return (
             plan,
+            "per_device",
             device.id,
             lanes,
             jax.tree_util.tree_structure(base_tree),
@@ -1516,18 +1616,6 @@ def _compiled(plan, devices, base_tree, values, lanes, budget, *, adjustable):
             base_tree,
         )
         return fn.lower(base_spec, spec)
-
-    def per_point_of(compiled, lanes):
-        try:
-            ma = compiled.memory_analysis()
-            total = (
-                ma.temp_size_in_bytes
-                + ma.argument_size_in_bytes
-                + ma.output_size_in_bytes
-            )
-            return int(math.ceil(total / lanes))
-        except Exception:  # noqa: BLE001 - not every backend reports it
-            return None
 
     def compile_all(devs, lanes):
         # Lower in this thread (tracing is not thread-safe), compile in a pool.
@@ -1553,7 +1641,7 @@ def _compiled(plan, devices, base_tree, values, lanes, budget, *, adjustable):
             break
         compiled_any = True
         built = compile_all(missing, lanes)
-        per_point = per_point_of(built[0], lanes)
+        per_point = _per_point_bytes(built[0], lanes)
         if adjustable and per_point and lanes > 1 and per_point * lanes > budget:
             lanes = max(1, lanes // 2)
             continue
@@ -1569,6 +1657,70 @@ def _compiled(plan, devices, base_tree, values, lanes, budget, *, adjustable):
         _COMPILED.popitem(last=False)
     compile_s = time.perf_counter() - t0 if compiled_any else 0.0
     return executables, compile_s, per_point, lanes
+
+
+def _per_point_bytes(compiled, lanes: int) -> int | None:
+    """Bytes per point (on one device) from XLA's ``memory_analysis``, if reported."""
+    try:
+        ma = compiled.memory_analysis()
+        total = (
+            ma.temp_size_in_bytes + ma.argument_size_in_bytes + ma.output_size_in_bytes
+        )
+        return int(math.ceil(total / lanes))
+    except Exception:  # noqa: BLE001 - not every backend reports it
+        return None
+
+
+def _compiled_spmd(plan, mesh, base_tree, values, lanes, budget, *, adjustable):
+    """The compiled SPMD chunk function for ``lanes`` points per device (cached).
+
+    One compile, by XLA's SPMD partitioner, of :func:`_spmd_chunk_function` for the
+    whole mesh (every process compiles the same program for all devices). Memory
+    and the halving of ``lanes`` as in :func:`_compiled` (``memory_analysis`` of an
+    SPMD executable is per device).
+    """
+    n_dev = mesh.devices.size
+    t0 = time.perf_counter()
+    compiled_any = False
+    while True:
+        key = (
+            plan,
+            "spmd",
+            tuple(d.id for d in mesh.devices.flat),
+            lanes,
+            jax.tree_util.tree_structure(base_tree),
+            tuple(jnp.shape(x) for x in jax.tree_util.tree_leaves(base_tree)),
+            tuple(sorted(values)),
+        )
+        hit = _COMPILED.get(key)
+        if hit is not None:
+            break
+        compiled_any = True
+        points = NamedSharding(mesh, P("points"))
+        replicated = NamedSharding(mesh, P())
+        spec = {
+            k: jax.ShapeDtypeStruct((lanes * n_dev,), jnp.float64, sharding=points)
+            for k in values
+        }
+        base_spec = jax.tree_util.tree_map(
+            lambda x: jax.ShapeDtypeStruct(
+                jnp.shape(x), jnp.result_type(x), sharding=replicated
+            ),
+            base_tree,
+        )
+        compiled = _spmd_chunk_function(plan, mesh).lower(base_spec, spec).compile()
+        per_point = _per_point_bytes(compiled, lanes)
+        if adjustable and per_point and lanes > 1 and per_point * lanes > budget:
+            lanes = max(1, lanes // 2)
+            continue
+        _COMPILED[key] = (compiled, per_point)
+        break
+    _COMPILED.move_to_end(key)
+    compiled, per_point = _COMPILED[key]
+    while len(_COMPILED) > _COMPILED_MAX:
+        _COMPILED.popitem(last=False)
+    compile_s = time.perf_counter() - t0 if compiled_any else 0.0
+    return compiled, compile_s, per_point, lanes
 
 
 # ------------------------------------------------------------------------------------

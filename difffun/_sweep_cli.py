@@ -22,7 +22,11 @@ worst point per metric, infeasible and failed points) and, for a 2-D sweep,
 with one curve per metric for a 1-D sweep).
 Everything is computed before anything is written; each file is written atomically.
 
-The points are sharded over every device JAX sees (``--devices N``: the first N). On a
+The points are sharded over every device JAX sees (``--devices N``: the first N).
+``--dispatch per_device`` (the default) runs the same single-device program on every
+device: results bit-identical whatever the device count, one compile per device.
+``--dispatch spmd`` runs one ``shard_map`` program over the device mesh, compiled once
+by XLA's SPMD partitioner: results agree to ~1e-11 relative, not bit for bit. On a
 CPU-only machine JAX sees one device unless the environment sets
 ``XLA_FLAGS=--xla_force_host_platform_device_count=<cores>`` before the command starts
 (``import difffun`` starts JAX, so the command cannot do it itself).
@@ -82,6 +86,14 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--engine", default="auto", choices=("auto", "fast", "core"))
     p.add_argument("--devices", type=int, default=None, help="use the first N devices")
+    p.add_argument(
+        "--dispatch",
+        default="per_device",
+        choices=("per_device", "spmd"),
+        help="per_device: the same single-device program on every device "
+        "(bit-identical across device counts, one compile per device); spmd: one "
+        "shard_map program over the mesh (one compile, agrees to ~1e-11)",
+    )
     p.add_argument("--chunk-size", type=int, default=None, help="points per call")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     p.add_argument("--out", default=os.path.join("results", "sweep"))
@@ -220,6 +232,7 @@ def main(args) -> int:
         engine=args.engine,
         chunk_size=args.chunk_size,
         devices=devices,
+        dispatch=args.dispatch,
         progress=args.progress,
     )
     figures = _figures(table) if table.shape is not None else []
@@ -290,6 +303,8 @@ def _summary(table, args, wall: float, note: str | None) -> dict:
         "chunk_size": info["chunk_size"],
         "chunks": info["chunks"],
         "engine": info["engine"],
+        "dispatch": info["dispatch"],
+        "executables": info["executables"],
         "solver": info["solver"],
         "rtol": info["rtol"],
         "atol": info["atol"],

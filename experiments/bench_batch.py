@@ -12,7 +12,11 @@ several repeats (the machine may be shared: treat single figures loosely):
 * ``core``: ``jax.jit(jax.vmap(simulate))`` (the batch helpers of the core);
 * ``sweep``: :func:`difffun._batch.sweep`, the metrics-only fast engine, sharded over
   every device (adaptive steps, and constant steps of ``--fixed-dt``);
-* for 1024 points also every metric at dt_save = 0.01 s.
+* for 1024 points also every metric at dt_save = 0.01 s;
+* for 1024 points the two multi-device dispatches of the sweep, interleaved:
+  ``per_device`` (the default: the same single-device program on every device,
+  bit-identical across device counts, one compile per device) and ``spmd`` (one
+  ``shard_map`` program over the mesh, one compile), compile time and sims/s.
 
 Then: compile times, peak memory (``resource.getrusage`` and XLA's
 ``memory_analysis`` per point), solver steps per simulation, a machine-limit estimate
@@ -59,6 +63,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import difffun as df  # noqa: E402
+from difffun import _batch  # noqa: E402
 from difffun import _model as model  # noqa: E402
 from difffun._batch import compare_tables, grid, sweep  # noqa: E402
 
@@ -129,7 +134,7 @@ def core_batch(kind: str, n: int, repeat: int) -> dict:
 
 
 def sweep_batch(
-    kind: str, n: int, repeat: int, *, fixed_dt=None, metrics=FINAL
+    kind: str, n: int, repeat: int, *, fixed_dt=None, metrics=FINAL, dispatch=None
 ) -> dict:
     params, v0 = df.paper_case("A")
     if kind == "forward":
@@ -139,11 +144,13 @@ def sweep_batch(
             params, v0, df.ConstantDeceleration(0.25), on="car1", options=OPTS
         )
     opts = df.SolverOptions(rtol=TOL, atol=TOL, fixed_dt=fixed_dt)
+    more = {} if dispatch is None else {"dispatch": dispatch}
     first = sweep(
         base,
         {"passengers_1": np.linspace(0.0, 150.0, n)},
         metrics=metrics,
         options=opts,
+        **more,
     )
     runs = []
     for r in range(repeat):
@@ -152,6 +159,7 @@ def sweep_batch(
             {"passengers_1": np.linspace(0.0, 150.0, n) + 1e-3 * (r + 1)},
             metrics=metrics,
             options=opts,
+            **more,
         )
         runs.append(tab.info)
     fastest = min(runs, key=lambda i: i["run_s"])
@@ -164,6 +172,8 @@ def sweep_batch(
         "chunk_size": fastest["chunk_size"],
         "chunks": fastest["chunks"],
         "devices": len(fastest["devices"]),
+        "dispatch": fastest["dispatch"],
+        "executables": fastest["executables"],
         "bytes_per_point": fastest["bytes_per_point"],
         "ok": fastest["ok"],
         "peak_rss_mb": peak_rss_mb(),
@@ -359,6 +369,32 @@ def main(argv=None) -> int:
             f"{v['sims_per_s']:8.0f}/s, compile {v['compile_s']:.1f} s"
         )
 
+    # The two dispatches on the same workload, interleaved round by round (the machine
+    # may be shared), each compiled afresh once.
+    dispatch_rows: dict = {}
+    if len(devices) > 1:
+        n_d = 256 if args.quick else 1024
+        for name in _batch.DISPATCHES:
+            _batch._COMPILED.clear()
+            dispatch_rows[name] = [sweep_batch("forward", n_d, 1, dispatch=name)]
+        for _ in range(1 if args.quick else 3):
+            for name in _batch.DISPATCHES:
+                dispatch_rows[name].append(
+                    sweep_batch("forward", n_d, 1, dispatch=name)
+                )
+        for name, rows in dispatch_rows.items():
+            best = max(rows, key=lambda r: r["sims_per_s"])
+            dispatch_rows[name] = {
+                **best,
+                "compile_s": rows[0]["compile_s"],
+                "sims_per_s_all_rounds": [r["sims_per_s"] for r in rows],
+            }
+            print(
+                f"  dispatch {name:10s} batch {n_d}: {best['sims_per_s']:8.0f}/s, "
+                f"compile {rows[0]['compile_s']:.1f} s ({best['executables']} "
+                f"executable(s) on {best['devices']} devices)"
+            )
+
     # Accuracy on a 16 x 4 grid that includes the stiffest points (39 m wires), against
     # an adaptive reference at rtol = atol = 1e-9: adaptive 1e-6 and fixed steps.
     params, v0 = df.paper_case("A")
@@ -491,6 +527,7 @@ def main(argv=None) -> int:
         "fixed_dt": args.fixed_dt,
         "batches": table,
         "all_metrics_1024": metrics_rows,
+        "dispatch_1024": dispatch_rows,
         "accuracy": accuracy,
         "peak_flops": peak,
         "machine_limit": limits,

@@ -154,6 +154,8 @@ def test_input_errors(base):
         sweep(base, {"passengers_1": [1.0]}, keep_total_length=True)
     with pytest.raises(df.DifffunInputError, match="every point of the sweep"):
         sweep(base, {"wire_length_2": [5.0, 10.0]})
+    with pytest.raises(df.DifffunInputError, match="dispatch must be one of"):
+        sweep(base, {"passengers_1": [1.0]}, dispatch="shard_map")
 
 
 def test_fixed_step_accuracy_check(base):
@@ -236,6 +238,7 @@ def test_cli_sweep_writes_csv_summary_and_heatmaps(tmp_path, table):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["points"] == 4 and summary["ok"] == 4
     assert summary["devices_used"] >= 1 and summary["sims_per_s"] > 0
+    assert summary["dispatch"] == "per_device" and summary["executables"] >= 1
     assert summary["shape"] == [2, 2] and summary["keep_total_length"] is True
     worst = summary["worst"]["wire2_min_tension"]
     assert worst["value"] == pytest.approx(float(np.min(table["wire2_min_tension"])))
@@ -279,51 +282,97 @@ SHARDING = textwrap.dedent(
                        options=df.SolverOptions(rtol=1e-6, atol=1e-6))
     pts = {"passengers_1": np.linspace(0, 150, 13)}
     metrics = df.METRIC_NAMES
-    # 4 devices x 4 points per call; the unsharded reference runs 4-point chunks on
-    # one device, compiled afresh (the executables' cache emptied in between).
+    # 4 devices x 4 points per call, by both dispatches; the unsharded reference runs
+    # 4-point chunks on one device, compiled afresh (the executables' cache emptied).
+    spmd = sweep(base, pts, metrics=metrics, chunk_size=16, dispatch="spmd")
     sharded = sweep(base, pts, metrics=metrics, chunk_size=16)
     _batch._COMPILED.clear()
     single = sweep(base, pts, metrics=metrics, chunk_size=4, devices=jax.devices()[:1])
+    keys = ("dispatch", "executables", "points_per_device", "chunks", "padded_points")
     print(json.dumps({
         "identical": {k: bool(np.array_equal(sharded[k], single[k]))
                       for k in (*metrics, "num_steps", "ok", "status")},
         "reference_compiled": single.info["compile_s"] > 0,
-        "per_device": sharded.info["points_per_device"],
-        "reference_devices": single.info["points_per_device"],
-        "chunks": sharded.info["chunks"],
-        "padded": sharded.info["padded_points"],
+        "info": {k: sharded.info[k] for k in keys},
+        "spmd_info": {k: spmd.info[k] for k in keys},
+        "reference_info": {k: single.info[k] for k in keys},
         "ok": int(sharded.ok.sum()),
+        "single": {k: single[k].tolist() for k in (*metrics, "num_steps", "status")},
+        "spmd": {k: spmd[k].tolist() for k in (*metrics, "num_steps", "status")},
     }))
     """
 )
 
 
-def test_sharded_sweep_equals_unsharded_and_is_split_across_4_devices():
+@pytest.fixture(scope="module")
+def four_devices():
+    """One subprocess with 4 CPU devices: both dispatches and the 1-device sweep."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
     proc = subprocess.run(
         [sys.executable, "-c", SHARDING],
         env=env,
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=400,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    res = json.loads(proc.stdout.strip().splitlines()[-1])
-    # Bit for bit: every device runs the single-device program (see _chunk_function),
-    # so a point's result does not depend on the number of devices.
-    assert res["identical"] == dict.fromkeys(res["identical"], True), res["identical"]
-    assert set(res["identical"]) >= set(df.METRIC_NAMES) | {"num_steps", "status"}
-    assert res["ok"] == 13 and res["reference_compiled"]
-    # Split 4 ways: where each share's result lives, i.e. where it ran.
-    per_device = res["per_device"]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _split_4_ways(info):
+    # Where each share's result lives, i.e. where it ran.
+    per_device = info["points_per_device"]
     assert len(per_device) == 4 and sorted(per_device.values()) == [4, 4, 4, 4]
     assert set(per_device) in (
         {f"TFRT_CPU_{i}" for i in range(4)},
         {f"cpu:{i}" for i in range(4)},
     )
-    assert len(res["reference_devices"]) == 1
-    assert list(res["reference_devices"].values()) == [4]
-    assert res["chunks"] == 1 and res["padded"] == 3  # 13 points padded to 16
+    assert info["chunks"] == 1 and info["padded_points"] == 3  # 13 points -> 16
+
+
+def test_sharded_sweep_equals_unsharded_and_is_split_across_4_devices(four_devices):
+    res = four_devices
+    # Bit for bit: every device runs the single-device program (see _chunk_function),
+    # so a point's result does not depend on the number of devices.
+    assert res["identical"] == dict.fromkeys(res["identical"], True), res["identical"]
+    assert set(res["identical"]) >= set(df.METRIC_NAMES) | {"num_steps", "status"}
+    assert res["ok"] == 13 and res["reference_compiled"]
+    assert res["info"]["dispatch"] == "per_device"
+    assert res["info"]["executables"] == 4  # one per device, of the same module
+    _split_4_ways(res["info"])
+    ref = res["reference_info"]
+    assert list(ref["points_per_device"].values()) == [4]
+    assert ref["executables"] == 1
+
+
+# The SPMD dispatch's tolerance against the 1-device sweep. Not bit-identical: XLA's
+# SPMD partitioner pipeline runs its clean-up passes before the algebraic simplifier,
+# whose re-associations then land elsewhere than in the single-device compile, so the
+# last bits differ. Measured (13 points, rtol = atol = 1e-6, 4 devices; 2 alike):
+# peaks, tensions, torque, stop distances within 1.4e-11 relative; jerks (derivatives
+# along the flow of differences of large tensions) within 3.8e-10; residual amplitudes
+# (half the peak-to-peak of a car position of metres) within 3e-14 m absolute, a few
+# ulp of the position, which is 6e-8 of car 2's 0.5 um amplitude.
+SPMD_RTOL = {"car1_peak_jerk": 2e-9, "car2_peak_jerk": 2e-9}
+SPMD_ATOL = {"car1_residual_amplitude": 1e-12, "car2_residual_amplitude": 1e-12}
+
+
+def test_spmd_sweep_is_split_across_4_devices_and_agrees_to_1e_10(four_devices):
+    res = four_devices
+    info = res["spmd_info"]
+    assert info["dispatch"] == "spmd" and info["executables"] == 1  # one SPMD program
+    _split_4_ways(info)
+    spmd, single = res["spmd"], res["single"]
+    assert spmd["status"] == single["status"] == ["ok"] * 13
+    assert spmd["num_steps"] == single["num_steps"]
+    for m in df.METRIC_NAMES:
+        np.testing.assert_allclose(
+            spmd[m],
+            single[m],
+            rtol=SPMD_RTOL.get(m, 1e-10),
+            atol=SPMD_ATOL.get(m, 0.0),
+            err_msg=m,
+        )
 
 
 @pytest.mark.slow
@@ -429,19 +478,26 @@ MULTIHOST = textwrap.dedent(
     params, v0 = df.paper_case("A")
     base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan",
                        options=df.SolverOptions(rtol=1e-6, atol=1e-6))
-    tab = sweep(base, {"passengers_1": np.linspace(0, 150, 10)},
-                metrics=("car2_peak_acceleration", "car1_stop_distance"))
+    pts = {"passengers_1": np.linspace(0, 150, 10)}
+    metrics = ("car2_peak_acceleration", "car1_stop_distance")
+    tab = sweep(base, pts, metrics=metrics)
+    spmd = sweep(base, pts, metrics=metrics, dispatch="spmd")
     print(json.dumps({"devices": len(jax.devices()),
                       "local": tab.info["points_per_device"],
                       "x": tab["car1_stop_distance"].tolist(),
-                      "ok": int(tab.ok.sum())}))
+                      "a": tab["car2_peak_acceleration"].tolist(),
+                      "ok": int(tab.ok.sum()),
+                      "spmd_local": spmd.info["points_per_device"],
+                      "spmd_a": spmd["car2_peak_acceleration"].tolist(),
+                      "spmd_ok": int(spmd.ok.sum())}))
     """
 )
 
 
 @pytest.mark.slow
 def test_two_process_sweep_with_jax_distributed(tmp_path):
-    """jax.distributed on localhost: 2 processes x 2 CPU devices = one 4-device mesh."""
+    """jax.distributed on localhost: 2 processes x 2 CPU devices = one 4-device mesh,
+    with either dispatch."""
     import socket
 
     with socket.socket() as sock:
@@ -463,3 +519,8 @@ def test_two_process_sweep_with_jax_distributed(tmp_path):
     assert all(r["devices"] == 4 and r["ok"] == 10 for r in res)
     assert res[0]["x"] == res[1]["x"]  # every process gets the whole table
     assert all(list(r["local"].values()) == [4, 4] for r in res)  # its own 2 shards
+    # The SPMD dispatch across the two processes: one program over the 4-device mesh.
+    assert all(r["spmd_ok"] == 10 for r in res)
+    assert all(list(r["spmd_local"].values()) == [4, 4] for r in res)
+    assert res[0]["spmd_a"] == res[1]["spmd_a"]
+    np.testing.assert_allclose(res[0]["spmd_a"], res[0]["a"], rtol=1e-10)
