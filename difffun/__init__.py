@@ -16,11 +16,22 @@ from ._batch import compare_tables as compare_tables  # noqa: E402
 from ._batch import fixed_step_deviation as fixed_step_deviation  # noqa: E402
 from ._batch import grid as grid  # noqa: E402
 from ._batch import sweep as sweep  # noqa: E402
+from ._audit import Audit as Audit  # noqa: E402
+from ._audit import audit as audit  # noqa: E402
+from ._closed_loop import AbstractController as AbstractController  # noqa: E402
+from ._closed_loop import ClosedLoop as ClosedLoop  # noqa: E402
+from ._closed_loop import EnergyShapingStop as EnergyShapingStop  # noqa: E402
+from ._closed_loop import SpeedPI as SpeedPI  # noqa: E402
+from ._closed_loop import tune_gains as tune_gains  # noqa: E402
 from ._drives import AbstractDrive as AbstractDrive  # noqa: E402
 from ._drives import CapstanKinematics as CapstanKinematics  # noqa: E402
 from ._drives import CapstanState as CapstanState  # noqa: E402
 from ._drives import MotorTorque as MotorTorque  # noqa: E402
 from ._drives import Planner as Planner  # noqa: E402
+from ._drivetrain import Gearbox as Gearbox  # noqa: E402
+from ._drivetrain import GearMesh as GearMesh  # noqa: E402
+from ._drivetrain import MotorLimits as MotorLimits  # noqa: E402
+from ._drivetrain import mesh_forces as mesh_forces  # noqa: E402
 from ._errors import DifffunError as DifffunError  # noqa: E402
 from ._errors import DifffunInputError as DifffunInputError  # noqa: E402
 from ._errors import SimulationError as SimulationError  # noqa: E402
@@ -65,8 +76,10 @@ from ._scenario import parse_scenario as parse_scenario  # noqa: E402
 from ._simulate import check_scenario as check_scenario  # noqa: E402
 from ._simulate import plan as plan  # noqa: E402
 from ._simulate import simulate as simulate  # noqa: E402
+from ._slack import SlackIntervals as SlackIntervals  # noqa: E402
 from ._solution import COLUMNS as COLUMNS  # noqa: E402
 from ._solution import Solution as Solution  # noqa: E402
 from ._solve import SolverOptions as SolverOptions  # noqa: E402
+from ._track import TrackProfile as TrackProfile  # noqa: E402
 
 __version__ = "0.1.0"

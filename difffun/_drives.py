@@ -240,19 +240,27 @@ class Planner(AbstractDrive):
     def _algebraic_rim(self, p, st, k):
         if self.car == 1:
             k1, _ = model.stiffnesses(p, k.position, jnp.zeros_like(k.position))
-            t1 = model.required_tension_1(p, k.position, k.speed, k.acceleration)
+            t1 = model.linear_tension_for(
+                p, model.required_tension_1(p, k.position, k.speed, k.acceleration)
+            )
             return k.position - st.delta1 + t1 / k1
         _, k2 = model.stiffnesses(p, jnp.zeros_like(k.position), k.position)
-        t2 = model.required_tension_2(p, k.position, k.speed, k.acceleration)
+        t2 = model.linear_tension_for(
+            p, model.required_tension_2(p, k.position, k.speed, k.acceleration)
+        )
         return k.position + st.delta2 - t2 / k2
 
     def _rim_speed(self, p, st, k, s):
         if self.car == 1:
             k1, _ = model.stiffnesses(p, k.position, jnp.zeros_like(k.position))
-            t1 = model.required_tension_1(p, k.position, k.speed, k.acceleration)
+            t1 = model.linear_tension_for(
+                p, model.required_tension_1(p, k.position, k.speed, k.acceleration)
+            )
             return k.speed + (t1 - k1 * (s - k.position + st.delta1)) / p.wire_damping
         _, k2 = model.stiffnesses(p, jnp.zeros_like(k.position), k.position)
-        t2 = model.required_tension_2(p, k.position, k.speed, k.acceleration)
+        t2 = model.linear_tension_for(
+            p, model.required_tension_2(p, k.position, k.speed, k.acceleration)
+        )
         return k.speed + (k2 * (k.position - s + st.delta2) - t2) / p.wire_damping
 
     def _cars(self, t, y, p, st, v0):

@@ -29,12 +29,41 @@ __all__ = [
     "motor_torque",
     "energies",
     "powers",
+    "power_terms",
+    "slope_angles",
+    "heights",
+    "one_sided",
+    "linear_tension_for",
+    "linear_tensions",
 ]
 
 
 def smooth_sign(p: FunicularParams, v):
     """s(v) = tanh(v / v_ε): the regularised sign of the Coulomb friction."""
     return jnp.tanh(v / p.friction_velocity_scale)
+
+
+def slope_angles(p: FunicularParams, x1, x2):
+    """Slope angle (rad) under car 1 and car 2: the constant ``slope_angle``, or the
+    track profile at each car's chainage (= its free wire length, see TrackProfile)."""
+    if p.track is None:
+        return p.slope_angle, p.slope_angle
+    l1, l2 = free_lengths(p, x1, x2)
+    return p.track.slope(l1), p.track.slope(l2)
+
+
+def heights(p: FunicularParams, x1, x2):
+    """Heights h1, h2 (m) of the cars above where they stood at t = 0.
+
+    Constant slope: h1 = x1·sin α, h2 = −x2·sin α (model.md). With a track profile,
+    h_i = D(l0i) − D(l_i), D the depth below the top station.
+    """
+    if p.track is None:
+        sin_a = jnp.sin(p.slope_angle)
+        return x1 * sin_a, -x2 * sin_a
+    l1, l2 = free_lengths(p, x1, x2)
+    depth = p.track.depth
+    return depth(p.wire_length_1) - depth(l1), depth(p.wire_length_2) - depth(l2)
 
 
 def free_lengths(p: FunicularParams, x1, x2):
@@ -52,14 +81,18 @@ def car_masses(p: FunicularParams, x1, x2):
 
 
 def capstan_inertia(p: FunicularParams):
-    """I = I_c + ρ·(l01 + l02)·R²/2, kg m² (the other halves of both wires)."""
-    return (
+    """I = I_c + ρ·(l01 + l02)·R²/2, kg m² (the other halves of both wires), plus the
+    gearbox's reflected inertia i²·(J_m + J_gear) + J_wheel when there is one."""
+    inertia = (
         p.capstan_inertia
         + p.wire_mass_per_length
         * (p.wire_length_1 + p.wire_length_2)
         * p.capstan_radius**2
         / 2
     )
+    if p.gearbox is not None:
+        inertia = inertia + p.gearbox.reflected_inertia
+    return inertia
 
 
 def stiffnesses(p: FunicularParams, x1, x2):
@@ -71,7 +104,8 @@ def stiffnesses(p: FunicularParams, x1, x2):
 
 def _resistance_1(p, x1, v1, m1):
     """Gravity, friction and car damping on car 1 (all but the wire), N."""
-    g, a = p.gravity, p.slope_angle
+    g = p.gravity
+    a, _ = slope_angles(p, x1, jnp.zeros_like(x1))
     return (
         -m1 * g * jnp.sin(a)
         - p.rolling_friction * m1 * g * jnp.cos(a) * smooth_sign(p, v1)
@@ -81,7 +115,8 @@ def _resistance_1(p, x1, v1, m1):
 
 def _resistance_2(p, x2, v2, m2):
     """Gravity, friction and car damping on car 2 (all but the wire), N."""
-    g, a = p.gravity, p.slope_angle
+    g = p.gravity
+    _, a = slope_angles(p, jnp.zeros_like(x2), x2)
     return (
         m2 * g * jnp.sin(a)
         - p.rolling_friction * m2 * g * jnp.cos(a) * smooth_sign(p, v2)
@@ -116,20 +151,49 @@ def initial_statics(p: FunicularParams, v0) -> Statics:
     k1, k2 = stiffnesses(p, zero, zero)
     t1 = -_resistance_1(p, zero, v0, m1)
     t2 = _resistance_2(p, zero, v0, m2)
+    # With tension-only wires the force is Φ(linear tension): invert Φ so that the
+    # initial state is exactly steady.
     return Statics(
-        delta1=t1 / k1,
-        delta2=t2 / k2,
+        delta1=linear_tension_for(p, t1) / k1,
+        delta2=linear_tension_for(p, t2) / k2,
         tension1=t1,
         tension2=t2,
         torque=p.capstan_radius * (t1 - t2),
     )
 
 
-def tensions(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
-    """Wire tensions T1, T2 (N, positive = pulling); s = RΘ and vs = RΘ̇ in m, m/s."""
+def one_sided(p: FunicularParams, t):
+    """Φ(T) = ½(T + √(T² + ε²)): the smooth positive part of a linear tension T (N),
+    ε = ``slack_force_scale``. Φ > 0 always; Φ(T) − T = ε²/(4T) + O(ε⁴/T³) for T ≫ ε."""
+    return 0.5 * (t + jnp.sqrt(t * t + p.slack_force_scale**2))
+
+
+def linear_tension_for(p: FunicularParams, t):
+    """The linear tension whose wire force is ``t`` (N): Φ⁻¹(t) = t − ε²/(4t) for
+    tension-only wires (defined for t > 0), ``t`` itself otherwise."""
+    if not p.tension_only:
+        return t
+    safe = jnp.maximum(t, 0.25 * p.slack_force_scale)
+    return safe - p.slack_force_scale**2 / (4 * safe)
+
+
+def linear_tensions(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
+    """model.md's linear (Kelvin-Voigt) wire tensions, N; negative means pushing."""
     k1, k2 = stiffnesses(p, x1, x2)
     t1 = k1 * (s - x1 + st.delta1) + p.wire_damping * (vs - v1)
     t2 = k2 * (x2 - s + st.delta2) + p.wire_damping * (v2 - vs)
+    return t1, t2
+
+
+def tensions(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
+    """Wire forces T1, T2 (N, positive = pulling); s = RΘ and vs = RΘ̇ in m, m/s.
+
+    model.md's linear law, or with ``tension_only`` its smooth positive part
+    :func:`one_sided`, so that a wire never pushes.
+    """
+    t1, t2 = linear_tensions(p, st, s, vs, x1, v1, x2, v2)
+    if p.tension_only:
+        return one_sided(p, t1), one_sided(p, t2)
     return t1, t2
 
 
@@ -166,10 +230,14 @@ def energies(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
     omega = vs / p.capstan_radius
     e1 = s - x1 + st.delta1
     e2 = x2 - s + st.delta2
-    sin_a = jnp.sin(p.slope_angle)
+    h1, h2 = heights(p, x1, x2)
     kinetic = 0.5 * m1 * v1**2 + 0.5 * m2 * v2**2 + 0.5 * capstan_inertia(p) * omega**2
-    gravitational = m1 * p.gravity * x1 * sin_a - m2 * p.gravity * x2 * sin_a
+    gravitational = m1 * p.gravity * h1 + m2 * p.gravity * h2
     elastic = 0.5 * k1 * e1**2 + 0.5 * k2 * e2**2
+    if p.tension_only:
+        # The one-sided law has no separate potential: its stored and dissipated
+        # energy are audited together as the wire work (see powers()).
+        elastic = jnp.zeros_like(elastic)
     return kinetic, gravitational, elastic
 
 
@@ -179,6 +247,21 @@ def powers(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
     With these, M·Θ̇ = d/dt(E_k + E_g + E_e) + P_d − P_k + P_m (model.md), where
     P_m = −Σ(½ ṁ_i ẋ_i² + ṁ_i g h_i) vanishes for ρ = 0.
     """
+    terms = power_terms(p, st, s, vs, x1, v1, x2, v2)
+    dissipation = terms["wire_damping"] + terms["car_damping"] + terms["friction"]
+    return dissipation, terms["stiffness_variation"], terms["mass_transfer"]
+
+
+def power_terms(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2) -> dict:
+    """Every non-storage term of the power balance, W (model.md, drive.md).
+
+    ``wire_damping``, ``car_damping``, ``friction`` (dissipation, ≥ 0),
+    ``stiffness_variation`` (P_k), ``mass_transfer`` (P_m) and ``wire_work``: the power
+    Σ T_i·ė_i that a tension-only wire absorbs (stored and dissipated together; 0 for
+    the linear law, whose terms are split into E_e, σw·ė² and P_k). Then
+    M·Θ̇ = d/dt(E_k + E_g + E_e) + wire_damping + car_damping + friction − P_k + P_m
+    + wire_work.
+    """
     l1, l2 = free_lengths(p, x1, x2)
     m1, m2 = car_masses(p, x1, x2)
     ea = p.wire_modulus * p.wire_area
@@ -186,21 +269,37 @@ def powers(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
     e2 = x2 - s + st.delta2
     de1 = vs - v1
     de2 = v2 - vs
-    g, a = p.gravity, p.slope_angle
-    dissipation = (
-        p.wire_damping * (de1**2 + de2**2)
-        + p.car_damping * (v1**2 + v2**2)
-        + p.rolling_friction
+    g = p.gravity
+    a1, a2 = slope_angles(p, x1, x2)
+    wire_damping = p.wire_damping * (de1**2 + de2**2)
+    car_damping = p.car_damping * (v1**2 + v2**2)
+    friction = (
+        p.rolling_friction
         * g
-        * jnp.cos(a)
-        * (m1 * v1 * smooth_sign(p, v1) + m2 * v2 * smooth_sign(p, v2))
+        * (
+            m1 * jnp.cos(a1) * v1 * smooth_sign(p, v1)
+            + m2 * jnp.cos(a2) * v2 * smooth_sign(p, v2)
+        )
     )
     dk1 = ea * v1 / l1**2
     dk2 = -ea * v2 / l2**2
     stiffness_variation = 0.5 * (dk1 * e1**2 + dk2 * e2**2)
     dm1 = -p.wire_mass_per_length * v1 / 2
     dm2 = p.wire_mass_per_length * v2 / 2
-    h1 = x1 * jnp.sin(a)
-    h2 = -x2 * jnp.sin(a)
+    h1, h2 = heights(p, x1, x2)
     mass_transfer = -(0.5 * dm1 * v1**2 + dm1 * g * h1 + 0.5 * dm2 * v2**2 + dm2 * g * h2)
-    return dissipation, stiffness_variation, mass_transfer
+    zero = jnp.zeros_like(wire_damping)
+    wire_work = zero
+    if p.tension_only:
+        t1, t2 = tensions(p, st, s, vs, x1, v1, x2, v2)
+        wire_work = t1 * de1 + t2 * de2
+        wire_damping = zero
+        stiffness_variation = zero
+    return {
+        "wire_damping": wire_damping,
+        "car_damping": car_damping,
+        "friction": friction,
+        "stiffness_variation": stiffness_variation,
+        "mass_transfer": mass_transfer,
+        "wire_work": wire_work,
+    }

@@ -82,8 +82,9 @@ def power_balance(sol) -> dict:
 
     Returns a dict of arrays over ``sol.t``: ``input`` (J), ``stored`` (change of
     E_k + E_g + E_e since t = 0, J), ``dissipated``, ``stiffness_variation``,
-    ``mass_transfer`` (J) and ``residual`` = input − (stored + dissipated −
-    stiffness_variation + mass_transfer), plus the scalar ``relative_residual`` =
+    ``mass_transfer``, ``wire_work`` (J; nonzero for tension-only wires only) and
+    ``residual`` = input − (stored + dissipated − stiffness_variation + mass_transfer
+    + wire_work), plus the scalar ``relative_residual`` =
     max|residual| / max|input|. model.md: M·Θ̇ = d/dt(E_k+E_g+E_e) + P_d − P_k + P_m.
 
     Raises:
@@ -94,8 +95,10 @@ def power_balance(sol) -> dict:
         raise ValueError("power_balance needs a run made with audit=True")
     total = e["kinetic"] + e["gravitational"] + e["elastic"]
     stored = total - total[..., :1]
+    wire_work = e.get("wire_work", jnp.zeros_like(e["input"]))
     residual = e["input"] - (
         stored + e["dissipated"] - e["stiffness_variation"] + e["mass_transfer"]
+        + wire_work
     )
     scale = jnp.max(jnp.abs(e["input"]), axis=-1)
     return {
@@ -104,6 +107,7 @@ def power_balance(sol) -> dict:
         "dissipated": e["dissipated"],
         "stiffness_variation": e["stiffness_variation"],
         "mass_transfer": e["mass_transfer"],
+        "wire_work": wire_work,
         "residual": residual,
         "relative_residual": jnp.max(jnp.abs(residual), axis=-1) / scale,
     }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -38,6 +39,9 @@ PARAM_UNITS: dict[str, str] = {
     "gravity": "m/s^2",
     "friction_velocity_scale": "m/s",
 }
+
+#: Plant options (issue 7) that replace() accepts besides the parameters.
+PLANT_OPTIONS = ("track", "gearbox", "tension_only", "slack_force_scale")
 
 # Fields that must be strictly positive, and those that must be >= 0.
 _POSITIVE = (
@@ -88,6 +92,17 @@ class FunicularParams(eqx.Module):
         gravity: g, m/s².
         friction_velocity_scale: v_ε of the smooth sign tanh(v/v_ε), m/s.
 
+    Plant options (issue 7; defaults give model.md's model exactly):
+
+        track: a :class:`~difffun.TrackProfile` (slope as a function of chainage);
+            ``None`` means the constant ``slope_angle``. With a track, ``slope_angle``
+            is not used.
+        gearbox: a :class:`~difffun.Gearbox` between motor and capstan; its reflected
+            inertia adds to the capstan's. ``None``: the torque is the capstan shaft's.
+        tension_only: wires that cannot push. The wire force is the smooth positive
+            part ½(T + √(T² + ε²)) of model.md's linear tension T (static).
+        slack_force_scale: ε of that positive part, N.
+
     Construct from the preset with :func:`paper` or :func:`paper_case` and change fields
     with :meth:`replace`; :meth:`validate` checks values (eagerly and under jit).
     """
@@ -113,15 +128,26 @@ class FunicularParams(eqx.Module):
     friction_velocity_scale: Float[Array, "..."] = eqx.field(
         converter=_f64, default=0.01
     )
+    # Plant options (issue 7). Not in model.md's parameter table, so not in
+    # field_names(); they are set with replace() or the scenario's [track], [wires] and
+    # [gearbox] tables.
+    track: Any = None
+    gearbox: Any = None
+    tension_only: bool = eqx.field(static=True, default=False)
+    slack_force_scale: Float[Array, "..."] = eqx.field(converter=_f64, default=100.0)
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
-        """The parameter names, as used in TOML and JSON files."""
-        return tuple(f.name for f in dataclasses.fields(cls))
+        """The parameter names of model.md's table, as used in TOML and JSON files."""
+        return tuple(PARAM_UNITS)
 
     def replace(self, **changes) -> FunicularParams:
-        """A copy with some fields changed; unknown names raise a clear error."""
-        check_names(changes, "parameter")
+        """A copy with some fields changed; unknown names raise a clear error.
+
+        Besides the parameters, the plant options ``track``, ``gearbox``,
+        ``tension_only`` and ``slack_force_scale`` can be changed here.
+        """
+        check_names([n for n in changes if n not in PLANT_OPTIONS], "parameter")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, float]:
@@ -159,6 +185,16 @@ class FunicularParams(eqx.Module):
                     f"of {name}",
                 )
             fields[name] = value
+        if self.track is not None:
+            fields["track"] = self.track.validated()
+        if self.gearbox is not None:
+            fields["gearbox"] = self.gearbox.validated()
+        fields["slack_force_scale"] = check(
+            self.slack_force_scale,
+            ~(self.slack_force_scale > 0),
+            "slack_force_scale must be > 0 N (the smoothing of the tension-only wire "
+            "law); 100 N is the default",
+        )
         slope = fields["slope_angle"]
         fields["slope_angle"] = check(
             slope,

@@ -353,6 +353,47 @@ def law_to_table(law: AbstractMotionLaw, on: str) -> dict:
     return {"kind": fields.pop("kind"), "on": on, **fields}
 
 
+def _plant_options(doc: dict) -> dict:
+    """The plant options of issue 7 from the ``[track]``, ``[wires]`` and ``[gearbox]``
+    tables (see parse_scenario)."""
+    from ._drivetrain import Gearbox
+    from ._track import TrackProfile
+
+    out = {}
+    track = doc.get("track")
+    if track is not None:
+        _unknown("track", track, ("chainage", "slope_angle"))
+        for key in ("chainage", "slope_angle"):
+            if key not in track:
+                raise DifffunInputError(
+                    f"[track] needs {key} ({'m' if key == 'chainage' else 'rad'}): a list "
+                    "of numbers, one per point of the profile"
+                )
+        d = _coefficients("track", "chainage", track["chainage"], 1)
+        a = _coefficients("track", "slope_angle", track["slope_angle"], 1)
+        out["track"] = TrackProfile(d, a)
+    wires = doc.get("wires")
+    if wires is not None:
+        _unknown("wires", wires, ("tension_only", "slack_force_scale"))
+        if "tension_only" in wires:
+            if not isinstance(wires["tension_only"], bool):
+                raise DifffunInputError("[wires] tension_only must be true or false")
+            out["tension_only"] = wires["tension_only"]
+        if "slack_force_scale" in wires:
+            out["slack_force_scale"] = _positive(
+                "wires", "slack_force_scale", wires["slack_force_scale"], "N"
+            )
+    gearbox = doc.get("gearbox")
+    if gearbox is not None:
+        units = {"ratio": "-", "efficiency": "-", "motor_inertia": "kg m^2",
+                 "gear_inertia": "kg m^2", "wheel_inertia": "kg m^2"}
+        _unknown("gearbox", gearbox, tuple(units))
+        out["gearbox"] = Gearbox(
+            **{k: _number("gearbox", k, v, units[k]) for k, v in gearbox.items()}
+        )
+    return out
+
+
 def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
     """A :class:`Scenario` from a parsed TOML document.
 
@@ -360,9 +401,12 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
     paper case instead of the plain preset), ``[params]`` (any subset of the
     :class:`~difffun.FunicularParams` names, SI units), ``[initial] speed`` (m/s),
     ``[law]`` (see :func:`law_from_table`), ``[run] duration`` (s) and optionally
-    ``rtol``, ``atol``, ``max_steps``.
+    ``rtol``, ``atol``, ``max_steps``. Plant options (issue 7): ``[track] chainage``
+    (m from the top station) and ``slope_angle`` (rad) lists, ``[wires] tension_only``
+    and ``slack_force_scale`` (N), ``[gearbox] ratio, efficiency, motor_inertia,
+    gear_inertia, wheel_inertia`` (kg m²).
     """
-    _unknown(source, doc, ("case", "params", "initial", "law", "run"))
+    _unknown(source, doc, ("case", "params", "initial", "law", "run", "track", "wires", "gearbox"))
     case = doc.get("case")
     if case is not None:
         params, v0 = paper_case(str(case))
@@ -376,6 +420,7 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
 
     changes = {k: _number("params", k, v, PARAM_UNITS[k]) for k, v in ptable.items()}
     params = params.replace(**changes)
+    params = params.replace(**_plant_options(doc))
     initial = doc.get("initial", {})
     _unknown("initial", initial, ("speed",))
     if "speed" in initial:

@@ -13,6 +13,7 @@ from ._drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Plan
 from ._errors import DifffunInputError, _is_concrete, check
 from ._laws import AbstractMotionLaw
 from ._params import FunicularParams
+from ._slack import slack_intervals
 from ._solution import Solution
 from ._solve import SolverOptions, integrate, raise_if_failed
 
@@ -117,13 +118,24 @@ def _run(
             return base_field(t, y)
         yb = y[:n_base]
         m = drive.motion(t, yb, p, st, v0)
-        d, k, mt = model.powers(p, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
-        p_in = m.torque * m.vs / R
-        return jnp.concatenate([base_field(t, yb), jnp.stack([p_in, d, k, mt])])
+        terms = model.power_terms(p, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
+        omega = m.vs / R
+        p_in = m.torque * omega
+        if p.gearbox is not None:
+            p_motor = p.gearbox.motor_power(m.torque, omega)
+        else:
+            p_motor = p_in
+        channels = [p_in] + [terms[k] for k in _AUDIT_TERMS] + [
+            jnp.maximum(p_motor, 0.0),
+            jnp.maximum(-p_motor, 0.0),
+            p_motor - p_in,
+        ]
+        return jnp.concatenate([base_field(t, yb), jnp.stack(channels)])
 
     y0 = drive.initial_state(p, st, v0)
+    n_audit = 1 + len(_AUDIT_TERMS) + 3
     if audit:
-        y0 = jnp.concatenate([y0, jnp.zeros(4)])
+        y0 = jnp.concatenate([y0, jnp.zeros(n_audit)])
     save = (ts, breaks) if breaks.shape[0] > 0 else ts
     sol = integrate(
         field,
@@ -163,8 +175,10 @@ def _run(
 
     if breaks.shape[0] > 0:
         impulses, impulse_work = jax.vmap(impulse)(breaks, ys_breaks)
-        # A breakpoint at the very end of the run has no "after" inside the run.
-        inside = breaks < duration
+        # A breakpoint at the very end of the run has no "after" inside the run; where
+        # the law is smooth (a change of formula only, as at spline knots) the one-sided
+        # difference is only a·2ε of round-off, not an impulse.
+        inside = (breaks < duration) & _real_jumps(drive, v0, breaks)
         impulses = jnp.where(inside, impulses, 0.0)
         impulse_work = jnp.where(inside, impulse_work, 0.0)
     else:
@@ -189,13 +203,32 @@ def _run(
             "gravitational": grav,
             "elastic": ela,
             "input": ys[:, n_base] + impulse_cum,
-            "dissipated": ys[:, n_base + 1],
-            "stiffness_variation": ys[:, n_base + 2],
-            "mass_transfer": ys[:, n_base + 3],
         }
+        for i, name in enumerate(_AUDIT_TERMS + _MOTOR_TERMS):
+            energy[name] = ys[:, n_base + 1 + i]
+        energy["dissipated"] = (
+            energy["wire_damping"] + energy["car_damping"] + energy["friction"]
+        )
+    slack = None
+    if p.tension_only:
+        slack = slack_intervals(drive, p, st, v0, duration, options)
     return _to_solution(
-        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol
+        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol, slack
     )
+
+
+#: Integrated power terms of the audit (model.power_terms), J, in this order.
+_AUDIT_TERMS = (
+    "wire_damping",
+    "car_damping",
+    "friction",
+    "stiffness_variation",
+    "mass_transfer",
+    "wire_work",
+)
+#: Motor-side energies, J: drawn from the supply, regenerated, and the gear loss
+#: (impulsive torque at law breakpoints is counted in ``input`` only).
+_MOTOR_TERMS = ("motor_drawn", "motor_regenerated", "gear_loss")
 
 
 def _solver_jumps(drive, v0, breaks):
@@ -209,9 +242,18 @@ def _solver_jumps(drive, v0, breaks):
     no information, and letting it into the step times made diffrax's derivatives
     wrong by orders of magnitude (seen with FreeFormDeceleration's knots).
     """
+    real = _real_jumps(drive, v0, breaks)
+    return jnp.where(real, breaks, jax.lax.stop_gradient(breaks))
+
+
+def _real_jumps(drive, v0, breaks):
+    """Which breakpoints are real jumps of the law's speed or acceleration (a mask).
+
+    Drives without a law: every breakpoint counts.
+    """
     law = getattr(drive, "law", None)
     if law is None:
-        return breaks
+        return jnp.ones(breaks.shape, dtype=bool)
     eps = 1e-9 * (1.0 + jnp.abs(breaks))
     after = law.kinematics(breaks + eps, v0)
     before = law.kinematics(breaks - eps, v0)
@@ -220,11 +262,12 @@ def _solver_jumps(drive, v0, breaks):
         return jnp.abs(a - b) > 1e-6 * (1.0 + jnp.abs(a) + jnp.abs(b))
 
     real = jumps(after.acceleration, before.acceleration) | jumps(after.speed, before.speed)
-    real = jax.lax.stop_gradient(real)
-    return jnp.where(real, breaks, jax.lax.stop_gradient(breaks))
+    return jax.lax.stop_gradient(real)
 
 
-def _to_solution(ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy, sol):
+def _to_solution(
+    ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy, sol, slack=None
+):
     R = p.capstan_radius
     return Solution(
         t=ts,
@@ -250,6 +293,7 @@ def _to_solution(ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy,
         num_steps=sol.stats["num_accepted_steps"],
         params=p,
         initial_speed=v0,
+        slack=slack,
     )
 
 

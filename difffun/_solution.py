@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import Any
 import tempfile
 
 import diffrax
@@ -73,6 +74,8 @@ class Solution(eqx.Module):
         result: the ``diffrax.RESULTS`` of the solve (check :attr:`ok`).
         num_steps: accepted solver steps.
         params: the parameters of the run; initial_speed: v0, m/s.
+        slack: for tension-only wires (``params.tension_only``), the
+            :class:`~difffun.SlackIntervals` located with ``diffrax.Event``; else None.
     """
 
     t: Array
@@ -98,6 +101,7 @@ class Solution(eqx.Module):
     num_steps: Array
     params: FunicularParams
     initial_speed: Array
+    slack: Any = None
 
     @property
     def ok(self):

@@ -233,6 +233,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from . import _sweep_cli
 
     _sweep_cli.add_parser(sub)
+    from . import _drive_cli
+
+    _drive_cli.add_parser(sub)
     try:
         from .crane import _cli as crane_cli
     except ImportError:  # pragma: no cover - crane subpackage absent

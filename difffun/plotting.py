@@ -7,7 +7,7 @@ import tempfile
 
 import numpy as np
 
-__all__ = ["plot_solution", "save_figure"]
+__all__ = ["plot_solution", "save_figure", "plot_audit", "plot_drive"]
 
 
 def _plt():
@@ -135,5 +135,89 @@ def plot_convergence(history: dict, path, title: str = "") -> None:
         a.set_xlabel("step")
         a.grid(alpha=0.3)
     fig.suptitle(title)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def plot_audit(aud, path, title: str = "") -> None:
+    """Stacked power terms of an :class:`~difffun.Audit`: where the input power goes."""
+    plt = _plt()
+    t = np.asarray(aud.t)
+    p = {k: np.asarray(v) for k, v in aud.powers.items()}
+    sinks = [
+        ("kinetic_rate", "dE_k/dt"),
+        ("gravitational_rate", "dE_g/dt"),
+        ("elastic_rate", "dE_e/dt"),
+        ("wire_damping", "wire damping"),
+        ("car_damping", "car damping"),
+        ("friction", "friction"),
+        ("mass_transfer", "mass transfer"),
+        ("wire_work", "wire work (tension-only)"),
+        ("gear_loss", "gear loss"),
+    ]
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True,
+                                  gridspec_kw={"height_ratios": [3, 1]})
+    pos = np.zeros_like(t)
+    neg = np.zeros_like(t)
+    for key, label in sinks + [("stiffness_variation", "−P_k (stiffness variation)")]:
+        y = -p[key] if key == "stiffness_variation" else p[key]
+        if not np.any(np.abs(y) > 0):
+            continue
+        up = np.maximum(y, 0)
+        down = np.minimum(y, 0)
+        ax.fill_between(t, pos, pos + up, step=None, alpha=0.7, label=label)
+        ax.fill_between(t, neg, neg + down, alpha=0.7, color=ax.collections[-1].get_facecolor())
+        pos, neg = pos + up, neg + down
+    ax.plot(t, p["motor"], "k", lw=1.2, label="motor power")
+    ax.plot(t, p["input"], "k--", lw=0.8, label="capstan power M·Θ̇")
+    ax.set_ylabel("power, W")
+    ax.legend(fontsize=7, ncol=3, loc="upper right")
+    ax.set_title(title or "power audit")
+    ax.grid(alpha=0.3)
+    ax2.plot(t, p["residual"], "r", lw=0.8)
+    ax2.set_ylabel("balance residual, W")
+    ax2.set_xlabel("t, s")
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def plot_drive(sol, aud, limits, path, title: str = "") -> None:
+    """Motor torque, speed and power over time, and the torque-speed plane, with the
+    motor's limits drawn in (when given)."""
+    plt = _plt()
+    t = np.asarray(sol.t)
+    m = np.asarray(aud.motor_torque)
+    w = np.asarray(aud.motor_speed)
+    pw = np.asarray(aud.powers["motor"])
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    axes[0, 0].plot(t, m)
+    axes[0, 0].set_ylabel("motor torque, N m")
+    axes[0, 1].plot(t, w)
+    axes[0, 1].set_ylabel("motor speed, rad/s")
+    axes[1, 0].plot(t, pw / 1e3)
+    axes[1, 0].set_ylabel("motor power, kW")
+    axes[1, 1].plot(w, m, lw=1)
+    axes[1, 1].set_xlabel("motor speed, rad/s")
+    axes[1, 1].set_ylabel("motor torque, N m")
+    if limits is not None:
+        lim = float(limits.max_torque)
+        for s in (-1, 1):
+            axes[0, 0].axhline(s * lim, color="r", ls="--", lw=0.8)
+        ws = np.linspace(min(w.min(), -abs(w).max()), max(w.max(), abs(w).max()), 200)
+        curve = np.asarray(limits.limit(ws))
+        axes[1, 1].plot(ws, curve, "r--", lw=0.8, label="motor limit")
+        axes[1, 1].plot(ws, -curve, "r--", lw=0.8)
+        pmax = float(limits.max_power)
+        if np.isfinite(pmax):
+            for s in (-1, 1):
+                axes[1, 0].axhline(s * pmax / 1e3, color="r", ls="--", lw=0.8)
+        axes[1, 1].legend(fontsize=8)
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_xlabel("t, s")
+    axes[0, 1].set_xlabel("t, s")
+    fig.suptitle(title or "drive")
     fig.tight_layout()
     save_figure(fig, path)
