@@ -73,6 +73,12 @@ class AbstractController(eqx.Module):
     def breakpoints(self, v0):
         return jnp.zeros((0,))
 
+    def travel(self, v0, duration):
+        """(min, max) position (m) the controller aims the rim or car 1 at, for the
+        check that both wires are longer than the travel."""
+        z = jnp.zeros(())
+        return z, z
+
 
 class ClosedLoop(AbstractDrive):
     """A controller drives the motor; the motor (with ``limits``) drives the capstan.
@@ -130,8 +136,7 @@ class ClosedLoop(AbstractDrive):
         return self.controller.end_time(v0)
 
     def imposed_travel(self, v0, duration):
-        z = jnp.zeros(())
-        return z, z
+        return self.controller.travel(v0, duration)
 
 
 class SpeedPI(AbstractController):
@@ -186,6 +191,11 @@ class SpeedPI(AbstractController):
 
     def breakpoints(self, v0):
         return self.reference.breakpoints(v0)
+
+    def travel(self, v0, duration):
+        ts = jnp.linspace(0.0, duration, 129)
+        x = self.reference.kinematics(ts, v0).position
+        return jnp.min(x), jnp.max(x)
 
 
 class EnergyShapingStop(AbstractController):
@@ -292,6 +302,10 @@ class EnergyShapingStop(AbstractController):
 
     def end_time(self, v0):
         return self.stop_time
+
+    def travel(self, v0, duration):
+        z = jnp.zeros(())
+        return jnp.minimum(z, self.target), jnp.maximum(z, self.target)
 
 
 # ----------------------------------------------------------------------------------

@@ -160,6 +160,16 @@ class MotorLimits(eqx.Module):
     max_power: Array = eqx.field(converter=_f64, default=jnp.inf)
     sharpness: float = eqx.field(static=True, default=8.0)
 
+    def __check_init__(self):
+        if _is_concrete((self.max_torque, self.max_power)):
+            if not (float(self.max_torque) > 0 and float(self.max_power) > 0):
+                raise DifffunInputError(
+                    "motor limits: max_torque (N m at the motor shaft) and max_power (W) "
+                    "must be > 0; use inf for no limit"
+                )
+        if not self.sharpness >= 1:
+            raise DifffunInputError("motor limits: sharpness must be >= 1")
+
     def limit(self, motor_speed):
         n = self.sharpness
         inv = (1.0 / self.max_torque) ** n + (jnp.abs(motor_speed) / self.max_power) ** n

@@ -312,3 +312,53 @@ def test_drive_cli_bad_input_is_one_line_exit_2(tmp_path, run_cli):
     toml.write_text('case = "C"\n[track]\nchainage = [0.0, 500.0]\n')
     rc, _, err = run_cli(["drive", str(toml), "--out", str(out)])
     assert rc == 2 and "slope_angle" in err
+
+
+def test_closed_loop_gradient_matches_finite_differences():
+    p, v0 = df.paper_case("C")
+    opts = df.SolverOptions(rtol=1e-10, atol=1e-10)
+
+    def loss(log_gains):
+        ctrl = df.EnergyShapingStop(target=6.0, shaped_acceleration=jnp.exp(log_gains[0]),
+                                    braking=jnp.exp(log_gains[1]))
+        sol = df.simulate(p, v0, df.ClosedLoop(ctrl, df.MotorLimits(max_torque=6e4)),
+                          duration=6.0, dt_save=0.05, options=opts)
+        return jnp.sum(sol.car2_acceleration**2) * 0.05 + sol.car1_position[-1]
+
+    u = jnp.log(jnp.array([0.15, 0.8]))
+    g = jax.jit(jax.grad(loss))(u)
+    f = jax.jit(loss)
+    h = 1e-4
+    for i in range(2):
+        e = jnp.zeros(2).at[i].set(h)
+        fd = (f(u + e) - f(u - e)) / (2 * h)
+        np.testing.assert_allclose(float(g[i]), float(fd), rtol=1e-4)
+
+
+def test_plant_options_bad_input_and_scenario_tables(tmp_path):
+    p, v0 = df.paper_case("B")
+    with pytest.raises(df.DifffunInputError, match="max_torque"):
+        df.MotorLimits(max_torque=-5.0)
+    with pytest.raises(df.DifffunInputError, match="strictly increasing"):
+        df.TrackProfile(jnp.array([0.0, 10.0, 5.0]), jnp.full(3, 0.1))
+    with pytest.raises(df.DifffunInputError, match="radians"):
+        df.TrackProfile(jnp.array([0.0, 10.0]), jnp.array([7.0, 7.0]))
+    with pytest.raises(df.DifffunInputError, match="wire_length_1"):
+        df.simulate(p, v0, df.ClosedLoop(df.EnergyShapingStop(target=50.0)))
+    with pytest.raises(df.DifffunInputError, match="slack_force_scale"):
+        df.simulate(p.replace(tension_only=True, slack_force_scale=-1.0), v0, SMOOTH)
+    doc = {
+        "case": "C",
+        "track": {"chainage": [0.0, 600.0, 700.0, 1400.0],
+                  "slope_angle": [0.14, 0.14, 0.10, 0.10]},
+        "wires": {"tension_only": True, "slack_force_scale": 50.0},
+        "gearbox": {"ratio": 30.0, "efficiency": 0.96, "motor_inertia": 1.2},
+    }
+    sc = df.parse_scenario(doc)
+    assert sc.params.tension_only and float(sc.params.slack_force_scale) == 50.0
+    assert float(sc.params.gearbox.ratio) == 30.0
+    assert float(sc.params.track.slope(650.0)) == pytest.approx(0.12)
+    with pytest.raises(df.DifffunInputError, match=r"\[gearbox\]"):
+        df.parse_scenario({"gearbox": {"ration": 30.0}})
+    with pytest.raises(df.DifffunInputError, match="tension_only"):
+        df.parse_scenario({"wires": {"tension_only": "yes"}})
