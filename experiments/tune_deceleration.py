@@ -10,14 +10,26 @@ imposed on car 1 through the paper's planner; metrics over the whole 24 s run.
 3. The shortest comfortable stop: peak car acceleration ≤ 0.5 m/s² and peak jerk
    ≤ 1 m/s³ in all nine scenarios.
 
-Method, for each problem: a forward-only search over a small family of designed
+Method, parts 1 and 2: a forward-only search over a small family of designed
 deceleration shapes (a fast start, optionally ZV-shaped at a wire-span frequency and
 smoothed over ``eps`` seconds, a plateau, and a long smooth ramp-down of ``tau`` seconds,
 which lets the friction release at the stop happen while the car still moves; see
 ``design_shape``), each fitted by a ``FreeFormStop`` of N coefficients
 (``fit_free_form_stop``) that stops in exactly the given distance; then gradient
 fine-tuning of all N coefficients and the distance with ``tune`` (Adam, cosine decay)
-from the best feasible design. Every figure is measured by simulation at a 10 ms grid.
+from the best feasible design.
+
+Method, part 3 (``shortest_stop_slp``): a start shape with a slow C2 ramp-in (2.5 s, so
+the capstan's jerk a1' + (m1/k1)·a1''' stays small in case A, where m1/k1 ≈ 0.44 s²) and a
+long (1 − x)^k(1 + kx) ramp-down (8 s, k = 3, so the deceleration at the stop is tiny
+and car 1 creeps slowly through the friction band |v| ≲ 3 v_ε), stretched to a fixed
+duration T, then sequential linear programming on the N B-spline weights: every 10 ms
+sample of both cars' acceleration and jerk and of both tensions in all nine scenarios
+is linearised through the solve (forward mode) and the LP shortens the stop within a
+trust region; each step is re-simulated and kept only if measured better. Run at
+T = 12 and 13 s; the shortest feasible result is kept.
+
+Every figure is measured by simulation at a 10 ms grid.
 
 Usage: python experiments/tune_deceleration.py [--steps N] [--coefficients N] [--out DIR]
 Writes DIR/study.json, the before/after figure for case A and convergence plots.
@@ -44,7 +56,6 @@ from difffun._tune import (
     fit_free_form_stop,
     min_peak_acceleration_problem,
     run_batch,
-    shortest_stop_problem,
     stack_scenarios,
     tune,
 )
@@ -142,6 +153,126 @@ def design_search(scen, n, distances, feasible, score, eps_set=EPS, tau_set=TAU,
     return best[1], best[2], table
 
 
+def tail_shape(eps, plateau, tau, k, v0=V0, n=6001):
+    """Samples (t, deceleration) and the stop distance of a start shape for part 3.
+
+    A C2 smooth step over ``eps`` s, a plateau of ``plateau`` s and a ramp-down over
+    ``tau`` s as (1 − x)^k (1 + k x), x ∈ [0, 1] (C1 at its start, ∝ (T − t)^k at the
+    end): the deceleration tapers to nearly zero while the car still creeps, so the
+    friction release at the stop is slow (see the README). Normalised to ∫a dt = v0.
+    """
+    t_end = eps + plateau + tau
+    t = np.linspace(0.0, t_end, n)
+    x = np.clip((t - eps - plateau) / tau, 0.0, 1.0)
+    a = _smoothstep(t / eps) * (1 - x) ** k * (1 + k * x)
+    a = a * v0 / np.trapezoid(a, t)
+    return t, a, float(np.trapezoid(t * a, t))
+
+
+def shortest_stop_slp(scen, n, duration, *, iterations=40, margin_acc=0.49,
+                      margin_jerk=0.97, margin_tension=5.5e3, radius=0.1, dt=0.01,
+                      start=(2.5, 0.5, 8.0, 3)):
+    """Part 3 by sequential linear programming through the simulation.
+
+    The law is a ``FreeFormDeceleration`` of fixed ``duration`` T whose N B-spline
+    weights w = softplus(c) are the variables, with Σw fixed (so the deceleration is
+    linear in w and the stop distance D = v0 Σ wᵢ tᵢ / Σw is linear too, tᵢ the centre
+    of basis i). Each iteration linearises every sample (10 ms grid, all nine
+    scenarios) of both cars' acceleration and jerk and both wire tensions in w
+    (forward-mode Jacobian through the diffrax solve), solves the LP "min D s.t.
+    |a| ≤ margin_acc, |j| ≤ margin_jerk, T ≥ margin_tension, |Δw| ≤ radius·max w"
+    (plus one elastic slack, heavily penalised, while infeasible), re-simulates, and
+    accepts the step if it is measured better (feasible and shorter, or less
+    violating); the trust radius halves on rejection and grows on a feasible success.
+    Feasibility is judged on the true limits (0.5, 1.0, 5 kN). The start is
+    ``tail_shape(*start)`` stretched to T, fitted by ``fit_free_form_stop``.
+
+    Returns a dict: law (a FreeFormStop that stops in the reached distance, the same
+    law), start_law, T, distance, start_distance, feasible, violation, history.
+    """
+    import diffrax
+    from scipy.optimize import linprog
+
+    params, v0 = stack_scenarios(scen)
+    opts = df.SolverOptions(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
+
+    def outputs(w):
+        law = df.FreeFormDeceleration(jnp.log(jnp.expm1(w)), duration)
+        s = run_batch(law, params, v0, dt_save=dt, options=opts)
+        y = jnp.stack([s.car1_acceleration, s.car2_acceleration, s.car1_jerk,
+                       s.car2_jerk, jnp.minimum(s.wire1_tension, s.wire2_tension)])
+        return y, jnp.all(s.ok)
+
+    fwd = jax.jit(outputs)
+    jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
+    m = n + 3
+    centres = (np.arange(n) + 2) * duration / m
+
+    def distance(w):
+        return V0 * float(np.sum(w * centres) / np.sum(w))
+
+    def measure(w):
+        y, ok = fwd(jnp.asarray(w))
+        y = np.asarray(y)
+        acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
+        viol = max(acc / 0.5, jerk / 1.0, 5e3 / max(ten, 1.0))
+        return y, bool(ok), viol, (float(acc), float(jerk), float(ten))
+
+    t, a, d = tail_shape(*start)
+    stretch = duration / t[-1]
+    start_law = fit_free_form_stop(t * stretch, a, n, d * stretch)
+    w = np.asarray(jax.nn.softplus(start_law.coefficients))
+    total = w.sum()
+    y, ok, viol, vals = measure(w)
+    cur = (ok and viol <= 1.0, distance(w), viol)
+    history = [{"iteration": 0, "distance": cur[1], "violation": viol,
+                "peak_acceleration": vals[0], "peak_jerk": vals[1],
+                "min_tension": vals[2], "accepted": True, "radius": radius}]
+    r = radius
+    for it in range(1, iterations + 1):
+        G = np.asarray(jac(jnp.asarray(w)))
+        rows, rhs = [], []
+        for q, lim in ((slice(0, 2), margin_acc), (slice(2, 4), margin_jerk)):
+            yy, gg = y[q].reshape(-1), G[q].reshape(-1, n)
+            sel = np.abs(yy) > 0.5 * lim  # the rows that can become active
+            rows += [gg[sel], -gg[sel]]
+            rhs += [lim - yy[sel], lim + yy[sel]]
+        yy, gg = y[4].reshape(-1), G[4].reshape(-1, n)
+        sel = yy < 3 * margin_tension
+        rows.append(-gg[sel])
+        rhs.append(yy[sel] - margin_tension)
+        a_ub = np.concatenate(rows)
+        a_ub = np.hstack([a_ub, -np.ones((a_ub.shape[0], 1))])
+        lo = np.maximum(-r * w.max(), 1e-3 * w.max() - w)
+        bounds = [*zip(lo, np.full(n, r * w.max()), strict=True), (0.0, None)]
+        lp = linprog(np.concatenate([V0 * centres / total, [1e3]]), A_ub=a_ub,
+                     b_ub=np.concatenate(rhs),
+                     A_eq=np.concatenate([np.ones(n), [0.0]])[None], b_eq=[0.0],
+                     bounds=bounds, method="highs")
+        if lp.status != 0:
+            r *= 0.5
+            continue
+        w_new = w + lp.x[:n]
+        y_new, ok_new, viol_new, vals = measure(w_new)
+        d_new = distance(w_new)
+        feas_new = ok_new and viol_new <= 1.0
+        better = ok_new and ((feas_new and (not cur[0] or d_new < cur[1]))
+                             or (not cur[0] and not feas_new and viol_new < cur[2]))
+        history.append({"iteration": it, "distance": d_new, "violation": viol_new,
+                        "peak_acceleration": vals[0], "peak_jerk": vals[1],
+                        "min_tension": vals[2], "accepted": better, "radius": r})
+        if better:
+            w, y, cur = w_new, y_new, (feas_new, d_new, viol_new)
+            if feas_new:
+                r = min(1.5 * r, 0.3)
+        else:
+            r *= 0.5
+    law = df.FreeFormStop(jnp.log(jnp.expm1(jnp.asarray(w))), cur[1])
+    return {"law": law, "start_law": start_law, "T": duration, "distance": cur[1],
+            "start_distance": float(d * stretch), "feasible": cur[0],
+            "violation": cur[2], "history": history}
+
+
 def per_case_feasible(m):
     return m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3
 
@@ -201,6 +332,9 @@ def main(argv=None) -> int:
     ap.add_argument("--learning-rate", type=float, default=0.01)
     ap.add_argument("--out", default=os.path.join("results", "tune_study"))
     ap.add_argument("--parts", default="1,2,3")
+    ap.add_argument("--stop-durations", type=float, nargs="+", default=[12.0, 13.0],
+                    help="part 3: the fixed law durations T (s) the SLP is run at")
+    ap.add_argument("--slp-iterations", type=int, default=40)
     args = ap.parse_args(argv)
     parts = {int(p) for p in args.parts.split(",")}
     n = args.coefficients
@@ -271,26 +405,31 @@ def main(argv=None) -> int:
     if 3 in parts:
         scen = scenarios("ABC")
         t0 = time.perf_counter()
-        law_d, m_d, table = design_search(
-            scen, n, (12.0, 14.0, 16.0, 18.0), comfort_feasible, lambda m: m[1],
-            eps_set=(1.2, 2.0, 3.0), tau_set=(2.5, 4.0, 5.5), violation=comfort_violation)
-        t_design = time.perf_counter() - t0
-        res = tune(law_d, scen, shortest_stop_problem(0.5, 1.0, 5e3), steps=args.steps,
-                   optimizer=adam(), dt_save=0.02)
+        runs = []
+        for T in args.stop_durations:
+            res3 = shortest_stop_slp(scen, n, T, iterations=args.slp_iterations)
+            runs.append(res3)
+            print(f"  SLP T = {T:.1f} s: start {res3['start_distance']:.3f} m -> "
+                  f"{'feasible' if res3['feasible'] else 'NOT feasible'} "
+                  f"{res3['distance']:.3f} m", flush=True)
         wall = time.perf_counter() - t0
-        law, w, _, d_w, which = _final(law_d, res, scen, comfort_w)
+        feas = [r for r in runs if r["feasible"]]
+        pick = min(feas, key=lambda r: r["distance"]) if feas else min(
+            runs, key=lambda r: r["violation"])
+        law = pick["law"]
+        w, _ = worst_metrics(law, scen)
+        d_w, _ = worst_metrics(pick["start_law"], scen)
         ok = comfort_w(w)
-        study["shortest_stop"] = {"wall_time_s": wall, "design_time_s": t_design,
-                                  "feasible": ok, "chosen": which,
-                                  "law": df.law_to_table(law, "car1"),
-                                  "design_worst": d_w, "tuned_worst": w,
-                                  "tune_feasible": res.feasible, "design_table": table}
-        print(f"shortest comfortable stop: design {d_w['stop_distance']:.3f} m -> {which} "
+        study["shortest_stop"] = {
+            "wall_time_s": wall, "feasible": ok, "method": "designed start + SLP",
+            "law": df.law_to_table(law, "car1"), "stop_duration_s": pick["T"],
+            "design_worst": d_w, "tuned_worst": w,
+            "slp_runs": [{k: v for k, v in r.items() if k not in ("law", "start_law")}
+                         for r in runs]}
+        print(f"shortest comfortable stop: start {d_w['stop_distance']:.3f} m -> SLP "
               f"{w['stop_distance']:.3f} m (floor 9 m), peak "
-              f"{w['peak_car_acceleration']:.3f} m/s^2, jerk {w['peak_jerk']:.3f} m/s^3, "
+              f"{w['peak_car_acceleration']:.4f} m/s^2, jerk {w['peak_jerk']:.4f} m/s^3, "
               f"min T {w['min_tension']:.0f} N, feasible {ok}, {wall:.0f} s", flush=True)
-        plot_convergence(res.history, os.path.join(args.out, "convergence_shortest.png"),
-                         title="shortest comfortable stop")
     write_json(path, study)
     print(f"wrote {args.out}")
     return 0
