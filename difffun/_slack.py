@@ -25,6 +25,7 @@ import optimistix as optx
 from jaxtyping import Array
 
 from . import _model as model
+from ._solve import integrate
 
 __all__ = ["SlackIntervals", "slack_intervals"]
 
@@ -94,26 +95,14 @@ def slack_intervals(drive, p, st, v0, duration, options, max_intervals: int = 32
         root_finder=optx.Newton(rtol=1e-8, atol=1e-8),
         direction=False,
     )
-    controller = diffrax.PIDController(rtol=options.rtol, atol=options.atol)
     breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
-    if breaks.shape[0] > 0:
-        controller = diffrax.ClipStepSizeController(controller, jump_ts=breaks)
+    jumps = breaks if breaks.shape[0] > 0 else None
     n_events = 2 * max_intervals + 2
 
     def segment(t0, y, signs):
-        sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(field),
-            options.solver,
-            t0=t0,
-            t1=duration,
-            dt0=None,
-            y0=y,
-            args=signs,
-            saveat=diffrax.SaveAt(t1=True),
-            stepsize_controller=controller,
+        sol = integrate(
+            field, y, t0, duration, None, signs, options=options, jump_ts=jumps,
             event=event,
-            max_steps=options.max_steps,
-            throw=False,
         )
         return sol.ts[-1], sol.ys[-1], sol.event_mask, sol.result
 

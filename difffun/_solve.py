@@ -65,6 +65,7 @@ def integrate(
     options: SolverOptions = SolverOptions(),
     jump_ts=None,
     dense: bool = False,
+    event: diffrax.Event | None = None,
 ) -> diffrax.Solution:
     """Solve ``dy/dt = vector_field(t, y, args)`` from ``t0`` to ``t1``.
 
@@ -73,13 +74,15 @@ def integrate(
         y0: initial state.
         t0, t1: start and end time, s.
         ts: the times at which to save the state, s (a sorted array), or a tuple of
-            such arrays; then ``sol.ys`` is a tuple with one entry per array.
+            such arrays; then ``sol.ys`` is a tuple with one entry per array. ``None``
+            saves the final state only.
         args: passed through to ``vector_field``.
         options: tolerances, solver and limits.
         jump_ts: known discontinuity times of the vector field (s), for instance the end
             of a stopping law. They are declared to the step-size controller, which
             steps exactly onto them and restarts FSAL there.
         dense: also keep the dense interpolant (``sol.evaluate``).
+        event: a ``diffrax.Event`` that ends the solve early (see _slack.py).
 
     Returns:
         The ``diffrax.Solution``, with ``throw=False``: a failed solve is a value. Use
@@ -109,6 +112,7 @@ def integrate(
         saveat=_saveat(ts, dense),
         stepsize_controller=controller,
         max_steps=max_steps,
+        event=event,
         adjoint=(
             diffrax.RecursiveCheckpointAdjoint()
             if options.adjoint is None
@@ -119,6 +123,8 @@ def integrate(
 
 
 def _saveat(ts, dense: bool) -> diffrax.SaveAt:
+    if ts is None:
+        return diffrax.SaveAt(t1=True, dense=dense)
     if isinstance(ts, tuple):
         return diffrax.SaveAt(
             subs=tuple(diffrax.SubSaveAt(ts=t) for t in ts), dense=dense
