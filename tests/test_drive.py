@@ -61,6 +61,7 @@ def test_gear_efficiency_raises_the_energy_drawn_by_the_expected_loss():
     assert np.all(np.asarray(a.powers["gear_loss"]) >= -1e-9)
 
 
+@pytest.mark.slow
 def test_motor_inertia_is_reflected_by_the_ratio_squared():
     p, v0 = df.paper_case("C")
     gb = df.Gearbox(ratio=30.0, motor_inertia=1.5, gear_inertia=0.5, wheel_inertia=100.0)
@@ -219,6 +220,7 @@ def test_pi_drive_tracks_the_ideal_law_under_a_torque_limit():
         assert float(jnp.max(jnp.abs(motor))) <= 1.2 * peak_motor
 
 
+@pytest.mark.slow
 def test_pi_anti_windup_keeps_the_torque_within_a_binding_limit():
     p, v0 = df.paper_case("C")
     ideal = df.plan(p, v0, SMOOTH)

@@ -55,6 +55,7 @@ def test_planner_metric_gradient_matches_finite_differences(metric):
     _check(f, params, jnp.asarray(12.0))
 
 
+@pytest.mark.slow  # 19 s; the default run keeps the other gradient checks
 def test_forward_gradient_with_tight_adaptive_tolerances():
     """Prescribed capstan law, adaptive steps at rtol = 1e-12."""
     params, v0 = df.paper_case("C")

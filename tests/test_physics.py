@@ -77,7 +77,9 @@ def _mirror(params):
     )
 
 
-@pytest.mark.parametrize("mode", ["planner", "capstan"])
+@pytest.mark.parametrize(
+    "mode", [pytest.param("planner", marks=pytest.mark.slow), "capstan"]
+)
 def test_mirrored_scenario_gives_mirrored_results(mode):
     """Swap the cars (and so the direction): x1' = -x2, x2' = -x1, T1' = T2, M' = -M."""
     params, v0 = df.paper_case("C", passengers_1=150.0, passengers_2=20.0)
