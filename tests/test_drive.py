@@ -364,3 +364,20 @@ def test_plant_options_bad_input_and_scenario_tables(tmp_path):
         df.parse_scenario({"gearbox": {"ration": 30.0}})
     with pytest.raises(df.DifffunInputError, match="tension_only"):
         df.parse_scenario({"wires": {"tension_only": "yes"}})
+
+
+@pytest.mark.slow
+def test_sweeps_honour_the_plant_options():
+    p, v0 = df.paper_case("C")
+    track = df.TrackProfile(jnp.array([0.0, 650.0, 670.0, 1400.0]),
+                            jnp.array([0.16, 0.16, 0.10, 0.10]))
+    for opt in ({"track": track}, {"tension_only": True},
+                {"gearbox": df.Gearbox(ratio=30.0, motor_inertia=3.0)}):
+        base = df.Scenario(p.replace(**opt), v0, SMOOTH, on="capstan")
+        table = df.sweep(base, df.grid(passengers_1=[0.0, 150.0]),
+                         metrics=("car2_peak_acceleration", "motor_peak_torque"),
+                         engine="core")
+        for i, n in enumerate((0.0, 150.0)):
+            ref = df.simulate(base.params.replace(passengers_1=n), v0, SMOOTH).metrics()
+            for k in ("car2_peak_acceleration", "motor_peak_torque"):
+                np.testing.assert_allclose(table[k][i], ref[k], rtol=1e-9)
