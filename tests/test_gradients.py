@@ -86,7 +86,10 @@ def test_gradient_through_the_papers_law_and_its_stop_instant():
     "known, unresolved: jax.jit(jax.jacrev(f)) through the planner with a traced law "
     "parameter gives a wrong motor-torque row (0.98 instead of 2.0e-4 N m per N s/m); "
     "jax.grad of each metric, eager jacrev and vmap(vjp) without the outer jit agree "
-    "with finite differences. Use jax.grad per metric or jacfwd with ForwardMode."))
+    "with finite differences. The jaxpr is right (op-by-op evaluation gives 2.0e-4); "
+    "XLA:CPU compiling it as one module is not (right with "
+    "--xla_disable_hlo_passes=fusion): see experiments/repro_jit_jacrev.py. "
+    "Use jax.grad per metric or jacfwd with ForwardMode."))
 def test_known_issue_jit_jacrev_through_planner_torque():
     params, v0 = df.paper_case("A")
 
