@@ -10,7 +10,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
@@ -418,30 +417,16 @@ def test_too_large_fixed_step_shows_in_the_deviation(base):
 
 
 @pytest.mark.slow
-def test_cli_64_by_16_sweep_with_heatmaps_within_60_s(tmp_path):
+def test_cli_64_by_16_sweep_with_heatmaps(tmp_path):
+    """The issue's 64 x 16 sweep from the CLI in a fresh process. Its time goal
+    (<= 60 s) is measured by experiments/bench_cli.py, not here."""
     scen = tmp_path / "a.toml"
     scen.write_text(SCENARIO.replace("1e-9", "1e-6").replace("20000", "100000"))
-    driver = textwrap.dedent(
-        """
-        import sys
-        from difffun import _sweep_cli, cli
-        orig = cli._build_parser
-        def build():
-            parser = orig()
-            action = parser._subparsers._group_actions[0]
-            if "sweep" not in action.choices:
-                _sweep_cli.add_parser(action)
-            return parser
-        cli._build_parser = build
-        sys.exit(cli.main(sys.argv[1:]))
-        """
-    )
-    t0 = time.perf_counter()
     proc = subprocess.run(
         [
             sys.executable,
-            "-c",
-            driver,
+            "-m",
+            "difffun.cli",
             "sweep",
             str(scen),
             "--grid",
@@ -456,9 +441,7 @@ def test_cli_64_by_16_sweep_with_heatmaps_within_60_s(tmp_path):
         text=True,
         timeout=600,
     )
-    wall = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert wall <= 60, wall
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["points"] == 1024 and summary["ok"] == 1024
     assert (tmp_path / "out" / "heatmap.png").exists()

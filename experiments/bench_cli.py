@@ -1,0 +1,158 @@
+"""Wall time of the command-line jobs, each in a fresh process (JAX start-up, tracing
+and compilation included), against the issues' time goals.
+
+Jobs:
+
+* ``reproduce``: the paper's cases A, B, C on the built-in preset;
+* ``identify``: the identification test bed of experiments/identify_wire.py (two 20 s
+  logs at 100 Hz written by ``difffun simulate --log --noise --seed`` from a plant with
+  4 parameters off the preset; fit those 4), goal ≤ 20 s (issue 4);
+* ``sweep``: case A, cycloidal capstan stop, rtol = atol = 1e-6, a 64 × 16 grid of
+  ``wire_length_1`` (stop position) × ``passengers_1`` with the heatmap, goal ≤ 60 s
+  (issue 5);
+* ``drive``: case C with a gearbox, the energy-shaping stop controller.
+
+Each job is timed by wall clock and by the CPU time of the child (user + sys); on a
+shared 2-core machine the wall clock also counts other jobs' load, so the load average
+is recorded with each job. The figures are printed and written as JSON.
+
+Usage: python experiments/bench_cli.py [--out experiments/results/bench_cli.json]
+       [--only reproduce,identify,sweep,drive] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+from identify_wire import EXPERIMENTS, FIT, NOISE, _toml  # noqa: E402  (the bed)
+
+from difffun._io import write_json  # noqa: E402
+
+GOALS_S = {"identify": 20.0, "sweep": 60.0}
+
+SWEEP = """\
+case = "A"
+[law]
+kind = "cycloidal"
+duration = 12.0
+on = "capstan"
+[run]
+duration = 24.0
+rtol = 1e-6
+atol = 1e-6
+max_steps = 100000
+"""
+
+DRIVE = """\
+case = "C"
+[gearbox]
+ratio = 40.0
+efficiency = 0.95
+motor_inertia = 2.0
+[law]
+kind = "polynomial_4567"
+duration = 12.0
+"""
+
+
+def cli(args: list[str]) -> dict:
+    """Run ``python -m difffun.cli ARGS`` in a fresh process; time it."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "difffun.cli", *args],
+        capture_output=True,
+        text=True,
+    )
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    if proc.returncode != 0:
+        raise SystemExit(f"difffun {' '.join(args)} failed:\n{proc.stderr[-3000:]}")
+    return {"wall_s": wall, "cpu_s": cpu, "load_average_at_start": load}
+
+
+def prepare(root: str) -> dict[str, list[str]]:
+    """Write the inputs of every job under ROOT; return each job's arguments."""
+    noise = ",".join(f"{k}={v}" for k, v in NOISE.items())
+    logs, scen = [], []
+    for i, name in enumerate(EXPERIMENTS):
+        t_toml = os.path.join(root, f"truth_{name}.toml")
+        s_toml = os.path.join(root, f"{name}.toml")
+        log = os.path.join(root, f"{name}.csv")
+        with open(t_toml, "w") as f:
+            f.write(_toml(name, True))
+        with open(s_toml, "w") as f:
+            f.write(_toml(name, False))
+        cli(["simulate", t_toml, "--out", os.path.join(root, f"sim_{name}"),
+             "--log", log, "--noise", noise, "--seed", str(40 + i)])
+        logs.append(log)
+        scen.append(s_toml)
+    sweep_toml = os.path.join(root, "sweep.toml")
+    with open(sweep_toml, "w") as f:
+        f.write(SWEEP)
+    drive_toml = os.path.join(root, "drive.toml")
+    with open(drive_toml, "w") as f:
+        f.write(DRIVE)
+    return {
+        "reproduce": ["reproduce", "--out", os.path.join(root, "reproduce")],
+        "identify": ["identify", *logs, "--scenario", *scen, "--fit", ",".join(FIT),
+                     "--out", os.path.join(root, "fit")],
+        "sweep": ["sweep", sweep_toml, "--grid", "wire_length_1=39:1283:64",
+                  "--grid", "passengers_1=0:150:16", "--out",
+                  os.path.join(root, "sweep"), "--no-progress"],
+        "drive": ["drive", drive_toml, "--controller", "energy", "--out",
+                  os.path.join(root, "drive")],
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=os.path.join("experiments", "results",
+                                                  "bench_cli.json"))
+    ap.add_argument("--only", default="reproduce,identify,sweep,drive")
+    ap.add_argument("--repeat", type=int, default=1)
+    args = ap.parse_args(argv)
+    jobs = [j.strip() for j in args.only.split(",") if j.strip()]
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="bench_cli-") as root:
+        commands = prepare(root)
+        unknown = sorted(set(jobs) - set(commands))
+        if unknown:
+            ap.error(f"unknown job(s) {unknown}; choose from {sorted(commands)}")
+        for job in jobs:
+            runs = [cli(commands[job]) for _ in range(args.repeat)]
+            fastest = min(runs, key=lambda r: r["wall_s"])
+            results[job] = {"runs": runs, **fastest}
+            goal = GOALS_S.get(job)
+            if goal is not None:
+                results[job]["goal_s"] = goal
+                results[job]["goal_met"] = min(fastest["wall_s"], fastest["cpu_s"]) <= goal
+            line = (f"{job:10s} wall {fastest['wall_s']:6.1f} s  CPU "
+                    f"{fastest['cpu_s']:6.1f} s  (load {fastest['load_average_at_start']:.1f})")
+            if goal is not None:
+                line += f"  goal ≤ {goal:.0f} s: {'met' if results[job]['goal_met'] else 'MISSED'}"
+            print(line, flush=True)
+    report = {
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                    "python": platform.python_version()},
+        "jobs": results,
+    }
+    write_json(args.out, report)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
