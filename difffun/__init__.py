@@ -10,6 +10,7 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from . import _model as model  # noqa: E402
+from . import _objectives as objectives  # noqa: E402
 from ._batch import Grid as Grid  # noqa: E402
 from ._batch import SweepTable as SweepTable  # noqa: E402
 from ._batch import compare_tables as compare_tables  # noqa: E402
@@ -81,5 +82,18 @@ from ._solution import COLUMNS as COLUMNS  # noqa: E402
 from ._solution import Solution as Solution  # noqa: E402
 from ._solve import SolverOptions as SolverOptions  # noqa: E402
 from ._track import TrackProfile as TrackProfile  # noqa: E402
+from ._tune import Constraint as Constraint  # noqa: E402
+from ._tune import TuneProblem as TuneProblem  # noqa: E402
+from ._tune import TuneResult as TuneResult  # noqa: E402
+from ._tune import TuningObjective as TuningObjective  # noqa: E402
+from ._tune import design_free_form_stop as design_free_form_stop  # noqa: E402
+from ._tune import designed_stop_shape as designed_stop_shape  # noqa: E402
+from ._tune import fit_free_form_stop as fit_free_form_stop  # noqa: E402
+from ._tune import min_peak_acceleration_problem as min_peak_acceleration_problem  # noqa: E402
+from ._tune import run_batch as run_batch  # noqa: E402
+from ._tune import shortest_stop_problem as shortest_stop_problem  # noqa: E402
+from ._tune import stack_scenarios as stack_scenarios  # noqa: E402
+from ._tune import tune as tune  # noqa: E402
+from ._tune import tuning_objective as tuning_objective  # noqa: E402
 
 __version__ = "0.1.0"

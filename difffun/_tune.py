@@ -41,6 +41,8 @@ __all__ = [
     "tuning_objective",
     "TuningObjective",
     "fit_free_form_stop",
+    "designed_stop_shape",
+    "design_free_form_stop",
 ]
 
 
@@ -194,6 +196,121 @@ def fit_free_form_stop(t, deceleration, n_coefficients: int, distance: float, *,
         w = np.maximum(w - step * (gram @ w - rhs), floor * max(w.max(), 1e-300))
     w = level * w / w.max()
     return FreeFormStop(jnp.asarray(np.log(np.expm1(w))), distance)
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x**3 * (10 - 15 * x + 6 * x * x)
+
+
+def designed_stop_shape(shaper: str, omega: float, eps: float, tau: float,
+                        distance: float, v0: float = 3.0, *, zeta: float = 0.15,
+                        n: int = 4001):
+    """Samples (t, deceleration) of a designed stop of ``distance`` m from ``v0`` m/s.
+
+    The start is a C2 smooth step over ``eps`` s (``shaper="none"``), or two of them
+    π/``omega`` apart with the damped ZV amplitudes (1, K)/(1 + K),
+    K = exp(−ζπ/√(1 − ζ²)) (``shaper="ZV"``, ``omega`` in rad/s); a plateau; then a C2
+    smooth ramp-down over ``tau`` s, which lets the friction release at the stop happen
+    while the car still moves slowly. The length is set by bisection so that the stop
+    distance ∫t·a dt (with ∫a dt = v0) is ``distance``. Fit it with
+    :func:`fit_free_form_stop`.
+    """
+    if shaper == "none":
+        times, amps = np.array([0.0]), np.array([1.0])
+    elif shaper == "ZV":
+        k = np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2))
+        times, amps = np.array([0.0, np.pi / omega]), np.array([1.0, k]) / (1 + k)
+    else:
+        raise DifffunInputError(f"designed_stop_shape: shaper must be 'none' or 'ZV'; "
+                                f"got {shaper!r}")
+    v0 = abs(float(v0))
+
+    def profile(t_end, t):
+        start = sum(a * _smoothstep((t - tk) / eps) for a, tk in zip(amps, times, strict=True))
+        return start * (1 - _smoothstep((t - (t_end - tau)) / tau))
+
+    def stop_distance(t_end):
+        t = np.linspace(0.0, t_end, n)
+        a = profile(t_end, t)
+        a = a * v0 / np.trapezoid(a, t)
+        return np.trapezoid(t * a, t)
+
+    lo, hi = 1.0, 60.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stop_distance(mid) < distance else (lo, mid)
+    t = np.linspace(0.0, lo, n)
+    return t, profile(lo, t)
+
+
+# The design family: (shaper, ω rad/s), start smoothing eps (s), ramp-down tau (s). ω
+# spans the paper's wire-span frequencies (car 1 on 1283 m with 0-150 passengers ≈
+# 1.5-1.9, car 2 on 1283 m ≈ 1.9, the 661 m spans ≈ 2.2-2.9 rad/s).
+DESIGN_SHAPERS = (("none", 0.0), ("ZV", 1.5), ("ZV", 1.9), ("ZV", 2.3), ("ZV", 2.9))
+DESIGN_EPS = (0.3, 1.2, 2.0, 3.0)
+DESIGN_TAU = (2.5, 4.0, 5.5)
+
+
+def _worst_evaluator(scenarios, dt_save):
+    params, v0 = stack_scenarios(scenarios)
+
+    @eqx.filter_jit
+    def evaluate(law):
+        sols = run_batch(law, params, v0, dt_save=dt_save)
+        m, ok = obj.metrics(sols), jnp.all(sols.ok)
+        return jnp.stack([
+            jnp.max(jnp.maximum(m["car1_peak_acceleration"], m["car2_peak_acceleration"])),
+            jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])),
+            jnp.min(jnp.minimum(m["wire1_min_tension"], m["wire2_min_tension"])),
+            jnp.max(jnp.maximum(m["car1_residual_amplitude"], m["car2_residual_amplitude"])),
+            jnp.max(jnp.maximum(m["car1_peak_jerk"], m["car2_peak_jerk"])),
+            ok.astype(float),
+        ])
+
+    return evaluate
+
+
+def design_free_form_stop(scenarios: Sequence[Scenario], n_coefficients: int = 30, *,
+                          distances: Sequence[float] = (17.9,),
+                          feasible: Callable | None = None,
+                          score: Callable | None = None,
+                          violation: Callable | None = None,
+                          shapers=DESIGN_SHAPERS, eps=DESIGN_EPS, tau=DESIGN_TAU,
+                          dt_save: float = 0.01):
+    """The best designed :class:`~difffun.FreeFormStop` for a batch of scenarios.
+
+    A forward-only search, a warm start for :func:`tune`: every shape of the family
+    (:func:`designed_stop_shape` over ``shapers`` × ``eps`` × ``tau`` × ``distances``)
+    is fitted by a FreeFormStop of ``n_coefficients`` (:func:`fit_free_form_stop`) and
+    simulated in every scenario (law on car 1, 24 s, ``dt_save`` grid). Each gets the
+    worst metrics m = (peak car acceleration m/s², stop distance m, min tension N,
+    residual amplitude m, peak jerk m/s³, all ok); the feasible one (``feasible(m)``,
+    default m[1] ≤ 18 m, m[2] ≥ 5 kN, m[3] ≤ 5 mm) of the lowest ``score(m)`` (default
+    m[0]) wins, else the one of the lowest ``violation(m)`` (default ``score``).
+
+    Returns:
+        (law, m, table): the chosen law, its worst metrics, and one row per design.
+    """
+    import itertools
+
+    feasible = feasible or (lambda m: m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3)
+    score = score or (lambda m: m[0])
+    violation = violation or score
+    evaluate = _worst_evaluator(scenarios, dt_save)
+    v0 = float(scenarios[0].initial_speed)
+    table, best = [], None
+    for d, (shaper, omega), e, ta in itertools.product(distances, shapers, eps, tau):
+        t, y = designed_stop_shape(shaper, omega, e, ta, d, v0)
+        law = fit_free_form_stop(t, y, n_coefficients, d)
+        m = [float(x) for x in evaluate(law)]
+        ok = bool(m[5]) and bool(feasible(m))
+        table.append({"distance": d, "shaper": shaper, "omega": omega, "eps": e,
+                      "tau": ta, "metrics": m, "feasible": ok})
+        key = (ok, -score(m) if ok else -violation(m))
+        if best is None or key > best[0]:
+            best = (key, law, m)
+    return best[1], best[2], table
 
 
 def stack_scenarios(scenarios: Sequence[Scenario]) -> tuple[FunicularParams, jnp.ndarray]:

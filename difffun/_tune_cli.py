@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -20,8 +21,14 @@ def add_parser(sub) -> None:
     p.add_argument("--max-distance", type=float, default=18.0, help="m")
     p.add_argument("--min-tension", type=float, default=5e3, help="N")
     p.add_argument("--max-residual", type=float, default=5e-3, help="m")
-    p.add_argument("--steps", type=int, default=150)
-    p.add_argument("--learning-rate", type=float, default=0.03)
+    p.add_argument("--steps", type=int, default=60, help="Adam steps")
+    p.add_argument("--learning-rate", type=float, default=0.01,
+                   help="initial Adam step; cosine decay to a tenth over --steps")
+    p.add_argument("--coefficients", type=int, default=30,
+                   help="B-spline coefficients of free_form_stop / free_form laws")
+    p.add_argument("--no-design", dest="design", action="store_false", default=True,
+                   help="free_form_stop: start from a flat shape instead of the best "
+                        "designed stop (difffun.design_free_form_stop)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--per-case", dest="per_case", action="store_true", default=True)
     mode.add_argument("--one-law", dest="per_case", action="store_false")
@@ -48,7 +55,7 @@ def worst(metric_dicts: list[dict]) -> dict:
     return out
 
 
-def initial_law(kind: str, v0: float, max_distance: float):
+def initial_law(kind: str, v0: float, max_distance: float, n_coefficients: int = 8):
     """A feasible-ish starting law of a kind: stops within ~90% of ``max_distance``."""
     from ._scenario import LAW_KINDS, law_from_table
 
@@ -62,8 +69,9 @@ def initial_law(kind: str, v0: float, max_distance: float):
     v = abs(v0)
     starts = {
         # a plateau shape that stops just inside the limit
-        "free_form_stop": lambda: _laws.FreeFormStop(jnp.zeros(8), d),
-        "free_form": lambda: _laws.FreeFormDeceleration(jnp.zeros(8), 2 * d / v),
+        "free_form_stop": lambda: _laws.FreeFormStop(jnp.zeros(n_coefficients), d),
+        "free_form": lambda: _laws.FreeFormDeceleration(jnp.zeros(n_coefficients),
+                                                        2 * d / v),
         "cycloidal": lambda: _laws.Cycloidal(2 * d / v),
         "polynomial_345": lambda: _laws.Polynomial345(2 * d / v),
         "polynomial_4567": lambda: _laws.Polynomial4567(2 * d / v),
@@ -91,6 +99,14 @@ def main(args) -> int:
     loads = _loads(args.loads)
     if not args.max_distance > 0:
         raise DifffunInputError("--max-distance must be > 0 m")
+    if args.coefficients < 1:
+        raise DifffunInputError("--coefficients must be >= 1 (B-spline weights)")
+    if args.steps < 0 or not args.learning_rate > 0:
+        raise DifffunInputError("--steps must be >= 0 and --learning-rate > 0")
+
+    def feasible(m):  # worst metrics of design_free_form_stop
+        return (m[1] <= args.max_distance and m[2] >= args.min_tension
+                and m[3] <= args.max_residual)
     problem = min_peak_acceleration_problem(args.max_distance, args.min_tension,
                                             args.max_residual)
     groups = {c: [c] for c in cases} if args.per_case else {"all": cases}
@@ -100,14 +116,28 @@ def main(args) -> int:
     results = {}
     for name, group in groups.items():
         scen = [df.Scenario(*df.paper_case(c, passengers_1=n)) for c in group for n in loads]
-        law0 = initial_law(args.law, 3.0, args.max_distance)
-        print(f"tuning {args.law} for {name}: {len(scen)} scenarios")
-        res = tune(law0, scen, problem, steps=args.steps,
-                   optimizer=optax.adam(args.learning_rate))
+        designed = args.law == "free_form_stop" and args.design
+        if designed:
+            law0, _, _ = df.design_free_form_stop(
+                scen, args.coefficients, distances=(0.995 * args.max_distance,),
+                feasible=feasible)
+        else:
+            law0 = initial_law(args.law, 3.0, args.max_distance, args.coefficients)
+        print(f"tuning {args.law} for {name}: {len(scen)} scenarios"
+              + (" from the best designed stop" if designed else ""))
+        schedule = optax.cosine_decay_schedule(args.learning_rate, max(args.steps, 1), 0.1)
+        res = tune(law0, scen, problem, steps=args.steps, optimizer=optax.adam(schedule))
         params, v0 = stack_scenarios(scen)
         base = run_batch(df.ConstantDeceleration(0.25), params, v0, dt_save=0.01)
         tuned = run_batch(res.law, params, v0, dt_save=0.01)
-        results[name] = (group, scen, res, base, tuned)
+        chosen = "tuned"
+        if designed:  # keep the design if tuning did not improve it (measured)
+            start = run_batch(law0, params, v0, dt_save=0.01)
+            mt, ms = _worst_of(tuned), _worst_of(start)
+            if feasible(ms) and (not feasible(mt) or ms[0] < mt[0]):
+                res = dataclasses.replace(res, law=law0, feasible=True)
+                tuned, chosen = start, "design"
+        results[name] = (group, scen, res, base, tuned, chosen)
     wall = time.perf_counter() - t0
 
     # Everything computed: now write.
@@ -116,7 +146,7 @@ def main(args) -> int:
     from .plotting import plot_convergence, plot_before_after
 
     scenarios_out, all_base, all_tuned, parameters = [], [], [], {}
-    for name, (group, scen, res, base, tuned) in results.items():
+    for name, (group, scen, res, base, tuned, _) in results.items():
         parameters[name] = law_to_table(res.law, "car1")
         for i, sc in enumerate(scen):
             b = jax.tree_util.tree_map(lambda x, i=i: x[i], base)
@@ -141,6 +171,8 @@ def main(args) -> int:
         "scenarios": scenarios_out,
         "worst": {"baseline": worst(all_base), "tuned": worst(all_tuned)},
         "feasible": {name: r[2].feasible for name, r in results.items()},
+        "chosen": {name: r[5] for name, r in results.items()},
+        "start": "designed" if args.law == "free_form_stop" and args.design else "default",
         "wall_time_s": wall,
     }
     write_json(os.path.join(args.out, "summary.json"), summary)
@@ -150,6 +182,20 @@ def main(args) -> int:
           f" -> tuned {max(w['tuned']['car1_peak_acceleration'], w['tuned']['car2_peak_acceleration']):.3f}"
           f" m/s^2 ({wall:.0f} s); wrote {args.out}")
     return 0
+
+
+def _worst_of(sols):
+    """Worst (peak car acc., stop distance, min tension, residual) over a batch; NaN
+    where a run failed."""
+    import difffun as df
+
+    m = {k: np.asarray(v) for k, v in df.metrics(sols).items()}
+    out = (np.max(np.maximum(m["car1_peak_acceleration"], m["car2_peak_acceleration"])),
+           np.max(np.maximum(m["car1_stop_distance"], m["car2_stop_distance"])),
+           np.min(np.minimum(m["wire1_min_tension"], m["wire2_min_tension"])),
+           np.max(np.maximum(m["car1_residual_amplitude"], m["car2_residual_amplitude"])))
+    ok = bool(np.all(np.asarray(sols.ok)))
+    return tuple(float(x) if ok else float("nan") for x in out)
 
 
 def _toml_value(v) -> str:

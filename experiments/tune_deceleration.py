@@ -14,10 +14,17 @@ Method, parts 1 and 2: a forward-only search over a small family of designed
 deceleration shapes (a fast start, optionally ZV-shaped at a wire-span frequency and
 smoothed over ``eps`` seconds, a plateau, and a long smooth ramp-down of ``tau`` seconds,
 which lets the friction release at the stop happen while the car still moves; see
-``design_shape``), each fitted by a ``FreeFormStop`` of N coefficients
-(``fit_free_form_stop``) that stops in exactly the given distance; then gradient
+``difffun._tune.designed_stop_shape``), each fitted by a ``FreeFormStop`` of N coefficients
+(``fit_free_form_stop``; the search is ``design_free_form_stop``) that stops in
+exactly the given distance; then gradient
 fine-tuning of all N coefficients and the distance with ``tune`` (Adam, cosine decay)
-from the best feasible design.
+from the best feasible design; then a minimax polish by sequential linear programming
+at the tuned duration (``min_peak_slp``: every 10 ms acceleration sample, both
+tensions, both stop distances and residual amplitudes of every scenario linearised
+through the solve in forward mode, the LP solved by SciPy's HiGHS, each step kept only
+if measured feasible and lower). The Adam tuning flattens the peaks of the smooth
+maximum; the LP works on the true maximum over the samples, so it lowers the few
+samples that set it. ``--slp-polish 0`` leaves it out.
 
 Method, part 3 (``shortest_stop_slp``): a start shape with a slow C2 ramp-in (2.5 s, so
 the capstan's jerk a1' + (m1/k1)·a1''' stays small in case A, where m1/k1 ≈ 0.44 s²) and a
@@ -31,7 +38,11 @@ T = 12 and 13 s; the shortest feasible result is kept.
 
 Every figure is measured by simulation at a 10 ms grid.
 
-Usage: python experiments/tune_deceleration.py [--steps N] [--coefficients N] [--out DIR]
+Parts 1-2 use 30 coefficients (``--coefficients``), part 3 uses 20
+(``--comfort-coefficients``). Parts 1-3 need SciPy (the ``bench`` extra) for the LPs.
+
+Usage: python experiments/tune_deceleration.py [--parts 1,2,3] [--cases ABC]
+       [--steps N] [--coefficients N] [--slp-polish N] [--out DIR]
 Writes DIR/study.json, the before/after figure for case A and convergence plots.
 """
 
@@ -42,8 +53,6 @@ import os
 import sys
 import time
 
-import itertools
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -52,107 +61,19 @@ import optax
 
 import difffun as df
 from difffun._io import write_json
-from difffun._tune import (
+from difffun import (
+    design_free_form_stop,
     fit_free_form_stop,
     min_peak_acceleration_problem,
     run_batch,
     stack_scenarios,
     tune,
 )
+from difffun._tune import _smoothstep  # the C2 smooth step of the designed shapes
 from difffun.plotting import plot_before_after, plot_convergence
 
 LOADS = (0.0, 75.0, 150.0)
 V0 = 3.0
-# The design family searched before the gradient tuning: (shaper, ω_d rad/s), start
-# smoothing eps (s), ramp-down tau (s). ω_d spans the wire-span frequencies of the
-# cases (car 1 on 1283 m with 0-150 passengers ≈ 1.5-1.9, car 2 on 1283 m ≈ 1.9, the
-# 661 m spans ≈ 2.2-2.9 rad/s).
-SHAPERS = (("none", 0.0), ("ZV", 1.5), ("ZV", 1.9), ("ZV", 2.3), ("ZV", 2.9))
-EPS = (0.3, 1.2, 2.0, 3.0)
-TAU = (2.5, 4.0, 5.5)
-
-
-def _smoothstep(x):
-    x = np.clip(x, 0.0, 1.0)
-    return x**3 * (10 - 15 * x + 6 * x * x)
-
-
-def design_shape(shaper, omega, eps, tau, distance, v0=V0, zeta=0.15, n=4001):
-    """Samples (t, deceleration) of a designed stop of ``distance`` m from ``v0``.
-
-    The start is a C2 smooth step over ``eps`` s, or two of them π/ω apart with the
-    damped ZV amplitudes (1, K)/(1 + K), K = exp(−ζπ/√(1 − ζ²)); the end a C2 smooth
-    ramp-down over ``tau`` s; the length is set by bisection so that ∫t·a dt =
-    ``distance`` (the stop distance of a stop from v0 with ∫a dt = v0).
-    """
-    if shaper == "none":
-        times, amps = np.array([0.0]), np.array([1.0])
-    else:
-        k = np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2))
-        times, amps = np.array([0.0, np.pi / omega]), np.array([1.0, k]) / (1 + k)
-
-    def profile(t_end, t):
-        start = sum(a * _smoothstep((t - tk) / eps) for a, tk in zip(amps, times, strict=True))
-        return start * (1 - _smoothstep((t - (t_end - tau)) / tau))
-
-    def stop_distance(t_end):
-        t = np.linspace(0.0, t_end, n)
-        a = profile(t_end, t)
-        a = a * v0 / np.trapezoid(a, t)
-        return np.trapezoid(t * a, t)
-
-    lo, hi = 1.0, 60.0
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if stop_distance(mid) < distance else (lo, mid)
-    t = np.linspace(0.0, lo, n)
-    return t, profile(lo, t)
-
-
-def batch_evaluator(scen):
-    """A jitted law -> worst (peak car acc., stop distance, min tension, residual, peak
-    jerk, all ok) over the scenarios, at a 10 ms grid."""
-    params, v0 = stack_scenarios(scen)
-
-    @eqx.filter_jit
-    def evaluate(law):
-        sols = run_batch(law, params, v0, dt_save=0.01)
-        m, ok = df.metrics(sols), jnp.all(sols.ok)
-        return jnp.stack([
-            jnp.max(jnp.maximum(m["car1_peak_acceleration"], m["car2_peak_acceleration"])),
-            jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])),
-            jnp.min(jnp.minimum(m["wire1_min_tension"], m["wire2_min_tension"])),
-            jnp.max(jnp.maximum(m["car1_residual_amplitude"], m["car2_residual_amplitude"])),
-            jnp.max(jnp.maximum(m["car1_peak_jerk"], m["car2_peak_jerk"])),
-            ok.astype(float),
-        ])
-
-    return evaluate
-
-
-def design_search(scen, n, distances, feasible, score, eps_set=EPS, tau_set=TAU,
-                  violation=None):
-    """The best design over the family and ``distances``: (law, metrics, table).
-
-    The feasible design of the lowest ``score``; if none is feasible, the one of the
-    lowest ``violation`` (default ``score``)."""
-    violation = violation or score
-    evaluate = batch_evaluator(scen)
-    table, best = [], None
-    for d, (shaper, omega), eps, tau in itertools.product(distances, SHAPERS, eps_set,
-                                                          tau_set):
-        t, y = design_shape(shaper, omega, eps, tau, d)
-        law = fit_free_form_stop(t, y, n, d)
-        m = [float(x) for x in evaluate(law)]
-        ok = bool(m[5]) and feasible(m)
-        table.append({"distance": d, "shaper": shaper, "omega": omega, "eps": eps,
-                      "tau": tau, "metrics": m, "feasible": ok})
-        key = (ok, -score(m) if ok else -violation(m))
-        if best is None or key > best[0]:
-            best = (key, law, m)
-    return best[1], best[2], table
-
-
 def tail_shape(eps, plateau, tau, k, v0=V0, n=6001):
     """Samples (t, deceleration) and the stop distance of a start shape for part 3.
 
@@ -273,6 +194,110 @@ def shortest_stop_slp(scen, n, duration, *, iterations=40, margin_acc=0.49,
             "violation": cur[2], "history": history}
 
 
+def min_peak_slp(scen, law, *, iterations=15, radius=0.05, dt=0.01,
+                 max_distance=18.0, min_tension=5e3, max_residual=5e-3,
+                 margins=(0.005, 500.0, 3e-4)):
+    """Polish a per-case law by sequential linear programming (minimax), parts 1-2.
+
+    ``law`` is a ``FreeFormStop``; its duration T = ``law.end_time(v0)`` is kept and its
+    N B-spline weights w = softplus(c) are the variables, with Σw fixed, as in
+    :func:`shortest_stop_slp`. Each iteration linearises, through the solve (forward
+    mode), every 10 ms sample of both cars' acceleration in every scenario, both wire
+    tensions, both cars' stop distances and residual amplitudes, and solves the LP
+    "min s s.t. |a| ≤ s, distance ≤ max_distance − margins[0], tension ≥ min_tension +
+    margins[1], residual ≤ max_residual − margins[2], |Δw| ≤ radius·max w" (with one
+    elastic slack, heavily penalised, in case the linearised constraints cannot all
+    hold); each step is re-simulated and kept only if it is measured feasible on the
+    true limits and lowers the worst peak car acceleration. The trust radius halves on
+    a rejection and grows by 1.5 on an acceptance.
+
+    Returns a dict: law (a FreeFormStop with the reached weights, stopping in the same
+    distance the weights give), peak (measured), feasible, history.
+    """
+    import diffrax
+    from scipy.optimize import linprog
+
+    params, v0 = stack_scenarios(scen)
+    opts = df.SolverOptions(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
+    duration = float(law.end_time(V0))
+    n = law.coefficients.shape[0]
+
+    def outputs(w):
+        lw = df.FreeFormDeceleration(jnp.log(jnp.expm1(w)), duration)
+        s = run_batch(lw, params, v0, dt_save=dt, options=opts)
+        m = df.metrics(s)
+        acc = jnp.stack([s.car1_acceleration, s.car2_acceleration]).reshape(-1)
+        ten = jnp.minimum(s.wire1_tension, s.wire2_tension).reshape(-1)
+        dist = jnp.stack([m["car1_stop_distance"], m["car2_stop_distance"]]).reshape(-1)
+        res = jnp.stack([m["car1_residual_amplitude"],
+                         m["car2_residual_amplitude"]]).reshape(-1)
+        return (acc, ten, dist, res), jnp.all(s.ok)
+
+    fwd = jax.jit(outputs)
+    jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
+
+    def measure(w):
+        (acc, ten, dist, res), ok = fwd(jnp.asarray(w))
+        y = tuple(np.asarray(q) for q in (acc, ten, dist, res))
+        peak = float(np.abs(y[0]).max())
+        feas = bool(ok) and (y[1].min() >= min_tension and y[2].max() <= max_distance
+                             and y[3].max() <= max_residual)
+        return y, feas, peak
+
+    w = np.asarray(jax.nn.softplus(law.coefficients))
+    y, feas, peak = measure(w)
+    history = [{"iteration": 0, "peak_acceleration": peak, "feasible": feas,
+                "accepted": True, "radius": radius}]
+    r = radius
+    for it in range(1, iterations + 1):
+        G = [np.asarray(g) for g in jac(jnp.asarray(w))]
+        acc, ten, dist, res = y
+        sel = np.abs(acc) > 0.6 * peak  # rows that can become the peak
+        rows = [np.hstack([G[0][sel], -np.ones((sel.sum(), 1))]),
+                np.hstack([-G[0][sel], -np.ones((sel.sum(), 1))])]
+        rhs = [-acc[sel], acc[sel]]
+        limited = [(-G[1], ten - (min_tension + margins[1]), ten < 3 * min_tension),
+                   (G[2], (max_distance - margins[0]) - dist, np.ones(dist.size, bool)),
+                   (G[3], (max_residual - margins[2]) - res, np.ones(res.size, bool))]
+        elastic = []
+        for g, b, keep in limited:
+            rows.append(np.hstack([g[keep], np.zeros((keep.sum(), 1))]))
+            rhs.append(b[keep])
+            elastic.append(np.full(keep.sum(), -1.0))
+        a_ub = np.concatenate(rows)
+        e_col = np.concatenate([np.zeros(2 * sel.sum()), *elastic])[:, None]
+        a_ub = np.hstack([a_ub, e_col])
+        lo = np.maximum(-r * w.max(), 1e-3 * w.max() - w)
+        bounds = [*zip(lo, np.full(n, r * w.max()), strict=True), (0.0, None),
+                  (0.0, None)]
+        lp = linprog(np.concatenate([np.zeros(n), [1.0, 1e3]]), A_ub=a_ub,
+                     b_ub=np.concatenate(rhs),
+                     A_eq=np.concatenate([np.ones(n), [0.0, 0.0]])[None], b_eq=[0.0],
+                     bounds=bounds, method="highs")
+        if lp.status != 0:
+            r *= 0.5
+            history.append({"iteration": it, "accepted": False, "radius": r,
+                            "lp_status": int(lp.status)})
+            continue
+        w_new = w + lp.x[:n]
+        y_new, feas_new, peak_new = measure(w_new)
+        better = feas_new and (not feas or peak_new < peak)
+        history.append({"iteration": it, "peak_acceleration": peak_new,
+                        "feasible": feas_new, "accepted": better, "radius": r})
+        if better:
+            w, y, feas, peak = w_new, y_new, feas_new, peak_new
+            r = min(1.5 * r, 0.3)
+        else:
+            r *= 0.5
+        if r < 1e-3:  # converged: steps this small no longer change the peak
+            break
+    centres = (np.arange(n) + 2) * duration / (n + 3)
+    distance = V0 * float(np.sum(w * centres) / np.sum(w))
+    law = df.FreeFormStop(jnp.log(jnp.expm1(jnp.asarray(w))), distance)
+    return {"law": law, "peak": peak, "feasible": feas, "T": duration,
+            "history": history}
+
+
 def per_case_feasible(m):
     return m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3
 
@@ -292,9 +317,10 @@ def scenarios(cases):
 _run_batch = eqx.filter_jit(run_batch)
 
 
-def worst_metrics(law, scen):
+def worst_metrics(law, scen, dt=0.01, tol=1e-7):
     params, v0 = stack_scenarios(scen)
-    sols = _run_batch(law, params, v0, dt_save=0.01)
+    sols = _run_batch(law, params, v0, dt_save=dt,
+                      options=df.SolverOptions(rtol=tol, atol=tol))
     per = [jax.tree_util.tree_map(lambda x, i=i: x[i], sols).metrics() for i in range(len(scen))]
     worst = {}
     for k in per[0]:
@@ -328,13 +354,19 @@ def _final(design_law, res, scen, feasible_w):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=60, help="gradient steps after the design")
-    ap.add_argument("--coefficients", type=int, default=20)
+    ap.add_argument("--coefficients", type=int, default=30,
+                    help="B-spline coefficients of the laws of parts 1-2")
+    ap.add_argument("--comfort-coefficients", type=int, default=20,
+                    help="B-spline coefficients of the law of part 3")
     ap.add_argument("--learning-rate", type=float, default=0.01)
     ap.add_argument("--out", default=os.path.join("results", "tune_study"))
     ap.add_argument("--parts", default="1,2,3")
     ap.add_argument("--stop-durations", type=float, nargs="+", default=[12.0, 13.0],
                     help="part 3: the fixed law durations T (s) the SLP is run at")
     ap.add_argument("--slp-iterations", type=int, default=40)
+    ap.add_argument("--cases", default="ABC", help="part 1: the cases, e.g. C or ABC")
+    ap.add_argument("--slp-polish", type=int, default=15,
+                    help="minimax SLP iterations after the gradient tuning (parts 1-2)")
     args = ap.parse_args(argv)
     parts = {int(p) for p in args.parts.split(",")}
     n = args.coefficients
@@ -349,8 +381,9 @@ def main(argv=None) -> int:
             study = json.load(f)
     study.setdefault("runs", {})
     for p in parts:
-        study["runs"][str(p)] = {"steps": args.steps, "coefficients": n,
-                                 "learning_rate": args.learning_rate}
+        study["runs"][str(p)] = {"steps": args.steps, "learning_rate": args.learning_rate,
+                                 "coefficients": args.comfort_coefficients if p == 3 else n,
+                                 "slp_polish": args.slp_polish}
     problem = min_peak_acceleration_problem(18.0, 5e3, 5e-3)
 
     def adam():
@@ -369,29 +402,44 @@ def main(argv=None) -> int:
     def min_peak(group, label):
         scen = scenarios(group)
         t0 = time.perf_counter()
-        law_d, m_d, table = design_search(scen, n, (17.9,), per_case_feasible,
-                                          lambda m: m[0])
+        law_d, m_d, table = design_free_form_stop(scen, n, distances=(17.9,),
+                                                  feasible=per_case_feasible)
         t_design = time.perf_counter() - t0
         res = tune(law_d, scen, problem, steps=args.steps, optimizer=adam(), dt_save=0.02)
-        wall = time.perf_counter() - t0
         law, w, sols, d_w, which = _final(law_d, res, scen, per_case_w)
+        t_tuned, tuned_w, polish = time.perf_counter() - t0, w, None
+        if args.slp_polish > 0:
+            polish = min_peak_slp(scen, law, iterations=args.slp_polish)
+            p_w, p_sols = worst_metrics(polish["law"], scen)
+            if per_case_w(p_w) and p_w["_score"] < w["_score"]:
+                law, w, sols, which = polish["law"], p_w, p_sols, which + " + SLP"
+        wall = time.perf_counter() - t0
         base_w, base_sols = worst_metrics(baseline, scen)
         ok = per_case_w(w)
+        fine_w, _ = worst_metrics(law, scen, dt=0.001, tol=1e-9)  # grid/tolerance check
         out = {"wall_time_s": wall, "design_time_s": t_design, "feasible": ok,
                "chosen": which, "law": df.law_to_table(law, "car1"),
                "baseline_worst": base_w, "design_worst": d_w, "tuned_worst": w,
-               "tune_feasible": res.feasible, "design_table": table}
+               "tune_feasible": res.feasible, "design_table": table,
+               "tuned_worst_1ms_rtol1e-9": fine_w,
+               "before_polish_worst": tuned_w, "before_polish_time_s": t_tuned,
+               "polish_history": None if polish is None else polish["history"]}
         print(f"{label}: worst peak {base_w['peak_car_acceleration']:.3f} -> design "
-              f"{d_w['peak_car_acceleration']:.4f} -> {which} {w['peak_car_acceleration']:.4f}"
+              f"{d_w['peak_car_acceleration']:.4f} -> tuned "
+              f"{tuned_w['peak_car_acceleration']:.4f} ({t_tuned:.0f} s) -> {which} "
+              f"{w['peak_car_acceleration']:.4f}"
               f" m/s^2, stop {w['stop_distance']:.3f} m, min T {w['min_tension']:.0f} N, "
               f"residual {1e3 * w['residual']:.2f} mm, feasible {ok}, {wall:.0f} s "
-              f"(design {t_design:.0f} s)", flush=True)
+              f"(design {t_design:.0f} s); at 1 ms, rtol 1e-9: peak "
+              f"{fine_w['peak_car_acceleration']:.4f} m/s^2, stop "
+              f"{fine_w['stop_distance']:.3f} m, residual {1e3 * fine_w['residual']:.2f} mm",
+              flush=True)
         plot_convergence(res.history, os.path.join(args.out, f"convergence_{label}.png"),
                          title=label)
         return out, base_sols, sols
 
     if 1 in parts:
-        for case in "ABC":
+        for case in args.cases:
             out, base_sols, sols = min_peak(case, f"case {case}")
             study["per_case"][case] = out
             if case == "A":
@@ -407,7 +455,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         runs = []
         for T in args.stop_durations:
-            res3 = shortest_stop_slp(scen, n, T, iterations=args.slp_iterations)
+            res3 = shortest_stop_slp(scen, args.comfort_coefficients, T,
+                                     iterations=args.slp_iterations)
             runs.append(res3)
             print(f"  SLP T = {T:.1f} s: start {res3['start_distance']:.3f} m -> "
                   f"{'feasible' if res3['feasible'] else 'NOT feasible'} "

@@ -65,3 +65,81 @@ def test_fit_free_form_stop_fits_a_shape_and_keeps_its_distance():
         fit_free_form_stop(t, np.zeros_like(t), 8, 17.0)
     with pytest.raises(df.DifffunInputError, match="1-D samples"):
         fit_free_form_stop(t, y[:-1], 8, 17.0)
+
+
+# ------------------------------------------------------------------------------ CLI
+
+
+def _cli(argv, capsys):
+    from difffun.cli import main
+
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(tmp_path, capsys):
+    """`difffun tune` for case C at two loads from the designed start, few steps: the
+    files of the issue, the core metric names, tuned better than the paper's law in
+    the worst case, and the tuned law's TOML runs in `difffun simulate` with the
+    same result."""
+    import json
+
+    import numpy as np
+
+    out = tmp_path / "tune"
+    rc, stdout, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "3",
+                            "--out", str(out)], capsys)
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["law"] == "free_form_stop" and summary["start"] == "designed"
+    assert set(summary["parameters"]) == {"C"}
+    assert summary["parameters"]["C"]["kind"] == "free_form_stop"
+    assert len(summary["parameters"]["C"]["coefficients"]) == 30
+    assert [(s["case"], s["passengers_1"]) for s in summary["scenarios"]] == [
+        ("C", 0.0), ("C", 150.0)]
+    for s in summary["scenarios"]:
+        assert set(s["tuned"]) == set(df.METRIC_NAMES)
+        for side in ("baseline", "tuned"):
+            assert max(s[side]["car1_peak_acceleration"], s[side]["car2_peak_acceleration"]) > 0
+        peak = lambda m: max(m["car1_peak_acceleration"], m["car2_peak_acceleration"])  # noqa: E731
+        assert peak(s["tuned"]) < 0.35
+        assert s["tuned"]["car1_stop_distance"] <= 18.0
+        assert s["tuned"]["car2_stop_distance"] <= 18.0
+    assert set(summary["worst"]) == {"baseline", "tuned"}
+    w = summary["worst"]
+    assert peak(w["tuned"]) < 0.35 < peak(w["baseline"])  # the paper's law: 0.438 m/s²
+    assert summary["wall_time_s"] > 0
+    for load in ("0", "150"):
+        log = df.read_log(str(out / f"tuned_C_{load}.csv"))
+        for col in ("capstan_angle", "capstan_speed", "capstan_acceleration",
+                    "car1_position", "car2_acceleration", "wire2_tension", "motor_torque"):
+            assert col in log.names, col
+        assert (out / f"before_after_C_{load}.png").stat().st_size > 10_000
+    assert (out / "convergence_C.png").stat().st_size > 10_000
+    # The tuned law, as a [law] table, runs in `difffun simulate` and gives the same run.
+    scen = df.load_scenario(str(out / "law_C.toml"))
+    assert scen.on == "car1"
+    rc, _, err = _cli(["simulate", str(out / "law_C.toml"), "--out", str(tmp_path / "sim")],
+                      capsys)
+    assert rc == 0, err
+    sim = json.loads((tmp_path / "sim" / "summary.json").read_text())["cases"]["law_C"]
+    default_load = float(df.paper_case("C")[0].passengers_1)  # the file has no [params]
+    tuned = next(s["tuned"] for s in summary["scenarios"] if s["passengers_1"] == default_load)
+    for k in ("car1_stop_distance", "car2_peak_acceleration", "wire2_min_tension"):
+        np.testing.assert_allclose(sim[k], tuned[k], rtol=1e-6, err_msg=k)
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--cases", "D"], "--cases"),
+    (["--loads", "0,-5"], "--loads"),
+    (["--max-distance", "0"], "--max-distance"),
+    (["--coefficients", "0"], "--coefficients"),
+    (["--law", "bogus"], "--law"),
+])
+def test_tune_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, field):
+    out = tmp_path / "tune"
+    rc, _, err = _cli(["tune", *argv, "--steps", "1", "--out", str(out)], capsys)
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and field in err
+    assert not out.exists()
