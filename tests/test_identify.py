@@ -819,3 +819,29 @@ def test_cli_simulate_bad_noise_exit_2_nothing_written(cli_bed, tmp_path, capsys
     )
     assert code == 2 and "need --log PATH" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_identify_honours_the_plant_options_of_the_scenario():
+    """A plant with a two-gradient track and a gearbox (the scenario carries both): a
+    noise-free log of it gives back the true modulus and car damping from a guess 10%
+    off, and the estimates differ from the plain-plant fit of the same log."""
+    track = df.TrackProfile.two_gradient(0.2, 0.05, change_at=700.0)
+    gear = df.Gearbox(ratio=40.0, efficiency=0.95, motor_inertia=2.0)
+    p_true = plant("C_down").replace(track=track, gearbox=gear)
+    v0 = EXPERIMENTS["C_down"][2]
+    sol = df.simulate(p_true, v0, LAW, duration=DURATION, dt_save=0.01)
+    log = synthetic_log(sol, None, name="C_down", channels=(
+        "capstan_speed", "car1_acceleration", "car2_acceleration", "motor_torque"))
+    fit = ("wire_modulus", "car_damping")
+    guess = p_true.replace(wire_modulus=0.9 * p_true.wire_modulus,
+                           car_damping=1.1 * p_true.car_damping)
+    noise = {"capstan_speed": 1e-4, "car1_acceleration": 1e-3, "car2_acceleration": 1e-3,
+             "motor_torque": 10.0}
+    scen = df.Scenario(guess, v0, LAW, on="capstan", duration=DURATION)
+    res = identify(log, scen, fit=fit, noise=noise, input_correction=None, warn=False)
+    for k in fit:
+        assert res.estimates[k] / float(getattr(p_true, k)) - 1 == pytest.approx(0, abs=1e-4), k
+    plain = df.Scenario(guess.replace(track=None, gearbox=None), v0, LAW, on="capstan",
+                        duration=DURATION)
+    res_plain = identify(log, plain, fit=fit, noise=noise, input_correction=None, warn=False)
+    assert max(abs(res_plain.estimates[k] / float(getattr(p_true, k)) - 1) for k in fit) > 1e-3
