@@ -9,6 +9,8 @@ __all__ = [
     "METRIC_NAMES",
     "METRIC_UNITS",
     "residual_amplitude",
+    "true_max",
+    "true_min",
     "power_balance",
     "smooth_max",
     "peak_acceleration",
@@ -42,11 +44,34 @@ METRIC_UNITS: dict[str, str] = {
 METRIC_NAMES: tuple[str, ...] = tuple(METRIC_UNITS)
 
 
+def true_max(x, axis=-1):
+    """max(x) along ``axis``, with its derivative through the arg-max sample only.
+
+    The value is jnp.max's. The derivative differs in how it is built: jnp.max's marks
+    the samples equal to the maximum (``x == max(x)``). Under
+    ``jax.jit(jax.jacrev(...))`` through the planner that gave the peak torque's
+    derivative 0.98 instead of 2.0e-4 on XLA:CPU (experiments/repro_jit_jacrev.py);
+    most likely XLA computes ``x`` twice, in fusions that round differently, so that
+    the mask marks the wrong samples. Gathering the arg-max sample needs no equality
+    test and gives the right value there. At ties the derivative is the first sample's (a
+    subgradient, as jnp.max's mean over the ties is). NaN propagates as in jnp.max.
+    """
+    x = jnp.asarray(x)
+    i = jnp.argmax(x, axis=axis, keepdims=True)
+    return jnp.squeeze(jnp.take_along_axis(x, i, axis=axis), axis=axis)
+
+
+def true_min(x, axis=-1):
+    """min(x) along ``axis``, with its derivative through the arg-min sample only (see
+    :func:`true_max`)."""
+    return -true_max(-jnp.asarray(x), axis=axis)
+
+
 def residual_amplitude(t, x, end_time):
     """Half the peak-to-peak of ``x`` over the samples with t ≥ ``end_time``, m."""
     after = t >= end_time
-    hi = jnp.max(jnp.where(after, x, -jnp.inf), axis=-1)
-    lo = jnp.min(jnp.where(after, x, jnp.inf), axis=-1)
+    hi = true_max(jnp.where(after, x, -jnp.inf), axis=-1)
+    lo = true_min(jnp.where(after, x, jnp.inf), axis=-1)
     return jnp.where(jnp.any(after, axis=-1), 0.5 * (hi - lo), 0.0)
 
 
@@ -61,15 +86,15 @@ def metrics(sol) -> dict:
     """
     end = jnp.asarray(sol.end_time)[..., None]
     return {
-        "car1_peak_acceleration": jnp.max(jnp.abs(sol.car1_acceleration), axis=-1),
-        "car2_peak_acceleration": jnp.max(jnp.abs(sol.car2_acceleration), axis=-1),
-        "car1_peak_jerk": jnp.max(jnp.abs(sol.car1_jerk), axis=-1),
-        "car2_peak_jerk": jnp.max(jnp.abs(sol.car2_jerk), axis=-1),
-        "wire1_min_tension": jnp.min(sol.wire1_tension, axis=-1),
-        "wire2_min_tension": jnp.min(sol.wire2_tension, axis=-1),
-        "wire1_max_tension": jnp.max(sol.wire1_tension, axis=-1),
-        "wire2_max_tension": jnp.max(sol.wire2_tension, axis=-1),
-        "motor_peak_torque": jnp.max(jnp.abs(sol.motor_torque), axis=-1),
+        "car1_peak_acceleration": true_max(jnp.abs(sol.car1_acceleration), axis=-1),
+        "car2_peak_acceleration": true_max(jnp.abs(sol.car2_acceleration), axis=-1),
+        "car1_peak_jerk": true_max(jnp.abs(sol.car1_jerk), axis=-1),
+        "car2_peak_jerk": true_max(jnp.abs(sol.car2_jerk), axis=-1),
+        "wire1_min_tension": true_min(sol.wire1_tension, axis=-1),
+        "wire2_min_tension": true_min(sol.wire2_tension, axis=-1),
+        "wire1_max_tension": true_max(sol.wire1_tension, axis=-1),
+        "wire2_max_tension": true_max(sol.wire2_tension, axis=-1),
+        "motor_peak_torque": true_max(jnp.abs(sol.motor_torque), axis=-1),
         "car1_stop_distance": jnp.abs(sol.car1_position[..., -1]),
         "car2_stop_distance": jnp.abs(sol.car2_position[..., -1]),
         "car1_residual_amplitude": residual_amplitude(sol.t, sol.car1_position, end),
@@ -143,13 +168,13 @@ def jax_logsumexp(x, axis=-1, keepdims=False):
 def peak_acceleration(sol, car: int, smooth: bool = False):
     """max |a| of car 1 or 2 over the run, m/s² (smooth upper bound if ``smooth``)."""
     a = jnp.abs(getattr(sol, f"car{car}_acceleration"))
-    return smooth_max(a) if smooth else jnp.max(a, axis=-1)
+    return smooth_max(a) if smooth else true_max(a, axis=-1)
 
 
 def peak_car_acceleration(sol, smooth: bool = False):
     """max over both cars of max |a|, m/s²."""
     a = jnp.maximum(jnp.abs(sol.car1_acceleration), jnp.abs(sol.car2_acceleration))
-    return smooth_max(a) if smooth else jnp.max(a, axis=-1)
+    return smooth_max(a) if smooth else true_max(a, axis=-1)
 
 
 def peak_jerk(sol, car: int | None = None, smooth: bool = False):
@@ -158,7 +183,7 @@ def peak_jerk(sol, car: int | None = None, smooth: bool = False):
         j = jnp.maximum(jnp.abs(sol.car1_jerk), jnp.abs(sol.car2_jerk))
     else:
         j = jnp.abs(getattr(sol, f"car{car}_jerk"))
-    return smooth_max(j) if smooth else jnp.max(j, axis=-1)
+    return smooth_max(j) if smooth else true_max(j, axis=-1)
 
 
 def rms_jerk(sol, car: int):
@@ -195,7 +220,7 @@ def stop_time(sol):
 def min_tension(sol, smooth: bool = False):
     """min over both wires and the run of the tension, N (smooth lower bound if asked)."""
     t = jnp.minimum(sol.wire1_tension, sol.wire2_tension)
-    return -smooth_max(-t) if smooth else jnp.min(t, axis=-1)
+    return -smooth_max(-t) if smooth else true_min(t, axis=-1)
 
 
 def tension_margin(sol, threshold: float = 0.0, smooth: bool = False):
@@ -206,10 +231,10 @@ def tension_margin(sol, threshold: float = 0.0, smooth: bool = False):
 def peak_torque(sol, smooth: bool = False):
     """max |M| (regular part), N m."""
     m = jnp.abs(sol.motor_torque)
-    return smooth_max(m) if smooth else jnp.max(m, axis=-1)
+    return smooth_max(m) if smooth else true_max(m, axis=-1)
 
 
 def peak_power(sol, smooth: bool = False):
     """max |M·Θ̇| at the capstan, W."""
     p = jnp.abs(sol.motor_torque * sol.capstan_speed)
-    return smooth_max(p) if smooth else jnp.max(p, axis=-1)
+    return smooth_max(p) if smooth else true_max(p, axis=-1)

@@ -31,6 +31,13 @@ Findings (jax/jaxlib 0.10.2, diffrax 0.7.2, equinox 0.13.8, CPU, float64):
 * It is sensitive to the program's shape: with wire_damping alone as the argument
   (not all 18 parameters), the compiled result is right.
 
+* (Later finding.) The same program with the peak taken by gathering the arg-max
+  sample, ``abs(x)[argmax(abs(x))]``, instead of ``max(abs(x))``, is right under jit:
+  the wrong value needs jnp.max's derivative, which marks the samples equal to the max
+  (``x == max(x)``). Most likely XLA computes x twice, in fusions that round
+  differently, so that the mask marks the wrong samples. difffun's metrics use the
+  gather (``difffun.objectives.true_max``) since.
+
 So the wrong number is produced by XLA:CPU compiling a (by every check here) correct
 program: an XLA:CPU fusion/codegen miscompile, or undefined behaviour in the HLO that
 only shows under some buffer layouts; which one is not settled.

@@ -81,22 +81,45 @@ def test_gradient_through_the_papers_law_and_its_stop_instant():
     _check(f, params, jnp.asarray(0.25), names=("wire_modulus", "car_mass", "passengers_1"))
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "known, unresolved: jax.jit(jax.jacrev(f)) through the planner with a traced law "
-    "parameter gives a wrong motor-torque row (0.98 instead of 2.0e-4 N m per N s/m); "
-    "jax.grad of each metric, eager jacrev and vmap(vjp) without the outer jit agree "
-    "with finite differences. The jaxpr is right (op-by-op evaluation gives 2.0e-4); "
-    "XLA:CPU compiling it as one module is not (right with "
-    "--xla_disable_hlo_passes=fusion): see experiments/repro_jit_jacrev.py. "
-    "Use jax.grad per metric or jacfwd with ForwardMode."))
-def test_known_issue_jit_jacrev_through_planner_torque():
+def _planner_peaks(peak):
     params, v0 = df.paper_case("A")
 
     def f(p, d):
         sol = df.plan(p, v0, df.Cycloidal(d), options=FIXED, dt_save=0.05)
-        return jnp.stack([jnp.max(jnp.abs(sol.motor_torque)), jnp.min(sol.wire2_tension)])
+        return jnp.stack([peak(jnp.abs(sol.motor_torque)), -peak(-sol.wire2_tension)])
 
+    return f, params
+
+
+def test_jit_jacrev_through_planner_torque_with_the_library_peaks():
+    """Regression: jax.jit(jax.jacrev(f)) of the peak motor torque through the planner
+    gave 0.98 instead of 2.0e-4 N m per N s/m with jnp.max (see the next test); the
+    library's peaks (df.objectives.true_max, used by every metric) give jax.grad's
+    value."""
+    f, params = _planner_peaks(df.objectives.true_max)
+    jac = jax.jit(jax.jacrev(f))(params, 12.0)
+    grad = jax.jit(jax.grad(lambda p, d: f(p, d)[0]))(params, 12.0)
+    assert float(grad.wire_damping) == pytest.approx(2.0186e-4, rel=1e-3)
+    assert float(jac.wire_damping[0]) == pytest.approx(float(grad.wire_damping), rel=1e-6)
+    # The same through df.metrics, with the duration a constant.
+    v0 = df.paper_case("A")[1]
+    m = jax.jit(jax.jacrev(lambda p: df.metrics(df.plan(
+        p, v0, df.Cycloidal(12.0), options=FIXED, dt_save=0.05))["motor_peak_torque"]))(params)
+    assert float(m.wire_damping) == pytest.approx(float(grad.wire_damping), rel=1e-6)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "known, outside difffun: with jnp.max, jax.jit(jax.jacrev(f)) through the planner "
+    "gives a wrong motor-torque row (0.98 instead of 2.0e-4). jnp.max's derivative marks "
+    "the samples equal to the max (x == max(x)); most likely XLA:CPU computes x in two "
+    "fusions that round differently, so that the mask picks the wrong samples: the same "
+    "program with the arg-max sample gathered instead (no equality test) is right, and "
+    "so is this one with "
+    "--xla_disable_hlo_passes=fusion (see experiments/repro_jit_jacrev.py). "
+    "Use df.objectives.true_max (the library's metrics do)."))
+def test_known_issue_jit_jacrev_with_jnp_max_through_planner_torque():
+    f, params = _planner_peaks(lambda x: jnp.max(x, axis=-1))
     jac = jax.jit(jax.jacrev(f))(params, 12.0)
     grad = jax.jit(jax.grad(lambda p, d: f(p, d)[0]))(params, 12.0)
     assert float(jac.wire_damping[0]) == pytest.approx(float(grad.wire_damping), rel=1e-6)
