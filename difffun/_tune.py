@@ -43,6 +43,7 @@ __all__ = [
     "fit_free_form_stop",
     "designed_stop_shape",
     "design_free_form_stop",
+    "worst_of_batch",
 ]
 
 
@@ -252,21 +253,27 @@ DESIGN_EPS = (0.3, 1.2, 2.0, 3.0)
 DESIGN_TAU = (2.5, 4.0, 5.5)
 
 
+def worst_of_batch(sols):
+    """The worst case over a batched Solution, as one array m = (peak car acceleration
+    m/s², stop distance m, min tension N, residual amplitude m, peak jerk m/s³, all ok
+    as 1.0/0.0): the metrics :func:`design_free_form_stop` ranks designs by."""
+    m, ok = obj.metrics(sols), jnp.all(sols.ok)
+    return jnp.stack([
+        jnp.max(jnp.maximum(m["car1_peak_acceleration"], m["car2_peak_acceleration"])),
+        jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])),
+        jnp.min(jnp.minimum(m["wire1_min_tension"], m["wire2_min_tension"])),
+        jnp.max(jnp.maximum(m["car1_residual_amplitude"], m["car2_residual_amplitude"])),
+        jnp.max(jnp.maximum(m["car1_peak_jerk"], m["car2_peak_jerk"])),
+        ok.astype(float),
+    ])
+
+
 def _worst_evaluator(scenarios, dt_save):
     params, v0 = stack_scenarios(scenarios)
 
     @eqx.filter_jit
     def evaluate(law):
-        sols = run_batch(law, params, v0, dt_save=dt_save)
-        m, ok = obj.metrics(sols), jnp.all(sols.ok)
-        return jnp.stack([
-            jnp.max(jnp.maximum(m["car1_peak_acceleration"], m["car2_peak_acceleration"])),
-            jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])),
-            jnp.min(jnp.minimum(m["wire1_min_tension"], m["wire2_min_tension"])),
-            jnp.max(jnp.maximum(m["car1_residual_amplitude"], m["car2_residual_amplitude"])),
-            jnp.max(jnp.maximum(m["car1_peak_jerk"], m["car2_peak_jerk"])),
-            ok.astype(float),
-        ])
+        return worst_of_batch(run_batch(law, params, v0, dt_save=dt_save))
 
     return evaluate
 

@@ -90,7 +90,13 @@ def main(args) -> int:
 
     from ._io import write_json
     from ._scenario import law_to_table
-    from ._tune import min_peak_acceleration_problem, run_batch, stack_scenarios, tune
+    from ._tune import (
+        min_peak_acceleration_problem,
+        run_batch,
+        stack_scenarios,
+        tune,
+        worst_of_batch,
+    )
 
     cases = [c.strip().upper() for c in args.cases.split(",") if c.strip()]
     for c in cases:
@@ -110,15 +116,15 @@ def main(args) -> int:
     problem = min_peak_acceleration_problem(args.max_distance, args.min_tension,
                                             args.max_residual)
     groups = {c: [c] for c in cases} if args.per_case else {"all": cases}
+    designed = args.law == "free_form_stop" and args.design
     import optax
 
     t0 = time.perf_counter()
     results = {}
     for name, group in groups.items():
         scen = [df.Scenario(*df.paper_case(c, passengers_1=n)) for c in group for n in loads]
-        designed = args.law == "free_form_stop" and args.design
         if designed:
-            law0, _, _ = df.design_free_form_stop(
+            law0, m0, _ = df.design_free_form_stop(
                 scen, args.coefficients, distances=(0.995 * args.max_distance,),
                 feasible=feasible)
         else:
@@ -132,11 +138,11 @@ def main(args) -> int:
         tuned = run_batch(res.law, params, v0, dt_save=0.01)
         chosen = "tuned"
         if designed:  # keep the design if tuning did not improve it (measured)
-            start = run_batch(law0, params, v0, dt_save=0.01)
-            mt, ms = _worst_of(tuned), _worst_of(start)
-            if feasible(ms) and (not feasible(mt) or ms[0] < mt[0]):
+            mt = [float(x) for x in worst_of_batch(tuned)]
+            ok_t, ok_0 = bool(mt[5]) and feasible(mt), bool(m0[5]) and feasible(m0)
+            if ok_0 and (not ok_t or m0[0] < mt[0]):
                 res = dataclasses.replace(res, law=law0, feasible=True)
-                tuned, chosen = start, "design"
+                tuned, chosen = run_batch(law0, params, v0, dt_save=0.01), "design"
         results[name] = (group, scen, res, base, tuned, chosen)
     wall = time.perf_counter() - t0
 
@@ -172,7 +178,7 @@ def main(args) -> int:
         "worst": {"baseline": worst(all_base), "tuned": worst(all_tuned)},
         "feasible": {name: r[2].feasible for name, r in results.items()},
         "chosen": {name: r[5] for name, r in results.items()},
-        "start": "designed" if args.law == "free_form_stop" and args.design else "default",
+        "start": "designed" if designed else "default",
         "wall_time_s": wall,
     }
     write_json(os.path.join(args.out, "summary.json"), summary)
@@ -182,20 +188,6 @@ def main(args) -> int:
           f" -> tuned {max(w['tuned']['car1_peak_acceleration'], w['tuned']['car2_peak_acceleration']):.3f}"
           f" m/s^2 ({wall:.0f} s); wrote {args.out}")
     return 0
-
-
-def _worst_of(sols):
-    """Worst (peak car acc., stop distance, min tension, residual) over a batch; NaN
-    where a run failed."""
-    import difffun as df
-
-    m = {k: np.asarray(v) for k, v in df.metrics(sols).items()}
-    out = (np.max(np.maximum(m["car1_peak_acceleration"], m["car2_peak_acceleration"])),
-           np.max(np.maximum(m["car1_stop_distance"], m["car2_stop_distance"])),
-           np.min(np.minimum(m["wire1_min_tension"], m["wire2_min_tension"])),
-           np.max(np.maximum(m["car1_residual_amplitude"], m["car2_residual_amplitude"])))
-    ok = bool(np.all(np.asarray(sols.ok)))
-    return tuple(float(x) if ok else float("nan") for x in out)
 
 
 def _toml_value(v) -> str:

@@ -291,10 +291,10 @@ def min_peak_slp(scen, law, *, iterations=15, radius=0.05, dt=0.01,
             r *= 0.5
         if r < 1e-3:  # converged: steps this small no longer change the peak
             break
-    centres = (np.arange(n) + 2) * duration / (n + 3)
-    distance = V0 * float(np.sum(w * centres) / np.sum(w))
-    law = df.FreeFormStop(jnp.log(jnp.expm1(jnp.asarray(w))), distance)
-    return {"law": law, "peak": peak, "feasible": feas, "T": duration,
+    c = jnp.log(jnp.expm1(jnp.asarray(w)))
+    distance = float(df.FreeFormDeceleration(c, duration).travel(V0))
+    return {"law": df.FreeFormStop(c, distance), "peak": peak, "feasible": feas,
+            "T": duration,
             "history": history}
 
 
