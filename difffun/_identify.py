@@ -360,11 +360,13 @@ def _initial_speed(log: Log, radius: float, scenario_v0, smoothing):
     """(value, is a capstan rate to scale by R) for the torque mode."""
     for name in ("capstan_speed", "car1_speed", "car2_speed"):
         if name in log:
-            v = float(smoothing_spline(log.t, log[name], smoothing)(0.0))
+            fit = smoothing_spline(log.t, log[name], smoothing, label=name)
+            v = float(fit(0.0))
             return (v, True) if name == "capstan_speed" else (v, False)
     for name in ("capstan_angle", "car1_position", "car2_position"):
         if name in log:
-            v = float(smoothing_spline(log.t, log[name], smoothing)(0.0, 1))
+            fit = smoothing_spline(log.t, log[name], smoothing, label=name)
+            v = float(fit(0.0, 1))
             return (v, True) if name == "capstan_angle" else (v, False)
     if scenario_v0 is None:
         raise DifffunInputError(

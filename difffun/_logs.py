@@ -205,16 +205,70 @@ def read_log(path, *, name: str | None = None) -> Log:
     label = name or os.path.splitext(os.path.basename(path))[0]
     try:
         with open(path, newline="") as f:
-            lines = [
-                (i + 1, row)
-                for i, row in enumerate(csv.reader(f))
-                if row
-                and any(c.strip() for c in row)
-                and not row[0].lstrip().startswith("#")
-            ]
+            text = f.read()
     except FileNotFoundError:
         raise DifffunInputError(f"{source} not found") from None
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
+    except (OSError, UnicodeDecodeError) as e:
+        raise DifffunInputError(f"{source} cannot be read as CSV: {e}") from None
+    fast = _parse_fast(text)
+    if fast is None:  # anything unusual, or an error to report: the row checker
+        header, data, line_numbers = _parse_rows(text, source)
+    else:
+        header, data, line_numbers = fast
+        _check_names(header, source)
+    cols = {h: data[:, i] for i, h in enumerate(header)}
+    t = cols.pop("t")
+    channels = {k: cols[k] for k in COLUMNS[1:] if k in cols}
+    _check_values(t, channels, source, line_of=lambda i: int(line_numbers[i]))
+    return Log(t, channels, name=label)
+
+
+def _parse_fast(text: str):
+    """The vectorised reader: ``(header, data, line numbers)``, or ``None`` whenever
+    the text is anything but plain comma-separated numbers (quotes, a ``#`` inside a
+    line, a row of the wrong length, a value NumPy does not parse), so that
+    :func:`_parse_rows` decides, with its row and column messages. Where both accept
+    a file they give the same arrays (NumPy and ``float`` both round correctly)."""
+    if '"' in text:
+        return None
+    text = text.replace("\r\n", "\n")
+    if "\r" in text:  # old Mac line ends: leave them to the csv module
+        return None
+    lines = text.split("\n")
+    keep = [
+        i
+        for i, ln in enumerate(lines)
+        if ln.replace(",", "").strip() and not ln.lstrip().startswith("#")
+    ]
+    if len(keep) < 2:
+        return None
+    header = [c.strip() for c in lines[keep[0]].split(",")]
+    body = [lines[i] for i in keep[1:]]
+    if any("#" in ln for ln in body):
+        return None
+    try:
+        data = np.loadtxt(body, delimiter=",", comments=None, ndmin=2, dtype=float)
+    except ValueError:
+        return None
+    if data.shape != (len(body), len(header)):
+        return None
+    return header, data, np.asarray(keep[1:]) + 1
+
+
+def _parse_rows(text: str, source: str):
+    """The row-by-row reader (``csv`` module): every check, with the row, line and
+    column of the first problem."""
+    import io
+
+    try:
+        lines = [
+            (i + 1, row)
+            for i, row in enumerate(csv.reader(io.StringIO(text, newline="")))
+            if row
+            and any(c.strip() for c in row)
+            and not row[0].lstrip().startswith("#")
+        ]
+    except csv.Error as e:
         raise DifffunInputError(f"{source} cannot be read as CSV: {e}") from None
     if not lines:
         _fail(source, "the file is empty; a log needs a header row and data rows")
@@ -229,20 +283,16 @@ def read_log(path, *, name: str | None = None) -> Log:
                 f"row {r + 1} (line {line}) has {len(row)} values; the header has "
                 f"{len(header)} columns",
             )
-        for c, text in enumerate(row):
+        for c, text_value in enumerate(row):
             try:
-                data[r, c] = float(text)
+                data[r, c] = float(text_value)
             except ValueError:
                 _fail(
                     source,
                     f"column {header[c]!r} at row {r + 1} (line {line}) is not a "
-                    f"number: {text.strip()!r}",
+                    f"number: {text_value.strip()!r}",
                 )
-    cols = {h: data[:, i] for i, h in enumerate(header)}
-    t = cols.pop("t")
-    channels = {k: cols[k] for k in COLUMNS[1:] if k in cols}
-    _check_values(t, channels, source, line_of=lambda i: body[i][0])
-    return Log(t, channels, name=label)
+    return header, data, [line for line, _ in body]
 
 
 def parse_noise(text: str) -> dict[str, float]:
@@ -489,7 +539,23 @@ def _solve_spline(x, y, lam, mats, want_trace):
     return f, gamma, tr
 
 
-def smoothing_spline(t, y, smoothing: float | None = None) -> SplineFit:
+#: Bounds of the GCV search, u in λ = h³·10^u (h the mean spacing). Below -2 the
+#: spline interpolates (cut-off above the Nyquist frequency); above 4·log10(n) it is a
+#: straight line through the whole record (cut-off below one cycle per record), so
+#: nothing changes beyond either end. The top is also capped at 14: for λ·‖QᵀQ‖/‖R‖
+#: beyond ~1e15 the banded factorisation of R + λQᵀQ loses positive definiteness in
+#: float64 (the issue's 29,500-row failure was at u = 16).
+_GCV_U_MIN = -2.0
+_GCV_U_CAP = 14.0
+
+
+def _gcv_bounds(n: int) -> tuple[float, float]:
+    return _GCV_U_MIN, min(_GCV_U_CAP, max(4.0 * math.log10(max(n, 10)), 2.0))
+
+
+def smoothing_spline(
+    t, y, smoothing: float | None = None, *, label: str = "smoothing_spline"
+) -> SplineFit:
     """The natural cubic smoothing spline of samples ``y(t)``.
 
     It minimises Σ (y_i − f(t_i))² + λ ∫ f''(t)² dt (Reinsch 1967), the same criterion
@@ -499,6 +565,12 @@ def smoothing_spline(t, y, smoothing: float | None = None) -> SplineFit:
     banded inverse (Hutchinson & de Hoog 1985): O(n) per λ, searched over λ = h³·10^u
     (h the mean spacing) on a grid then refined.
 
+    The search is bounded: u from −2 (interpolation) to min(14, 4·log10 n) (a straight
+    line; higher λ only loses precision). A λ whose banded Cholesky factorisation
+    fails (R + λQᵀQ not numerically positive definite), or whose fit or trace is not
+    finite, scores GCV = ∞ and is skipped. If every λ of the grid fails, a
+    :class:`DifffunInputError` names ``label`` and asks for a fixed λ.
+
     For evenly spaced samples the spline acts as a low-pass filter with transfer
     1/(1 + λ·h·ω⁴), a half-power angular frequency ω_c = (λ·h)^(-1/4): GCV puts it
     where the signal gives way to the noise.
@@ -507,9 +579,14 @@ def smoothing_spline(t, y, smoothing: float | None = None) -> SplineFit:
         t: sample times, strictly increasing (at least 5).
         y: samples.
         smoothing: λ in s³ (for the criterion above), or ``None`` for GCV.
+        label: what the samples are (a log column), for error messages.
 
     Returns:
         A :class:`SplineFit`.
+
+    Raises:
+        DifffunInputError: fewer than 5 samples, a bad ``smoothing``, no λ of the GCV
+            search that can be factorised, or a given λ that cannot.
     """
     from scipy.optimize import minimize_scalar
 
@@ -522,15 +599,31 @@ def smoothing_spline(t, y, smoothing: float | None = None) -> SplineFit:
     h = (x[-1] - x[0]) / (n - 1)
 
     if smoothing is None:
+        u_lo, u_hi = _gcv_bounds(n)
 
         def gcv(u):
             lam = h**3 * 10.0**u
-            f, _, tr = _solve_spline(x, y, lam, mats, True)
+            try:
+                f, _, tr = _solve_spline(x, y, lam, mats, True)
+            except np.linalg.LinAlgError:
+                return math.inf
             rss = float(np.sum((y - f) ** 2))
+            if not (math.isfinite(rss) and math.isfinite(tr) and 0.0 < tr <= n):
+                return math.inf
             return n * rss / max(n - tr, 1e-12) ** 2
 
-        grid = np.arange(-2.0, 16.01, 1.0)
+        grid = np.arange(u_lo, u_hi + 1e-9, 1.0)  # the old unit grid, capped
+        if grid[-1] < u_hi - 1e-9:
+            grid = np.append(grid, u_hi)
         scores = np.array([gcv(u) for u in grid])
+        if not np.any(np.isfinite(scores)):
+            raise DifffunInputError(
+                f"{label}: the smoothing spline's GCV search failed for every λ in "
+                f"[{h**3 * 10**u_lo:.3g}, {h**3 * 10**u_hi:.3g}] s^3 (the banded "
+                "factorisation of R + λQᵀQ is not positive definite at these "
+                f"{n} samples); give a fixed smoothing λ (identify(smoothing=...), "
+                "difffun identify --smoothing)"
+            )
         k = int(np.argmin(scores))
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
         res = minimize_scalar(
@@ -544,7 +637,13 @@ def smoothing_spline(t, y, smoothing: float | None = None) -> SplineFit:
             raise DifffunInputError(
                 f"smoothing (λ, s^3) must be >= 0; got {smoothing!r}"
             )
-    f, gamma, tr = _solve_spline(x, y, lam, mats, True)
+    try:
+        f, gamma, tr = _solve_spline(x, y, lam, mats, True)
+    except np.linalg.LinAlgError:
+        raise DifffunInputError(
+            f"{label}: the smoothing λ = {lam:.3g} s^3 is too large for {n} samples "
+            "(R + λQᵀQ is not positive definite in float64); give a smaller λ"
+        ) from None
     second = np.concatenate([[0.0], gamma, [0.0]])
     return SplineFit(
         x=x,
@@ -677,13 +776,13 @@ class SmoothingSplineLaw(AbstractMotionLaw):
         ``correction``: knot spacing (s) of the input correction, or ``None``.
         Returns ``(law, SplineFit)``.
         """
-        fit = smoothing_spline(t, omega, smoothing)
+        fit = smoothing_spline(t, omega, smoothing, label="capstan_speed")
         return cls(fit.x, fit.integral_coefficients(), radius, correction), fit
 
     @classmethod
     def from_angle(cls, t, theta, radius, smoothing=None, correction=None):
         """Smooth the capstan angle Θ (rad); shifted so that Θ(0) = 0."""
-        fit = smoothing_spline(t, theta, smoothing)
+        fit = smoothing_spline(t, theta, smoothing, label="capstan_angle")
         c = fit.coefficients()
         c = np.concatenate([c, np.zeros((c.shape[0], 1))], axis=1)
         c[:, 0] -= fit.values[0]
@@ -778,7 +877,7 @@ class SmoothedTorque(eqx.Module):
     @classmethod
     def from_samples(cls, t, torque, smoothing=None, correction=None):
         """Smooth torque samples (N m); returns ``(SmoothedTorque, SplineFit)``."""
-        fit = smoothing_spline(t, torque, smoothing)
+        fit = smoothing_spline(t, torque, smoothing, label="motor_torque")
         return cls(fit.x, fit.coefficients(), correction), fit
 
     @property
