@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
+import numpy as np
 
 
 class DifffunError(Exception):
@@ -45,7 +45,9 @@ def check(x, bad, msg: str):
     is removed as dead code.
     """
     if _is_concrete(bad):
-        if bool(jnp.any(jnp.asarray(bad))):
+        # numpy, not jnp: under an outer jit, jnp would stage the reduction of a
+        # concrete value into the trace and it could not be read as a bool.
+        if bool(np.any(np.asarray(bad))):
             raise DifffunInputError(msg)
         return x
     return eqx.error_if(x, bad, msg)

@@ -7,6 +7,7 @@ from collections.abc import Callable
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import _model as model
 from ._drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
@@ -411,8 +412,10 @@ def plan(
             f"plan needs a motion law (difffun.AbstractMotionLaw); got {type(law).__name__}"
         )
     if algebraic is None:
+        # numpy, not jnp: under an outer jit a jnp comparison of a concrete (closed
+        # over) value is staged into the trace and cannot be read as a bool.
         sigma = getattr(params, "wire_damping", None)
-        algebraic = _is_concrete(sigma) and bool(jnp.all(jnp.asarray(sigma) == 0))
+        algebraic = _is_concrete(sigma) and bool(np.all(np.asarray(sigma) == 0))
     return simulate(
         params,
         initial_speed,
