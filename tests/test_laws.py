@@ -17,6 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+# A test dependency (pyproject's test extra): imported plainly so that a missing ruckig
+# fails the run instead of silently skipping the three reference tests.
+import ruckig
 from scipy.integrate import quad
 
 import difffun as df
@@ -291,7 +294,6 @@ RUCKIG_CASES = [
 
 
 def _ruckig(v0, a_max, j_max):
-    ruckig = pytest.importorskip("ruckig")
     inp = ruckig.InputParameter(1)
     inp.control_interface = ruckig.ControlInterface.Velocity
     inp.current_position = [0.0]
