@@ -11,9 +11,24 @@ import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 
-from ._errors import SimulationError
+from ._errors import DifffunInputError, SimulationError
 
-__all__ = ["SolverOptions", "integrate", "failure_message", "raise_if_failed"]
+__all__ = [
+    "SolverOptions",
+    "integrate",
+    "failure_message",
+    "raise_if_failed",
+    "MAX_SAVED_SAMPLES",
+    "check_saved_samples",
+]
+
+#: The most samples one solve may save (summed over its save grids) unless
+#: ``SolverOptions(max_samples=...)`` says otherwise. 10 million samples is 80 MB per
+#: saved signal; a funicular run keeps about 15 signals plus the solver's state and the
+#: observation's temporaries, about 2 GB in all: 27.8 h at the default 0.01 s. A run
+#: over the limit is refused before anything is allocated (the grid's length is static,
+#: so the check is made while tracing) instead of failing out of memory.
+MAX_SAVED_SAMPLES = 10_000_000
 
 
 class SolverOptions(eqx.Module):
@@ -28,6 +43,9 @@ class SolverOptions(eqx.Module):
         dt0: first step size in s; ``None`` lets diffrax choose.
         fixed_dt: if set, take constant steps of this size (s) instead of adaptive ones.
             Useful for batches, where the slowest member would otherwise set the pace.
+        max_samples: the most samples a solve may save (all its save grids together);
+            more is refused up front with :class:`~difffun.DifffunInputError` (see
+            :data:`MAX_SAVED_SAMPLES`). Raise it only if the memory is there.
         adjoint: how reverse-mode gradients go through the solve; any diffrax adjoint.
             ``None`` (default) is diffrax's ``RecursiveCheckpointAdjoint()``: memory
             grows only logarithmically with the steps, at the cost of recomputation.
@@ -44,14 +62,98 @@ class SolverOptions(eqx.Module):
     dt0: float | None = eqx.field(static=True, default=None)
     fixed_dt: float | None = eqx.field(static=True, default=None)
     adjoint: diffrax.AbstractAdjoint | None = eqx.field(static=True, default=None)
+    max_samples: int = eqx.field(static=True, default=MAX_SAVED_SAMPLES)
 
     def __check_init__(self):
-        if not (self.rtol > 0 and self.atol > 0):
-            raise ValueError("rtol and atol must be > 0 (dimensionless / SI units)")
-        if self.max_steps < 1:
-            raise ValueError("max_steps must be a positive integer")
-        if self.fixed_dt is not None and not self.fixed_dt > 0:
-            raise ValueError("fixed_dt must be > 0 s, or None for adaptive steps")
+        for name in ("rtol", "atol"):
+            value = getattr(self, name)
+            if not _is_number(value) or not value > 0:
+                raise DifffunInputError(
+                    f"SolverOptions {name} must be a number > 0 (dimensionless for "
+                    f"rtol, the state's SI units for atol); got {value!r}"
+                )
+        for name in ("max_steps", "max_samples"):
+            value = getattr(self, name)
+            if not _is_integer(value) or value < 1:
+                raise DifffunInputError(
+                    f"SolverOptions {name} must be a positive integer; got {value!r}"
+                )
+        for name in ("fixed_dt", "dt0"):
+            value = getattr(self, name)
+            if value is not None and (not _is_number(value) or not value > 0):
+                raise DifffunInputError(
+                    f"SolverOptions {name} must be > 0 s, or None (adaptive steps / "
+                    f"diffrax's choice); got {value!r}"
+                )
+
+
+def _is_number(x) -> bool:
+    import numbers
+
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
+
+
+def _is_integer(x) -> bool:
+    import numbers
+
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+
+def check_saved_samples(
+    n: int,
+    limit: int = MAX_SAVED_SAMPLES,
+    *,
+    t1=None,
+    field: str = "duration",
+    remedy: str | None = None,
+    columns: int = 15,
+) -> None:
+    """Refuse a run that would save more than ``limit`` samples, before allocating.
+
+    Args:
+        n: the number of samples the run saves.
+        limit: the largest allowed.
+        t1: the run's length (s), for the message, if known concretely.
+        field: how the run's length was given: ``"[run] duration"`` in a scenario
+            file, ``"duration"`` (``t1`` in :mod:`difffun.crane`) in the API.
+        remedy: what to do, if not the API's (shorten the run or a larger
+            ``dt_save``, or raise ``SolverOptions(max_samples=...)``).
+        columns: saved signals per sample, for the memory estimate (15: a funicular
+            :class:`~difffun.Solution`).
+
+    Raises:
+        DifffunInputError: over the limit; the message names ``field`` and the limit.
+    """
+    if n <= limit:
+        return
+    gb = n * columns * 8 / 1e9
+    try:
+        value = f" = {float(t1):g} s" if t1 is not None else ""
+    except Exception:  # traced: no value to quote
+        value = ""
+    if remedy is None:
+        remedy = (
+            f"shorten the run ({field}, s), or save less often (a larger dt_save, s); "
+            "to allow more, raise SolverOptions(max_samples=...)"
+        )
+    raise DifffunInputError(
+        f"{field}{value} would save {n:,} samples, about {gb:,.1f} GB of output "
+        f"({columns} signals x 8 bytes each), over the limit of {limit:,} samples: "
+        f"{remedy}"
+    )
+
+
+def _n_saved(ts) -> int:
+    if ts is None:
+        return 1
+    grids = ts if isinstance(ts, tuple) else (ts,)
+    n = 0
+    for grid in grids:
+        shape = getattr(grid, "shape", None)
+        if shape is None:
+            shape = jnp.shape(grid)
+        n += int(shape[0]) if len(shape) else 1
+    return n
 
 
 def integrate(
@@ -84,10 +186,19 @@ def integrate(
         dense: also keep the dense interpolant (``sol.evaluate``).
         event: a ``diffrax.Event`` that ends the solve early (see _slack.py).
 
+    Raises:
+        DifffunInputError: the save grids hold more than ``options.max_samples``
+            samples in all (:func:`check_saved_samples`).
+
     Returns:
         The ``diffrax.Solution``, with ``throw=False``: a failed solve is a value. Use
         :func:`raise_if_failed` to turn it into an error.
     """
+    # The grids' lengths are static: refuse a run too long to hold before tracing the
+    # solve (whose buffers would otherwise fail out of memory without naming a field).
+    check_saved_samples(
+        _n_saved(ts), options.max_samples, t1=t1, field="duration (t1 in difffun.crane)"
+    )
     term = diffrax.ODETerm(vector_field)
     if options.fixed_dt is not None:
         controller = diffrax.ConstantStepSize()
