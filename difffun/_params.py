@@ -154,13 +154,22 @@ class FunicularParams(eqx.Module):
         """Plain-float dict of every field (for JSON); needs concrete values."""
         return {name: float(getattr(self, name)) for name in self.field_names()}
 
-    def validate(self) -> FunicularParams:
+    def validate(self, *, scalar: bool = False) -> FunicularParams:
         """Check every value; return the (checked) parameters.
 
         Raises ``DifffunInputError`` eagerly, or an equinox runtime error with the same
         message under ``jit``/``vmap``. Use the returned object, or under jit the check
         is removed as dead code.
+
+        Args:
+            scalar: also require every field to be a scalar, as one scenario needs
+                (:meth:`check_scalar`). Inside ``jax.vmap`` a batched field is a
+                scalar, so this refuses only what a single run cannot take: a field of
+                the wrong shape, or a batched field left out of ``in_axes``. Without
+                it (the default) a batch of values is checked elementwise.
         """
+        if scalar:
+            self.check_scalar()
         fields = {}
         for name in self.field_names():
             value = getattr(self, name)
@@ -203,6 +212,26 @@ class FunicularParams(eqx.Module):
             "degrees: 7 degrees is 0.12217 rad)",
         )
         return dataclasses.replace(self, **fields)
+
+    def check_scalar(self) -> None:
+        """Raise :class:`~difffun.DifffunInputError` unless every field is a scalar.
+
+        One simulation takes one value per field. A batch is the same Module with a
+        leading axis on some fields, mapped with ``jax.vmap`` and
+        :func:`~difffun.batch_axes`, inside which each batched field is a scalar
+        again. Shapes are static, so this works eagerly and under every transform.
+        """
+        for name in (*self.field_names(), "slack_force_scale"):
+            shape = jnp.shape(getattr(self, name))
+            if shape != ():
+                unit = PARAM_UNITS.get(name, "N")
+                raise DifffunInputError(
+                    f"{name} must be a scalar ({unit}), one value per scenario; got "
+                    f"shape {shape}. To run a batch, give it a leading batch axis and "
+                    f"map it: jax.vmap(run, in_axes=(df.batch_axes(params, "
+                    f"{name!r}),))(params) (under jax.vmap, a batched field left out "
+                    "of in_axes arrives here unbatched)"
+                )
 
 
 def check_names(names, what: str = "parameter") -> None:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import abc
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array
+
+from .._errors import DifffunInputError
 
 
 class Kinematics(NamedTuple):
@@ -30,8 +32,39 @@ class AbstractMotionLaw(eqx.Module):
     with different initial speeds and directions.
 
     Subclasses implement :meth:`profile` (for t ≥ 0), :meth:`end_time` and
-    :meth:`breakpoints`. Everything else is concrete here and not overridden.
+    :meth:`breakpoints`, and list the shape of each parameter in ``_shapes``. Everything
+    else is concrete here and not overridden.
     """
+
+    #: Parameter -> (number of dimensions, unit) of one law (one stop): checked by
+    #: :meth:`check_shapes` whenever the law is evaluated.
+    _shapes: ClassVar[dict[str, tuple[int, str]]] = {}
+
+    def check_shapes(self) -> None:
+        """Raise :class:`~difffun.DifffunInputError` if a parameter has the wrong shape.
+
+        One law is one stop: a duration or a deceleration is a scalar. A batch of laws
+        is mapped with ``jax.vmap`` (inside which each batched parameter is a scalar
+        again), so this refuses only what a single run cannot take: a list or array
+        given for a scalar, or a batched law left out of ``in_axes``. Shapes are static:
+        the check costs nothing at run time and works under every transform.
+        """
+        cls = type(self).__name__
+        for name, (ndim, unit) in self._shapes.items():
+            shape = jnp.shape(getattr(self, name))
+            if len(shape) == ndim:
+                continue
+            if ndim == 0:
+                raise DifffunInputError(
+                    f"{cls}: {name} ({unit}) must be a scalar, one value per law; got "
+                    f"shape {shape}. For several values, build the law inside a "
+                    f"vmapped function: jax.vmap(lambda x: run({cls}(x)))(values) (or "
+                    "include the law in vmap's in_axes)"
+                )
+            raise DifffunInputError(
+                f"{cls}: {name} ({unit}) must have {ndim} dimension"
+                f"{'s' if ndim != 1 else ''} per law; got shape {shape}"
+            )
 
     @abc.abstractmethod
     def profile(self, t, v0) -> Kinematics:
@@ -52,6 +85,7 @@ class AbstractMotionLaw(eqx.Module):
 
     def kinematics(self, t, v0) -> Kinematics:
         """Kinematics at any time t (s): steady motion for t < 0, the profile after."""
+        self.check_shapes()
         t = jnp.asarray(t, dtype=float)
         v0 = jnp.asarray(v0, dtype=float)
         # where(), not maximum(): maximum splits the derivative 50/50 at t = 0.

@@ -23,6 +23,8 @@ class ConstantDeceleration(AbstractMotionLaw):
         deceleration: d > 0, m/s².
     """
 
+    _shapes = {"deceleration": (0, "m/s^2")}
+
     deceleration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 
     def end_time(self, v0):

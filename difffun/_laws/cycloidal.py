@@ -26,6 +26,8 @@ class Cycloidal(AbstractMotionLaw):
         duration: T > 0, s.
     """
 
+    _shapes = {"duration": (0, "s")}
+
     duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 
     def end_time(self, v0):

@@ -43,6 +43,8 @@ class FourierDeceleration(AbstractMotionLaw):
         duration: T > 0, s.
     """
 
+    _shapes = {"coefficients": (2, "[cosine, sine] pairs"), "duration": (0, "s")}
+
     coefficients: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
     duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 

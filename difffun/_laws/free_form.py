@@ -54,6 +54,8 @@ class FreeFormDeceleration(AbstractMotionLaw):
         duration: T > 0, s.
     """
 
+    _shapes = {"coefficients": (1, "-"), "duration": (0, "s")}
+
     coefficients: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
     duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 
@@ -141,10 +143,13 @@ class FreeFormStop(AbstractMotionLaw):
         distance: D > 0, m.
     """
 
+    _shapes = {"coefficients": (1, "-"), "distance": (0, "m")}
+
     coefficients: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
     distance: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 
     def _law(self, v0) -> FreeFormDeceleration:
+        self.check_shapes()
         unit = FreeFormDeceleration(self.coefficients, 1.0)
         _, g1, g2, _ = unit._tables()
         rho = g2[-1] / g1[-1]

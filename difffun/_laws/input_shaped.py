@@ -93,6 +93,16 @@ class InputShaped(AbstractMotionLaw):
             and the varying shaper share one compiled simulation.
     """
 
+    _shapes = {
+        "stiffness_length": (0, "N"),
+        "length": (0, "m"),
+        "mass": (0, "kg"),
+        "mass_per_length": (0, "kg/m"),
+        "damping": (0, "N s/m"),
+        "tolerance": (0, "-"),
+        "direction": (0, "-"),
+    }
+
     base: AbstractMotionLaw
     stiffness_length: Array
     length: Array
@@ -237,6 +247,7 @@ class InputShaped(AbstractMotionLaw):
         stop distance (m). ``checked`` adds the value checks (eagerly an error, under
         jit ``eqx.error_if``); :meth:`end_time` makes them, which every simulation
         calls first, and the profile does not (they would double its compile time)."""
+        self.check_shapes()
         v0 = jnp.asarray(v0, dtype=float)
         theta = jnp.asarray(SHAPER_PHASES[self.shaper])
         t_base = self.base.end_time(v0)

@@ -55,6 +55,8 @@ class Polynomial345(AbstractMotionLaw):
         duration: T > 0, s.
     """
 
+    _shapes = {"duration": (0, "s")}
+
     duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 
     def end_time(self, v0):
@@ -80,6 +82,8 @@ class Polynomial4567(AbstractMotionLaw):
     Attributes:
         duration: T > 0, s.
     """
+
+    _shapes = {"duration": (0, "s")}
 
     duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 

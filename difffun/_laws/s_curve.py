@@ -34,6 +34,8 @@ class SCurve(AbstractMotionLaw):
         max_jerk: j_max > 0, m/s³.
     """
 
+    _shapes = {"max_deceleration": (0, "m/s^2"), "max_jerk": (0, "m/s^3")}
+
     max_deceleration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
     max_jerk: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
 

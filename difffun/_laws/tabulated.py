@@ -30,6 +30,13 @@ class TabulatedLaw(AbstractMotionLaw):
         jumps: times listed twice (static count), s.
     """
 
+    _shapes = {
+        "t": (1, "s"),
+        "position": (1, "m"),
+        "speed": (1, "m/s"),
+        "jumps": (1, "s"),
+    }
+
     t: Array
     position: Array
     speed: Array
