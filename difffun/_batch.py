@@ -89,13 +89,11 @@ only its own shards (``jax.make_array_from_callback``), its devices run only tho
 from __future__ import annotations
 
 import collections
-import csv
 import dataclasses
 import functools
 import math
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -111,6 +109,8 @@ from jax.sharding import PartitionSpec as P
 from . import _model as model
 from ._drives import AbstractDrive, CapstanKinematics, Planner
 from ._errors import DifffunInputError
+from ._io import write_rows
+from . import _objectives as objectives
 from ._objectives import METRIC_NAMES
 from ._objectives import metrics as core_metrics
 from ._params import PARAM_UNITS, FunicularParams
@@ -361,23 +361,10 @@ class SweepTable:
 
     def to_csv(self, path) -> None:
         """Write one row per point (header: the column names; SI units), atomically."""
-        path = os.fspath(path)
-        directory = os.path.dirname(os.path.abspath(path))
-        os.makedirs(directory, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".csv")
         names = list(self.columns)
-        try:
-            with os.fdopen(fd, "w", newline="") as f:
-                w = csv.writer(f)
-                w.writerow(names)
-                cols = [self.columns[n] for n in names]
-                for row in zip(*cols, strict=True):
-                    w.writerow([_cell(v) for v in row])
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        cols = [self.columns[n] for n in names]
+        rows = ([_cell(v) for v in row] for row in zip(*cols, strict=True))
+        write_rows(path, names, rows)
 
 
 def _cell(v) -> str:
@@ -487,6 +474,8 @@ class _Sampled(eqx.Module):
     wire2_tension: jax.Array
     motor_torque: jax.Array
     end_time: jax.Array
+    car1_final_speed: jax.Array
+    car2_final_speed: jax.Array
 
 
 def _reduce_metrics(s: _Sampled, names) -> dict:
@@ -543,7 +532,9 @@ def _reduce_metrics(s: _Sampled, names) -> dict:
             out[n] = jnp.where(jnp.isfinite(hi), 0.5 * (hi - lo), 0.0)
         else:
             out[n] = red[n]
-    return out
+    return objectives.mask_unstopped(
+        out, s.t[..., -1], s.end_time, s.car1_final_speed, s.car2_final_speed
+    )
 
 
 # ------------------------------------------------------------------------------------
@@ -917,6 +908,8 @@ def _fast_chunk(plan: _Plan, base: tuple, values: dict):
                 wire2_tension=zero,
                 motor_torque=zero,
                 end_time=jnp.asarray(lane.drive.end_time(lane.v0), dtype=float),
+                car1_final_speed=m_end.v1,
+                car2_final_speed=m_end.v2,
             )
         ms = _reduce_metrics(sampled, plan.metrics)
         out = {k: jnp.where(ok, ms[k], jnp.nan) for k in plan.metrics}
@@ -962,6 +955,8 @@ def _observe(drive, p, st, v0, ts, ys) -> _Sampled:
         wire2_tension=m.tension2,
         motor_torque=m.torque,
         end_time=jnp.asarray(drive.end_time(v0), dtype=float),
+        car1_final_speed=m.v1[-1],
+        car2_final_speed=m.v2[-1],
     )
 
 

@@ -43,6 +43,41 @@ METRIC_UNITS: dict[str, str] = {
 }
 METRIC_NAMES: tuple[str, ...] = tuple(METRIC_UNITS)
 
+#: A car counts as stopped at the end of the run when its law's manoeuvre is over by
+#: then and its speed at the last sample is below this, m/s. Stopped runs of the paper
+#: cases end below 3e-4 m/s (the cars sit on their friction); a law that never stops
+#: within the run leaves the car at m/s speeds.
+STOP_SPEED = 0.01
+#: The metrics that only mean something for a car that has stopped: NaN otherwise.
+STOP_METRICS = (
+    "car1_stop_distance",
+    "car2_stop_distance",
+    "car1_residual_amplitude",
+    "car2_residual_amplitude",
+)
+
+
+def has_stopped(t_last, end_time, final_speed):
+    """Whether a car has stopped by the last sample ``t_last`` (s): its law's
+    manoeuvre ended by then (``end_time``, s) and its speed there (``final_speed``,
+    m/s) is at most :data:`STOP_SPEED`."""
+    return (jnp.asarray(end_time) <= t_last) & (jnp.abs(final_speed) <= STOP_SPEED)
+
+
+def mask_unstopped(ms: dict, t_last, end_time, car1_speed, car2_speed) -> dict:
+    """``ms`` with the stop distance and residual amplitude of a car that has not
+    stopped (:func:`has_stopped`) replaced by NaN, so that a car still moving at the
+    end of the run never reports a number that reads as a stop. The one place this
+    rule lives: :func:`metrics` and the batch engine of :func:`difffun.sweep` both
+    call it."""
+    out = dict(ms)
+    for car, v in (("car1", car1_speed), ("car2", car2_speed)):
+        stopped = has_stopped(t_last, end_time, v)
+        for k in (f"{car}_stop_distance", f"{car}_residual_amplitude"):
+            if k in out:
+                out[k] = jnp.where(stopped, out[k], jnp.nan)
+    return out
+
 
 def true_max(x, axis=-1):
     """max(x) along ``axis``, with its derivative through the arg-max sample only.
@@ -81,11 +116,14 @@ def metrics(sol) -> dict:
     Peaks are maxima of |·| over the samples of the whole run (during and after the
     stop). Jerk is the regular part (see ``Solution.car1_jerk``); the motor torque's
     impulses, if any, are in ``Solution.torque_impulses``, not in ``motor_peak_torque``.
-    Stop distance is |x(t_end)|; the residual amplitude is measured after the law ends.
-    Names and units: :data:`METRIC_UNITS`.
+    Stop distance is |x| at the last sample; the residual amplitude is measured after
+    the law ends. Both are NaN for a car that has not stopped by the end of the run
+    (its law ends later, or it still moves faster than :data:`STOP_SPEED`; see
+    ``Solution.car1_stopped``): lengthen the run. Names and units:
+    :data:`METRIC_UNITS`.
     """
     end = jnp.asarray(sol.end_time)[..., None]
-    return {
+    ms = {
         "car1_peak_acceleration": true_max(jnp.abs(sol.car1_acceleration), axis=-1),
         "car2_peak_acceleration": true_max(jnp.abs(sol.car2_acceleration), axis=-1),
         "car1_peak_jerk": true_max(jnp.abs(sol.car1_jerk), axis=-1),
@@ -100,6 +138,10 @@ def metrics(sol) -> dict:
         "car1_residual_amplitude": residual_amplitude(sol.t, sol.car1_position, end),
         "car2_residual_amplitude": residual_amplitude(sol.t, sol.car2_position, end),
     }
+    return mask_unstopped(
+        ms, sol.t[..., -1], sol.end_time, sol.car1_speed[..., -1],
+        sol.car2_speed[..., -1],
+    )
 
 
 def power_balance(sol) -> dict:

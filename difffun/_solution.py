@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import os
 from typing import Any
-import tempfile
 
 import diffrax
 import equinox as eqx
 import numpy as np
 from jaxtyping import Array
 
+from ._io import write_csv
+from ._objectives import has_stopped
 from ._params import FunicularParams
 
 __all__ = ["Solution", "COLUMNS"]
@@ -109,6 +109,18 @@ class Solution(eqx.Module):
         return self.result == diffrax.RESULTS.successful
 
     @property
+    def car1_stopped(self):
+        """True where car 1 has stopped by the end of the run: its law ended by the
+        last sample and it moves slower than ``difffun.objectives.STOP_SPEED`` there.
+        Where False, the stop metrics of car 1 are NaN."""
+        return has_stopped(self.t[..., -1], self.end_time, self.car1_speed[..., -1])
+
+    @property
+    def car2_stopped(self):
+        """As :attr:`car1_stopped`, for car 2."""
+        return has_stopped(self.t[..., -1], self.end_time, self.car2_speed[..., -1])
+
+    @property
     def capstan_rim_position(self):
         """RΘ, m (what a law imposed on the capstan describes)."""
         return self.capstan_angle * self.params.capstan_radius
@@ -169,17 +181,5 @@ class Solution(eqx.Module):
 
 
 def write_atomic_csv(path, header, data) -> None:
-    """Write a CSV through a temporary file and ``os.replace``: never half-written."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".csv")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(",".join(header) + "\n")
-            np.savetxt(f, data, delimiter=",", fmt="%.12g")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write a CSV atomically (see :func:`difffun._io.write_csv`)."""
+    write_csv(path, header, data)

@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from ._errors import DifffunInputError
+from ._io import write_text
 
 WORST_IS_MIN = ("wire1_min_tension", "wire2_min_tension")
 
@@ -203,8 +204,6 @@ def _toml_value(v) -> str:
 
 
 def _write_law_toml(path, table: dict, case) -> None:
-    import tempfile
-
     lines = ["# tuned by `difffun tune`; run with `difffun simulate` this file", ""]
     if case is not None:
         lines.append(f'case = "{case}"')
@@ -213,9 +212,4 @@ def _write_law_toml(path, table: dict, case) -> None:
     for k, v in table.items():
         lines.append(f"{k} = {_toml_value(v)}")
     text = "\n".join(lines) + "\n"
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".toml")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    write_text(path, text)

@@ -48,35 +48,61 @@ def _impulses(sol) -> list[dict]:
     ]
 
 
-def _run_and_write(
-    named_scenarios: dict, out: str, *, csv_prefix: str, then=None
-) -> dict:
-    """Run every scenario, then write summary.json, CSVs and figures.
+def _stopped(sol) -> dict:
+    return {"car1": bool(sol.car1_stopped), "car2": bool(sol.car2_stopped)}
 
-    ``then(solutions)``, if given, runs after the simulations and before anything is
-    written, and returns a callable that writes its own output last.
+
+def _warn_unstopped(solutions: dict) -> None:
+    """One stderr line per run whose cars have not stopped by its end: their stop
+    metrics are null in summary.json, and this says why."""
+    for name, sol in solutions.items():
+        cars = [c for c, s in _stopped(sol).items() if not s]
+        if cars:
+            print(
+                f"difffun: warning: {name}: {' and '.join(cars)} not stopped by the "
+                f"end of the run (t = {float(sol.t[-1]):g} s; the law ends at "
+                f"{float(sol.end_time):g} s): stop distance and residual amplitude "
+                "are null; lengthen [run] duration",
+                file=sys.stderr,
+            )
+
+
+def _run_and_write(
+    named_scenarios: dict, out: str, *, csv_prefix: str, extra=None
+) -> dict:
+    """Run every scenario, then write summary.json, CSVs and figures together.
+
+    ``extra(solutions, outputs)``, if given, registers more files in the
+    :class:`~difffun._io.OutputSet` after the simulations. Every path is checked and
+    every file rendered before the first one replaces anything.
     """
-    from ._io import write_json
+    from ._io import OutputSet
     from .plotting import plot_solution
 
     solutions = {name: sc.run() for name, sc in named_scenarios.items()}
-    extra_write = then(solutions) if then is not None else None
     first = next(iter(named_scenarios.values()))
     summary = {
         "cases": {name: sol.metrics() for name, sol in solutions.items()},
+        "stopped": {name: _stopped(sol) for name, sol in solutions.items()},
         "params": {name: sc.params.to_dict() for name, sc in named_scenarios.items()}
         if len(named_scenarios) > 1
         else first.params.to_dict(),
         "initial_speed": {name: float(sc.initial_speed) for name, sc in named_scenarios.items()},
         "torque_impulses": {name: _impulses(sol) for name, sol in solutions.items()},
     }
-    os.makedirs(out, exist_ok=True)
+    outputs = OutputSet()
     for name, sol in solutions.items():
-        sol.to_csv(os.path.join(out, f"{csv_prefix}{name}.csv"))
-        plot_solution(sol, os.path.join(out, f"{csv_prefix}{name}.png"), title=f"{name}")
-    write_json(os.path.join(out, "summary.json"), summary)
-    if extra_write is not None:
-        extra_write()
+        outputs.add(os.path.join(out, f"{csv_prefix}{name}.csv"), sol.to_csv, "--out")
+        outputs.add(
+            os.path.join(out, f"{csv_prefix}{name}.png"),
+            lambda tmp, sol=sol, name=name: plot_solution(sol, tmp, title=f"{name}"),
+            "--out",
+        )
+    if extra is not None:
+        extra(solutions, outputs)
+    outputs.json(os.path.join(out, "summary.json"), summary, "--out")
+    outputs.write()
+    _warn_unstopped(solutions)
     return summary
 
 
@@ -113,17 +139,21 @@ def _cmd_simulate(args) -> int:
     sc = load_scenario(args.scenario)
     name = os.path.splitext(os.path.basename(args.scenario))[0]
 
-    def make_log(solutions):
+    def add_log(solutions, outputs):
         # A synthetic log of the run: t and the channels named in --noise (with that
         # white noise), or every column, noise-free, without --noise.
         from ._logs import synthetic_log
 
         label = os.path.splitext(os.path.basename(args.log))[0]
         log = synthetic_log(solutions[name], noise, seed=args.seed or 0, name=label)
-        return lambda: log.to_csv(args.log)
+        outputs.add(args.log, log.to_csv, "--log")
 
-    then = make_log if args.log is not None else None
-    summary = _run_and_write({name: sc}, args.out, csv_prefix="", then=then)
+    if args.log is not None:  # refuse an unwritable log path before the run
+        from ._io import OutputSet
+
+        OutputSet().add(args.log, None, "--log").check()
+    extra = add_log if args.log is not None else None
+    summary = _run_and_write({name: sc}, args.out, csv_prefix="", extra=extra)
     m = summary["cases"][name]
     print(
         f"{name}: car1 peak {m['car1_peak_acceleration']:.3f} m/s^2, car2 peak "
@@ -137,7 +167,7 @@ def _cmd_identify(args) -> int:
     """Fit parameters to logs; write result.json and one figure per experiment."""
     from ._errors import DifffunInputError
     from ._identify import identify, plot_identification
-    from ._io import write_json
+    from ._io import OutputSet
     from ._logs import parse_noise, read_log
     from ._params import check_names
     from ._scenario import load_scenario
@@ -170,12 +200,17 @@ def _cmd_identify(args) -> int:
             smoothing=args.smoothing,
             input_correction=args.input_correction or None,
         )
-    # Everything is computed: now write, each file atomically, result.json last.
-    os.makedirs(args.out, exist_ok=True)
+    # Everything is computed: now write all files together (nothing is replaced if
+    # any of them fails).
+    outputs = OutputSet()
     for i, name in enumerate(result.experiments):
-        plot_identification(result, i, os.path.join(args.out, f"{name}.png"))
-    doc = result.to_json()
-    write_json(os.path.join(args.out, "result.json"), doc)
+        outputs.add(
+            os.path.join(args.out, f"{name}.png"),
+            lambda tmp, i=i: plot_identification(result, i, tmp),
+            "--out",
+        )
+    outputs.json(os.path.join(args.out, "result.json"), result.to_json(), "--out")
+    outputs.write()
     print(result.summary())
     print(f"wrote {os.path.join(args.out, 'result.json')}")
     if not result.converged:

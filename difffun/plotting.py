@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import os
-import tempfile
 
 import numpy as np
+
+from ._io import atomic_write
 
 __all__ = ["plot_solution", "save_figure", "plot_audit", "plot_drive"]
 
@@ -20,20 +21,14 @@ def _plt():
 
 
 def save_figure(fig, path) -> None:
-    """Save a figure atomically (temporary file + rename) and close it."""
+    """Save a figure atomically and close it. The format follows the extension
+    (``.png``, ``.svg``, ``.pdf``, ...; PNG when there is none)."""
     plt = _plt()
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".png")
-    os.close(fd)
+    ext = os.path.splitext(os.fspath(path))[1].lstrip(".").lower() or "png"
     try:
-        fig.savefig(tmp, dpi=110, format="png")
-        os.replace(tmp, path)
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format=ext))
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def plot_solution(sol, path, title: str = "") -> None:
