@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import tomllib
@@ -23,8 +24,8 @@ from ._laws import (
     Polynomial4567,
     SCurve,
 )
-from ._params import CASES, FunicularParams, check_names, paper, paper_case
-from ._solve import SolverOptions
+from ._params import CASES, PARAM_UNITS, FunicularParams, check_names, paper, paper_case
+from ._solve import MAX_SAVED_SAMPLES, SolverOptions, check_saved_samples
 
 __all__ = [
     "Scenario",
@@ -145,10 +146,54 @@ def paper_scenario(case: str) -> Scenario:
     return Scenario(params, v0, ConstantDeceleration(0.25), on="car1", duration=24.0)
 
 
+# ------------------------------------------------------------------------------------
+# Reading TOML values: every value is checked for its type here, so that a malformed
+# file gives one DifffunInputError naming the field, the expected type and unit, and
+# the fix (never a TypeError from deep inside).
+
+
+def _toml(value) -> str:
+    """A value as it is written in TOML, for messages (shortened)."""
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, str):
+        text = json.dumps(value)
+    elif isinstance(value, dict):
+        text = "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
+    elif isinstance(value, list | tuple):
+        text = "[" + ", ".join(_toml(v) for v in value) + "]"
+    elif isinstance(value, float):
+        text = repr(value)
+    else:
+        text = str(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _kind_of(value) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list | tuple):
+        return "an array"
+    if isinstance(value, int | float):
+        return "a number"
+    return f"a TOML {type(value).__name__}"
+
+
 def _number(table: str, key: str, value, unit: str) -> float:
+    """A finite number (an integer or a float; not a boolean, string or array)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
+        fix = {
+            "a string": ": remove the quotes",
+            "an array": ": give one value, not an array",
+            "a boolean": "",
+        }.get(_kind_of(value), "")
         raise DifffunInputError(
-            f"[{table}] {key} must be a number in {unit}; got {value!r}"
+            f"[{table}] {key} must be a number in {unit}; got {_toml(value)} "
+            f"({_kind_of(value)}){fix}"
         )
     value = float(value)
     if not math.isfinite(value):
@@ -156,25 +201,97 @@ def _number(table: str, key: str, value, unit: str) -> float:
     return value
 
 
-def _unknown(table: str, got, allowed) -> None:
+def _integer(table: str, key: str, value, what: str) -> int:
+    """A whole number >= 1 (``1e5`` is accepted as 100000; ``1.5`` and ``true`` not)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise DifffunInputError(
+            f"[{table}] {key} must be a positive integer ({what}); got {_toml(value)} "
+            f"({_kind_of(value)})"
+        )
+    if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
+        raise DifffunInputError(
+            f"[{table}] {key} must be a positive integer ({what}); got {_toml(value)}, "
+            "which is not a whole number"
+        )
+    if value < 1:
+        raise DifffunInputError(
+            f"[{table}] {key} must be a positive integer ({what}); got {_toml(value)}"
+        )
+    return int(value)
+
+
+def _flag(table: str, key: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise DifffunInputError(
+            f"[{table}] {key} must be true or false; got {_toml(value)} "
+            f"({_kind_of(value)})"
+        )
+    return value
+
+
+def _unknown(table: str, got, allowed, *, elsewhere: dict | None = None) -> None:
+    """Refuse keys of ``got`` not in ``allowed``, with a "did you mean"."""
+    import difflib
+
     for key in got:
-        if key not in allowed:
-            raise DifffunInputError(
-                f"unknown key {key!r} in [{table}]; allowed: {', '.join(allowed)}"
-            )
+        if key in allowed:
+            continue
+        close = difflib.get_close_matches(str(key), [str(a) for a in allowed], n=1)
+        if close:
+            hint = f"; did you mean {close[0]!r}?"
+        elif elsewhere and key in elsewhere:
+            hint = f"; it belongs in [{elsewhere[key]}]."
+        else:
+            hint = ";"
+        if table.startswith("top level of "):
+            what, where = "table or key", f"at the {table}"
+        else:
+            what, where = "key", f"in [{table}]"
+        raise DifffunInputError(
+            f"unknown {what} {key!r} {where}{hint} Allowed: {', '.join(allowed)}"
+        )
 
 
-def _coefficients(where: str, key: str, value, ndim: int) -> list:
+def _section(doc: dict, name: str, example: str, fix: str = "") -> dict:
+    """Table ``name`` of ``doc`` (empty if absent); anything else is refused."""
+    value = doc.get(name, {})
+    if isinstance(value, dict):
+        return value
+    raise DifffunInputError(
+        f"{name} must be a table, written [{name}] on its own line with "
+        f"key = value lines under it (e.g. {example}); got {name} = {_toml(value)} "
+        f"({_kind_of(value)}){fix}"
+    )
+
+
+def _coefficients(where: str, key: str, value, ndim: int, unit: str = "-") -> list:
     """A TOML array of numbers (ndim 1) or of [cosine, sine] pairs (ndim 2)."""
     shape = "an array of numbers" if ndim == 1 else "an array of [cosine, sine] pairs"
-    bad = DifffunInputError(f"[{where}] {key} must be {shape}; got {value!r}")
+    example = "[0.0, 1.5, 2.0]" if ndim == 1 else "[[1.0, 0.0], [0.2, -0.1]]"
+    bad = DifffunInputError(
+        f"[{where}] {key} must be {shape} ({unit}), e.g. {key} = {example}; got "
+        f"{_toml(value)}"
+    )
     if not isinstance(value, list | tuple) or len(value) == 0:
         raise bad
     if ndim == 2:
         if not all(isinstance(row, list | tuple) and len(row) == 2 for row in value):
             raise bad
-        return [[_number(where, key, x, "-") for x in row] for row in value]
-    return [_number(where, key, x, "-") for x in value]
+        flat = [(f"{key}[{i}][{j}]", x) for i, row in enumerate(value)
+                for j, x in enumerate(row)]
+    else:
+        flat = [(f"{key}[{i}]", x) for i, x in enumerate(value)]
+    for name, x in flat:
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise DifffunInputError(
+                f"[{where}] {name} must be a number ({unit}); got {_toml(x)} "
+                f"({_kind_of(x)}) in {key} = {_toml(value)}"
+            )
+        if not math.isfinite(x):
+            raise DifffunInputError(f"[{where}] {name} is NaN or infinite")
+    if ndim == 2:
+        return [[float(x) for x in row] for row in value]
+    return [float(x) for x in value]
 
 
 def _positive(where: str, key: str, value, unit: str) -> float:
@@ -198,9 +315,9 @@ def _input_shaped(table: dict, where: str, params) -> InputShaped:
         )
     base = _law(base_table, f"{where}.base", params)
     shaper = table.get("shaper", "ZV")
-    if shaper not in ("ZV", "ZVD", "EI"):
+    if not isinstance(shaper, str) or shaper not in ("ZV", "ZVD", "EI"):
         raise DifffunInputError(
-            f"[{where}] shaper must be \"ZV\", \"ZVD\" or \"EI\"; got {shaper!r}"
+            f"[{where}] shaper must be \"ZV\", \"ZVD\" or \"EI\"; got {_toml(shaper)}"
         )
     tolerance = _number(where, "tolerance", table.get("tolerance", 0.05), "-")
     if not 0 <= tolerance < 1:
@@ -215,13 +332,10 @@ def _input_shaped(table: dict, where: str, params) -> InputShaped:
                 f"not both (got span and {', '.join(explicit)})"
             )
         span = table["span"]
-        if isinstance(span, bool) or span not in (1, 2):
-            raise DifffunInputError(f"[{where}] span must be 1 or 2; got {span!r}")
-        vary = table.get("vary", True)
-        if not isinstance(vary, bool):
-            raise DifffunInputError(
-                f"[{where}] vary must be true or false; got {vary!r}"
-            )
+        number = isinstance(span, int | float) and not isinstance(span, bool)
+        if not number or span not in (1, 2):
+            raise DifffunInputError(f"[{where}] span must be 1 or 2; got {_toml(span)}")
+        vary = _flag(where, "vary", table.get("vary", True))
         if params is None:
             raise DifffunInputError(
                 f"[{where}] span = {span} needs the scenario's params: load the whole "
@@ -261,11 +375,21 @@ def _input_shaped(table: dict, where: str, params) -> InputShaped:
 
 def _law(table: dict, where: str, params) -> AbstractMotionLaw:
     """A law from a table without ``on`` (``where`` names the table in messages)."""
+    if not isinstance(table, dict):
+        raise DifffunInputError(
+            f"[{where}] must be a table such as {{kind = \"cycloidal\", duration = "
+            f"12.0}}; got {_toml(table)} ({_kind_of(table)})"
+        )
     table = dict(table)
     kind = table.pop("kind", "constant_deceleration")
-    if kind not in LAW_KINDS:
+    if not isinstance(kind, str) or kind not in LAW_KINDS:
+        import difflib
+
+        close = difflib.get_close_matches(str(kind), list(LAW_KINDS), n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
         raise DifffunInputError(
-            f"unknown [{where}] kind {kind!r}; use one of {', '.join(LAW_KINDS)}"
+            f"unknown [{where}] kind {kind!r} ({_kind_of(kind)}); {hint}use one of "
+            f"{', '.join(LAW_KINDS)} (a string)"
         )
     cls, fields = LAW_KINDS[kind]
     _unknown(where, table, ("kind", *fields))
@@ -314,11 +438,23 @@ def law_from_table(
     Raises:
         DifffunInputError: unknown kind, target or key; a bad value.
     """
+    if not isinstance(table, dict):
+        raise DifffunInputError(
+            "law must be a table, written [law] on its own line with key = value lines "
+            "under it (e.g. [law] kind = \"cycloidal\" and duration = 12.0); got law = "
+            f"{_toml(table)} ({_kind_of(table)})"
+            + (
+                f": write [law] then kind = {_toml(table)}"
+                if isinstance(table, str) and table in LAW_KINDS
+                else ""
+            )
+        )
     table = dict(table)
     on = table.pop("on", "car1")
-    if on not in _TARGETS:
+    if not isinstance(on, str) or on not in _TARGETS:
         raise DifffunInputError(
-            f"unknown [law] on = {on!r}; use one of {', '.join(_TARGETS)}"
+            f"unknown [law] on = {_toml(on)}; use one of {', '.join(_TARGETS)} "
+            "(a string)"
         )
     return _law(table, "law", params), on
 
@@ -353,6 +489,63 @@ def law_to_table(law: AbstractMotionLaw, on: str) -> dict:
     return {"kind": fields.pop("kind"), "on": on, **fields}
 
 
+#: The scenario file's simple tables: key -> (kind, unit or meaning). Kinds: "number",
+#: "positive" (> 0), "integer" (>= 1), "flag" (true/false) and "numbers" (an array).
+#: [params] takes every FunicularParams field as a number; [law] has its own schema,
+#: LAW_KINDS.
+_TABLES: dict[str, dict[str, tuple[str, str]]] = {
+    "initial": {"speed": ("number", "m/s")},
+    "run": {
+        "duration": ("positive", "s"),
+        "rtol": ("positive", "-"),
+        "atol": ("positive", "SI units of the state"),
+        "max_steps": ("integer", "solver steps"),
+    },
+    "track": {"chainage": ("numbers", "m"), "slope_angle": ("numbers", "rad")},
+    "wires": {"tension_only": ("flag", "-"), "slack_force_scale": ("positive", "N")},
+    "gearbox": {
+        "ratio": ("number", "-"),
+        "efficiency": ("number", "-"),
+        "motor_inertia": ("number", "kg m^2"),
+        "gear_inertia": ("number", "kg m^2"),
+        "wheel_inertia": ("number", "kg m^2"),
+    },
+}
+_EXAMPLES = {
+    "params": "[params] car_mass = 12000.0",
+    "initial": "[initial] speed = 3.0",
+    "law": "[law] kind = \"cycloidal\"",
+    "run": "[run] duration = 24.0",
+    "track": "[track] chainage = [0.0, 1400.0] and slope_angle = [0.12, 0.12]",
+    "wires": "[wires] tension_only = true",
+    "gearbox": "[gearbox] ratio = 30.0",
+}
+_TOP_KEYS = ("case", "params", "initial", "law", "run", "track", "wires", "gearbox")
+
+
+def _read_table(doc: dict, name: str) -> dict | None:
+    """Table ``name`` of ``doc`` checked against :data:`_TABLES` (None if absent)."""
+    if name not in doc:
+        return None
+    table = _section(doc, name, _EXAMPLES[name])
+    schema = _TABLES[name]
+    _unknown(name, table, tuple(schema))
+    out = {}
+    for key, value in table.items():
+        kind, unit = schema[key]
+        if kind == "number":
+            out[key] = _number(name, key, value, unit)
+        elif kind == "positive":
+            out[key] = _positive(name, key, value, unit)
+        elif kind == "integer":
+            out[key] = _integer(name, key, value, unit)
+        elif kind == "flag":
+            out[key] = _flag(name, key, value)
+        else:
+            out[key] = _coefficients(name, key, value, 1, unit)
+    return out
+
+
 def _plant_options(doc: dict) -> dict:
     """The plant options of issue 7 from the ``[track]``, ``[wires]`` and ``[gearbox]``
     tables (see parse_scenario)."""
@@ -360,38 +553,31 @@ def _plant_options(doc: dict) -> dict:
     from ._track import TrackProfile
 
     out = {}
-    track = doc.get("track")
+    track = _read_table(doc, "track")
     if track is not None:
-        _unknown("track", track, ("chainage", "slope_angle"))
         for key in ("chainage", "slope_angle"):
             if key not in track:
                 raise DifffunInputError(
                     f"[track] needs {key} ({'m' if key == 'chainage' else 'rad'}): a list "
                     "of numbers, one per point of the profile"
                 )
-        d = _coefficients("track", "chainage", track["chainage"], 1)
-        a = _coefficients("track", "slope_angle", track["slope_angle"], 1)
-        out["track"] = TrackProfile(d, a)
-    wires = doc.get("wires")
+        out["track"] = TrackProfile(track["chainage"], track["slope_angle"])
+    wires = _read_table(doc, "wires")
     if wires is not None:
-        _unknown("wires", wires, ("tension_only", "slack_force_scale"))
-        if "tension_only" in wires:
-            if not isinstance(wires["tension_only"], bool):
-                raise DifffunInputError("[wires] tension_only must be true or false")
-            out["tension_only"] = wires["tension_only"]
-        if "slack_force_scale" in wires:
-            out["slack_force_scale"] = _positive(
-                "wires", "slack_force_scale", wires["slack_force_scale"], "N"
-            )
-    gearbox = doc.get("gearbox")
+        out.update(wires)
+    gearbox = _read_table(doc, "gearbox")
     if gearbox is not None:
-        units = {"ratio": "-", "efficiency": "-", "motor_inertia": "kg m^2",
-                 "gear_inertia": "kg m^2", "wheel_inertia": "kg m^2"}
-        _unknown("gearbox", gearbox, tuple(units))
-        out["gearbox"] = Gearbox(
-            **{k: _number("gearbox", k, v, units[k]) for k, v in gearbox.items()}
-        )
+        out["gearbox"] = Gearbox(**gearbox)
     return out
+
+
+def _default_dt_save() -> float:
+    """The sample interval of :meth:`Scenario.run` (simulate's default dt_save), s."""
+    import inspect
+
+    from ._simulate import simulate
+
+    return float(inspect.signature(simulate).parameters["dt_save"].default)
 
 
 def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
@@ -405,51 +591,71 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
     (m from the top station) and ``slope_angle`` (rad) lists, ``[wires] tension_only``
     and ``slack_force_scale`` (N), ``[gearbox] ratio, efficiency, motor_inertia,
     gear_inertia, wheel_inertia`` (kg m²).
+
+    Every table and value is checked for its type first (:data:`_TABLES`,
+    :data:`LAW_KINDS`): a value of the wrong type, an unknown table or key (with the
+    closest known name), or a run too long to hold in memory (more than
+    :data:`~difffun._solve.MAX_SAVED_SAMPLES` samples at the run's 0.01 s) is a
+    :class:`~difffun.DifffunInputError` naming the field.
     """
-    _unknown(source, doc, ("case", "params", "initial", "law", "run", "track", "wires", "gearbox"))
+    if not isinstance(doc, dict):
+        raise DifffunInputError(
+            f"{source}: a scenario is a TOML document (a table); got {_kind_of(doc)}"
+        )
+    where = {key: name for name, keys in _TABLES.items() for key in keys}
+    where.update({key: "params" for key in PARAM_UNITS})
+    _unknown(f"top level of {source}", doc, _TOP_KEYS, elsewhere=where)
     case = doc.get("case")
     if case is not None:
-        params, v0 = paper_case(str(case))
+        if not isinstance(case, str):
+            raise DifffunInputError(
+                f"case must be \"A\", \"B\" or \"C\" (a string, the paper's case); "
+                f"got case = {_toml(case)}"
+            )
+        params, v0 = paper_case(case)
     else:
         params, v0 = paper(), CASES["A"][2]
-    ptable = doc.get("params", {})
-    if not isinstance(ptable, dict):
-        raise DifffunInputError("[params] must be a table of parameter = value")
+    ptable = _section(doc, "params", _EXAMPLES["params"])
     check_names(ptable, "parameter")
-    from ._params import PARAM_UNITS
-
     changes = {k: _number("params", k, v, PARAM_UNITS[k]) for k, v in ptable.items()}
     params = params.replace(**changes)
     params = params.replace(**_plant_options(doc))
-    initial = doc.get("initial", {})
-    _unknown("initial", initial, ("speed",))
-    if "speed" in initial:
-        v0 = _number("initial", "speed", initial["speed"], "m/s")
-    params = params.validate()  # eager, clear errors before anything runs
-    law, on = law_from_table(doc.get("law", {}), params=params)
-    run = doc.get("run", {})
-    _unknown("run", run, ("duration", "rtol", "atol", "max_steps"))
-    duration = _number("run", "duration", run.get("duration", 24.0), "s")
-    if duration <= 0:
-        raise DifffunInputError(f"[run] duration must be > 0 s; got {duration}")
-    opts = {}
-    for key in ("rtol", "atol"):
-        if key in run:
-            opts[key] = _number("run", key, run[key], "-")
-            if opts[key] <= 0:
-                raise DifffunInputError(f"[run] {key} must be > 0")
-    if "max_steps" in run:
-        if not isinstance(run["max_steps"], int) or run["max_steps"] < 1:
-            raise DifffunInputError("[run] max_steps must be a positive integer")
-        opts["max_steps"] = run["max_steps"]
-    return Scenario(params, v0, law, on=on, duration=duration, options=SolverOptions(**opts))
+    initial = _read_table(doc, "initial") or {}
+    v0 = initial.get("speed", v0)
+    params = params.validate(scalar=True)  # eager, clear errors before anything runs
+    kind = doc.get("law")
+    fix = (
+        f": write [law] and under it kind = {_toml(kind)}"
+        if isinstance(kind, str) and kind in LAW_KINDS
+        else ""
+    )
+    law, on = law_from_table(_section(doc, "law", _EXAMPLES["law"], fix), params=params)
+    run = _read_table(doc, "run") or {}
+    duration = run.pop("duration", 24.0)
+    dt_save = _default_dt_save()
+    n = int(round(duration / dt_save)) + 1
+    longest = (MAX_SAVED_SAMPLES - 1) * dt_save
+    check_saved_samples(
+        n,
+        MAX_SAVED_SAMPLES,
+        t1=duration,
+        field="[run] duration",
+        remedy=(
+            f"a scenario's run is saved every {dt_save:g} s, so [run] duration can be "
+            f"at most {longest:g} s ({longest / 3600:.1f} h); shorten it"
+        ),
+    )
+    return Scenario(
+        params, v0, law, on=on, duration=duration, options=SolverOptions(**run)
+    )
 
 
 def load_scenario(path) -> Scenario:
     """Read a scenario TOML file (see :func:`parse_scenario`).
 
     Raises:
-        DifffunInputError: missing file, bad TOML, unknown names, bad values.
+        DifffunInputError: missing or unreadable file, not UTF-8 text, bad TOML,
+            unknown names, values of the wrong type, bad values.
     """
     path = os.fspath(path)
     try:
@@ -457,6 +663,27 @@ def load_scenario(path) -> Scenario:
             doc = tomllib.load(f)
     except FileNotFoundError:
         raise DifffunInputError(f"scenario file {path!r} not found") from None
+    except IsADirectoryError:
+        raise DifffunInputError(
+            f"scenario file {path!r} is a directory; give the path of a .toml file"
+        ) from None
+    except PermissionError:
+        raise DifffunInputError(
+            f"scenario file {path!r} cannot be read (permission denied)"
+        ) from None
+    except UnicodeDecodeError as e:
+        raise DifffunInputError(
+            f"scenario file {path!r} is not UTF-8 text (byte "
+            f"{e.object[e.start]:#04x} at offset {e.start}): a scenario is a TOML "
+            "text file; is this the right file?"
+        ) from None
     except tomllib.TOMLDecodeError as e:
-        raise DifffunInputError(f"scenario file {path!r} is not valid TOML: {e}") from None
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise DifffunInputError(
+            f"scenario file {path!r} is not valid TOML: {msg}"
+        ) from None
+    except OSError as e:
+        raise DifffunInputError(
+            f"scenario file {path!r} cannot be read: {e.strerror or e}"
+        ) from None
     return parse_scenario(doc, source=os.path.basename(path))
