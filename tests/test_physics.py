@@ -153,12 +153,43 @@ def test_algebraic_planner_matches_the_ode_planner_as_wire_damping_vanishes():
 
 
 def test_torque_equals_capstan_equation_from_finite_differences():
-    """M = I·Θ̈ + R(T1 − T2), with Θ̈ from differentiating the sampled capstan speed."""
+    """M = I·Θ̈ + R(T1 − T2), with Θ̈ from differentiating the sampled capstan speed.
+
+    The planner's ``motor_torque`` is checked against model.md's capstan equation with
+    Θ̈ from a 6th-order central difference of the sampled ``capstan_speed`` (not the
+    solver's ``capstan_acceleration``), and against the torque of the forward replay of
+    the planner's capstan law (prescribed kinematics, a different drive).
+    """
     params, v0 = df.paper_case("C")
-    sol = df.plan(params, v0, df.Cycloidal(12.0), dt_save=0.001, options=TIGHT)
+    dt = 0.005
+    sol = df.plan(params, v0, df.Cycloidal(12.0), dt_save=dt, options=TIGHT)
     t = np.asarray(sol.t)
-    acc_fd = np.gradient(np.asarray(sol.capstan_speed), t)
-    inner = slice(5, -5)
+    M = np.asarray(sol.motor_torque)
+    scale = np.max(np.abs(M))
+    R = float(params.capstan_radius)
+    inertia = float(params.capstan_inertia) + float(params.wire_mass_per_length) * (
+        float(params.wire_length_1) + float(params.wire_length_2)
+    ) * R**2 / 2  # model.md: I = I_c + ρ(l01 + l02)R²/2
+    w = np.asarray(sol.capstan_speed)
+    acc = (-w[:-6] + 9 * w[1:-5] - 45 * w[2:-4] + 45 * w[4:-2] - 9 * w[5:-1] + w[6:]) / (60 * dt)
+    tension = np.asarray(sol.wire1_tension - sol.wire2_tension)[3:-3]
+    m_fd = inertia * acc + R * tension
+    # Not across the stop at 12 s, where the cycloid's snap steps (the stencil spans it).
+    away = np.abs(t[3:-3] - 12.0) > 4 * dt
+    err_fd = np.max(np.abs(M[3:-3] - m_fd)[away]) / scale
+    # Achieved 3.0e-7 of the 34 kN m peak, the same at dt 1, 2 and 5 ms (so not the
+    # stencil's truncation but the solver's dense interpolation between its steps, which
+    # the samples come from; tests/test_reference.py finds the torque itself right to
+    # 1e-9); 3e-6 is 10x that. Leaving the wires' share out of I would
+    # be 0.1 off, a wrong sign of R(T1 − T2) ~2.
+    assert err_fd <= 3e-6, err_fd
+    # The solver's Θ̈ column agrees with the same difference to 7.4e-7 rad/s².
     np.testing.assert_allclose(
-        np.asarray(sol.capstan_acceleration)[inner], acc_fd[inner], rtol=1e-3, atol=1e-3
+        np.asarray(sol.capstan_acceleration)[3:-3][away], acc[away], rtol=0, atol=1e-5
     )
+    # The forward replay of the planner's capstan motion gives the same torque.
+    # Achieved 3.4e-5 at dt 5 ms (9e-5 at 2 ms): the replay's law is a cubic Hermite
+    # table, whose acceleration is only piecewise linear; 3e-4 is ~10x that.
+    replay = df.simulate(params, v0, sol.capstan_law(), dt_save=dt, options=TIGHT)
+    err_replay = np.max(np.abs(np.asarray(replay.motor_torque) - M)) / scale
+    assert err_replay <= 3e-4, err_replay
