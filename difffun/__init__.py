@@ -36,6 +36,9 @@ from ._drivetrain import mesh_forces as mesh_forces  # noqa: E402
 from ._errors import DifffunError as DifffunError  # noqa: E402
 from ._errors import DifffunInputError as DifffunInputError  # noqa: E402
 from ._errors import SimulationError as SimulationError  # noqa: E402
+from ._errors import DifffunWarning as DifffunWarning  # noqa: E402
+from ._errors import LawNotFollowedWarning as LawNotFollowedWarning  # noqa: E402
+from ._errors import NonFiniteGradientWarning as NonFiniteGradientWarning  # noqa: E402
 from ._identify import IdentifiabilityWarning as IdentifiabilityWarning  # noqa: E402
 from ._identify import IdentificationResult as IdentificationResult  # noqa: E402
 from ._identify import identify as identify  # noqa: E402

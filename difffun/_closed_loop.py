@@ -14,6 +14,8 @@ closed-loop simulation like any other parameter (:func:`tune_gains`).
 from __future__ import annotations
 
 import abc
+import math
+import warnings
 from collections.abc import Callable, Sequence
 
 import equinox as eqx
@@ -24,6 +26,7 @@ from jaxtyping import Array
 from . import _model as model
 from ._drives import AbstractDrive, CapstanState, Motion
 from ._drivetrain import MotorLimits
+from ._errors import DifffunWarning, NonFiniteGradientWarning, SimulationError
 from ._laws import AbstractMotionLaw
 
 __all__ = [
@@ -337,7 +340,14 @@ def tune_gains(
 
     Returns:
         (best gains, history of losses). The best gains are the ones with the lowest
-        loss seen, not necessarily the last.
+        loss seen among the steps where every simulation of the batch succeeded
+        (``Solution.ok``) and the gradient was finite, not necessarily the last.
+        Tuning stops at a step where a simulation failed (its loss is NaN in the
+        history; a :class:`~difffun.DifffunWarning`) or whose gradient is not finite
+        (a :class:`~difffun.NonFiniteGradientWarning`).
+
+    Raises:
+        SimulationError: no step had every simulation succeed.
     """
     import optax
 
@@ -364,25 +374,49 @@ def tune_gains(
             )
 
         sols = jax.vmap(one)(params, v0)
-        return loss(sols)
+        return loss(sols), jnp.all(sols.ok)
 
-    value_and_grad = eqx.filter_jit(jax.value_and_grad(objective))
+    value_and_grad = eqx.filter_jit(jax.value_and_grad(objective, has_aux=True))
     state = optimizer.init(u0)
     u = u0
-    best_u, best = u0, jnp.inf
+    best_u, best = None, jnp.inf
     history = []
+    failed = 0
     for k in range(steps):
-        value, grad = value_and_grad(u)
-        value = float(value)
-        history.append(value)
-        if value < best and jnp.all(jnp.isfinite(grad)):
-            best, best_u = value, u
+        (value, all_ok), grad = value_and_grad(u)
+        value, all_ok = float(value), bool(all_ok)
+        finite = bool(jnp.all(jnp.isfinite(grad)))
+        history.append(value if all_ok else math.nan)
         if progress:
             print(f"\r  gain tuning {k + 1}/{steps}: loss {value:.5g}", end="", flush=True)
-        if not jnp.all(jnp.isfinite(grad)):
+        if not all_ok:
+            failed += 1
+            break  # the gradient of a failed solve is meaningless: stop here
+        if value < best and finite:
+            best, best_u = value, u
+        if not finite:
+            warnings.warn(
+                f"gain tuning stopped at step {k}: the gradient is NaN or infinite; "
+                "the best gains so far are returned",
+                NonFiniteGradientWarning,
+                stacklevel=2,
+            )
             break
         updates, state = optimizer.update(grad, state, u)
         u = optax.apply_updates(u, updates)
     if progress:
         print()
+    if failed:
+        warnings.warn(
+            f"gain tuning stopped at step {len(history) - 1}: a closed-loop "
+            "simulation of the batch failed (Solution.ok is False); the best gains "
+            "of the steps before are returned",
+            DifffunWarning,
+            stacklevel=2,
+        )
+    if best_u is None:
+        raise SimulationError(
+            "gain tuning: no step had every closed-loop simulation succeed; check the "
+            "starting gains and the scenarios"
+        )
     return {n: float(v) for n, v in to_gains(best_u).items()}, history

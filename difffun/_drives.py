@@ -92,6 +92,12 @@ class AbstractDrive(eqx.Module):
     def imposed_travel(self, v0, duration) -> tuple[Array, Array]:
         """(min, max) position (m) of the body whose law is imposed, for the wire check."""
 
+    def law_followed(self, t, y, p: FunicularParams, st: model.Statics, v0) -> Array:
+        """Whether the drive can make its body follow the law at (t, y): True unless
+        a tension-only planner's law needs a wire force below
+        :func:`~difffun.model.tension_floor` (the wire would have to push)."""
+        return jnp.ones(jnp.shape(t), dtype=bool)
+
 
 def _law_travel(law: AbstractMotionLaw, v0, duration):
     ts = jnp.linspace(0.0, duration, 129)
@@ -298,6 +304,14 @@ class Planner(AbstractDrive):
 
     def end_time(self, v0):
         return self.law.end_time(v0)
+
+    def law_followed(self, t, y, p, st, v0):
+        k = self.law.kinematics(t, v0)
+        if self.car == 1:
+            need = model.required_tension_1(p, k.position, k.speed, k.acceleration)
+        else:
+            need = model.required_tension_2(p, k.position, k.speed, k.acceleration)
+        return need >= model.tension_floor(p)
 
     def imposed_travel(self, v0, duration):
         return _law_travel(self.law, v0, duration)

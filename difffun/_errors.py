@@ -29,6 +29,21 @@ class SimulationError(DifffunError, RuntimeError):
     """The ODE solver did not reach the end of the run."""
 
 
+class DifffunWarning(UserWarning):
+    """Base class of every warning difffun gives on purpose: a result that was
+    computed but must be read with care."""
+
+
+class LawNotFollowedWarning(DifffunWarning):
+    """A tension-only planner run where the law needs the wire to push: the car
+    does not follow the law there (``Solution.law_followed`` is False)."""
+
+
+class NonFiniteGradientWarning(DifffunWarning):
+    """A tuning step met a NaN or infinite gradient and was skipped (counted in the
+    result's ``skipped_steps``)."""
+
+
 def _is_concrete(x) -> bool:
     try:
         leaves = jax.tree_util.tree_leaves(x)

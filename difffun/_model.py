@@ -168,12 +168,22 @@ def one_sided(p: FunicularParams, t):
     return 0.5 * (t + jnp.sqrt(t * t + p.slack_force_scale**2))
 
 
+def tension_floor(p: FunicularParams):
+    """The least wire force (N) :func:`linear_tension_for` inverts: ε/4 for
+    tension-only wires (Φ⁻¹ has a pole at 0), −inf otherwise. A planner whose law
+    needs less is reported (``Solution.law_followed``), not trusted."""
+    if not p.tension_only:
+        return -jnp.inf
+    return 0.25 * p.slack_force_scale
+
+
 def linear_tension_for(p: FunicularParams, t):
     """The linear tension whose wire force is ``t`` (N): Φ⁻¹(t) = t − ε²/(4t) for
-    tension-only wires (defined for t > 0), ``t`` itself otherwise."""
+    tension-only wires (defined for t > 0), ``t`` itself otherwise. Below
+    :func:`tension_floor` the floor's value is used; the planner flags that."""
     if not p.tension_only:
         return t
-    safe = jnp.maximum(t, 0.25 * p.slack_force_scale)
+    safe = jnp.maximum(t, tension_floor(p))
     return safe - p.slack_force_scale**2 / (4 * safe)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 from collections.abc import Callable
 
 import equinox as eqx
@@ -11,7 +13,7 @@ import numpy as np
 
 from . import _model as model
 from ._drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
-from ._errors import DifffunInputError, _is_concrete, check
+from ._errors import DifffunInputError, LawNotFollowedWarning, _is_concrete, check
 from ._laws import AbstractMotionLaw
 from ._params import FunicularParams
 from ._slack import slack_intervals
@@ -163,9 +165,9 @@ def _run(
             return jnp.stack([mm.a1, mm.a2])
 
         _, jerk = jax.jvp(acc, (t, yb), (jnp.ones_like(t), base_field(t, yb)))
-        return m, jerk
+        return m, jerk, drive.law_followed(t, yb, p, st, v0)
 
-    motion, jerk = jax.vmap(observe)(ts, ys)
+    motion, jerk, followed = jax.vmap(observe)(ts, ys)
 
     # Torque impulses at the breakpoints: I·ΔΘ̇ from the one-sided capstan speeds.
     def impulse(tb, yb):
@@ -214,7 +216,8 @@ def _run(
     if p.tension_only:
         slack = slack_intervals(drive, p, st, v0, duration, options)
     return _to_solution(
-        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol, slack
+        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol,
+        slack, jnp.all(followed),
     )
 
 
@@ -267,7 +270,8 @@ def _real_jumps(drive, v0, breaks):
 
 
 def _to_solution(
-    ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy, sol, slack=None
+    ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy, sol, slack=None,
+    law_followed=True,
 ):
     R = p.capstan_radius
     return Solution(
@@ -295,6 +299,7 @@ def _to_solution(
         params=p,
         initial_speed=v0,
         slack=slack,
+        law_followed=jnp.asarray(law_followed),
     )
 
 
@@ -365,6 +370,16 @@ def simulate(
         sol = _run(params, v0, drive, duration, n, options, audit, False)
         if throw:
             raise_if_failed(None, sol.result)
+        if not bool(np.all(np.asarray(sol.law_followed))):
+            warnings.warn(
+                "the law needs a wire force below the tension-only floor "
+                f"({float(model.tension_floor(params)):g} N, a quarter of "
+                "slack_force_scale) at some sample: the wire would have to push, so "
+                "the car does not follow the law there (Solution.law_followed is "
+                "False); use a gentler law or linear wires (tension_only=False)",
+                LawNotFollowedWarning,
+                stacklevel=2,
+            )
         return sol
     return _run(params, v0, drive, duration, n, options, audit, throw)
 

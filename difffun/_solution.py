@@ -76,6 +76,10 @@ class Solution(eqx.Module):
         params: the parameters of the run; initial_speed: v0, m/s.
         slack: for tension-only wires (``params.tension_only``), the
             :class:`~difffun.SlackIntervals` located with ``diffrax.Event``; else None.
+        law_followed: False where the planner's law needed a wire force below the
+            tension-only floor at some sample (the wire would have to push; the car
+            then does not follow the law there, though the imposed columns show the
+            law). Always True for linear wires and the other drives.
     """
 
     t: Array
@@ -102,6 +106,7 @@ class Solution(eqx.Module):
     params: FunicularParams
     initial_speed: Array
     slack: Any = None
+    law_followed: Array = True
 
     @property
     def ok(self):

@@ -12,6 +12,7 @@ import dataclasses
 import math
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
 import diffrax
@@ -22,7 +23,7 @@ import numpy as np
 import optax
 
 from . import _objectives as obj
-from ._errors import DifffunInputError
+from ._errors import DifffunInputError, NonFiniteGradientWarning
 from ._laws import AbstractMotionLaw
 from ._params import FunicularParams
 from ._scenario import Scenario
@@ -358,6 +359,10 @@ class TuneResult:
             ``max_violation`` (scaled; ≤ 0 feasible), ``mu``, ``constraints`` (the worst
             true value of each constraint).
         wall_time_s, steps.
+        skipped_steps: steps whose gradient had a NaN or infinite entry: they were
+            not applied (the iterate and the optimiser state stay as they were) and a
+            :class:`~difffun.NonFiniteGradientWarning` was given. ``history`` marks
+            them in ``finite_gradient``.
     """
 
     law: AbstractMotionLaw
@@ -367,6 +372,7 @@ class TuneResult:
     history: dict
     wall_time_s: float
     steps: int
+    skipped_steps: int = 0
 
 
 def _split(law):
@@ -530,21 +536,31 @@ def tune(
     @jax.jit
     def step_fn(u, opt_state, lam, mu_):
         (L, aux), grad = value_and_grad(u, lam, mu_)
-        grad = jax.tree_util.tree_map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), grad)
-        updates, opt_state = optimizer.update(grad, opt_state, u)
+        # A non-finite gradient is not applied (not zeroed either): the step is
+        # skipped, counted and reported.
+        finite = jnp.all(
+            jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(grad)])
+        )
+        updates, new_state = optimizer.update(grad, opt_state, u)
         u_new = optax.apply_updates(u, updates)
-        return u_new, opt_state, L, aux
+        u_new, new_state = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(finite, a, b), (u_new, new_state), (u, opt_state)
+        )
+        return u_new, new_state, L, aux, finite
 
     u = u0
     opt_state = optimizer.init(u)
     lam = [jnp.zeros(n_scen) for _ in problem.constraints]
     mu_ = jnp.asarray(mu)
     history = {"step": [], "objective": [], "lagrangian": [], "max_violation": [], "mu": [],
-               "constraints": []}
+               "constraints": [], "finite_gradient": []}
+    skipped = 0
     best = None  # (feasible, objective, u, constraints)
     t0 = time.perf_counter()
     for k in range(steps + 1):
-        u_next, opt_state_next, L, aux = step_fn(u, opt_state, lam, mu_)
+        u_next, opt_state_next, L, aux, finite = step_fn(u, opt_state, lam, mu_)
+        finite = bool(finite)
+        skipped += (not finite) and k < steps
         true_f, true_g, true_v, g, ok = aux
         if aggregate == "worst":
             f_val = float(jnp.max(true_f))
@@ -558,7 +574,8 @@ def tune(
             for c, v in zip(problem.constraints, true_g, strict=True)
         }
         record = {"step": k, "objective": f_val, "lagrangian": float(L),
-                  "max_violation": viol, "mu": float(mu_), "constraints": cons}
+                  "max_violation": viol, "mu": float(mu_), "constraints": cons,
+                  "finite_gradient": finite}
         for key, val in record.items():
             history[key].append(val)
         key = (feasible, -f_val if feasible else -viol)
@@ -580,6 +597,14 @@ def tune(
             "every tuning step failed to simulate (solver failures in all iterates); "
             "check the scenarios and the starting law"
         )
+    if skipped:
+        warnings.warn(
+            f"{skipped} of {steps} tuning steps had a NaN or infinite gradient and were "
+            "skipped (TuneResult.skipped_steps; history['finite_gradient']); a smaller "
+            "learning rate or tighter solver tolerances usually help",
+            NonFiniteGradientWarning,
+            stacklevel=2,
+        )
     _, u_best, f_best, cons_best, feasible_best = best
     return TuneResult(
         law=objective.to_law(u_best),
@@ -589,4 +614,5 @@ def tune(
         history=history,
         wall_time_s=time.perf_counter() - t0,
         steps=steps,
+        skipped_steps=int(skipped),
     )
