@@ -65,6 +65,10 @@ _INPUT_CHANNELS = {
 _Z95 = 1.959963984540054
 #: Identifiability threshold on the condition number of the scaled information matrix.
 CONDITION_LIMIT = 1e6
+#: Beyond this condition number (of the unit-diagonal marginal information matrix)
+#: the information matrix is taken as singular: the float64 rounding of JᵀJ (about
+#: 1e-16 relative) no longer separates a small eigenvalue from zero.
+SINGULAR_LIMIT = 1e12
 
 
 class IdentifiabilityWarning(UserWarning):
@@ -90,6 +94,13 @@ class _Data(eqx.Module):
     measured: jax.Array  # (channels, samples)
     ref: jax.Array  # (fitted,) reference values of the transform
     scale: jax.Array  # (fitted,) affine scales (unused for log-transformed)
+    # Windows of a long log (see identify's ``window``): which samples count, the
+    # start state (fitted: reference + scale·coordinates) and the log's start speed
+    # (rate if v0_is_rate or in capstan mode) that fixes the static elongations.
+    weight: jax.Array | None = None
+    y0_ref: jax.Array | None = None
+    y0_scale: jax.Array | None = None
+    v0_statics: jax.Array | None = None
 
 
 class _Structure(eqx.Module):
@@ -102,6 +113,8 @@ class _Structure(eqx.Module):
     mode: str = eqx.field(static=True)
     v0_is_rate: bool = eqx.field(static=True)
     options: SolverOptions = eqx.field(static=True)
+    free_start: bool = eqx.field(static=True, default=False)
+    masked: bool = eqx.field(static=True, default=False)
 
 
 def _values(theta, ref, scale, logscale):
@@ -117,9 +130,10 @@ def _values(theta, ref, scale, logscale):
 def _model_of(theta, data: _Data, s: _Structure):
     """Parameters, drive, v0 and input correction at θ = (physical, correction)."""
     n = len(s.fit)
+    k = data.input_corr.shape[-1]
     vals = _values(theta[:n], data.ref, data.scale, s.logscale)
     p = data.params.replace(**dict(zip(s.fit, vals, strict=True)))
-    corr = data.corr_scale * theta[n:]
+    corr = data.corr_scale * theta[n : n + k]
     if s.mode == "capstan":
         law = eqx.tree_at(
             lambda w: (w.radius, w.corr), data.drive.law, (p.capstan_radius, corr)
@@ -167,17 +181,35 @@ def _observe(p, st, mode, ys, inp):
     }
 
 
-def _predict(theta, data: _Data, s: _Structure):
-    """The model's channels (channels, n) at the log times, and whether it ran."""
+def _start(theta, data: _Data, s: _Structure, p, drive, v0):
+    """Statics and initial state: steady motion at v0, or (a window of a long log)
+    the fitted start state, with the statics of the log's own start."""
+    if not s.free_start:
+        st = model.initial_statics(p, v0)
+        return st, drive.initial_state(p, st, v0)
+    rate = s.mode == "capstan" or s.v0_is_rate
+    v_log = data.v0_statics * p.capstan_radius if rate else data.v0_statics
+    st = model.initial_statics(p, v_log)
+    k = data.input_corr.shape[-1]
+    y0 = data.y0_ref + data.y0_scale * theta[len(s.fit) + k :]
+    return st, y0
+
+
+def _solve(theta, data: _Data, s: _Structure):
     p, drive, v0, corr = _model_of(theta, data, s)
-    st = model.initial_statics(p, v0)
-    y0 = drive.initial_state(p, st, v0)
+    st, y0 = _start(theta, data, s, p, drive, v0)
 
     def field(t, y, args):
         return drive.vector_field(t, y, p, st, v0)
 
     ts = data.ts
     sol = integrate(field, y0, ts[0], ts[-1], ts, options=s.options)
+    return p, st, corr, sol
+
+
+def _predict(theta, data: _Data, s: _Structure):
+    """The model's channels (channels, n) at the log times, and whether it ran."""
+    p, st, corr, sol = _solve(theta, data, s)
     inp = data.input_base + data.input_corr @ corr
     sig = _observe(p, st, s.mode, sol.ys, inp)
     pred = jnp.stack([sig[c] for c in s.channels])
@@ -187,17 +219,22 @@ def _predict(theta, data: _Data, s: _Structure):
         & (st.tension2 > 0)
         & jnp.all(jnp.isfinite(pred))
     )
-    return pred, ok
+    return pred, ok, sol.ys
 
 
 def _residual_parts(theta, data: _Data, s: _Structure):
-    pred, ok = _predict(theta, data, s)
+    pred, ok, ys = _predict(theta, data, s)
     r = pred - data.measured
     mask = jnp.asarray(s.offsets, dtype=bool)[:, None]
     # Profile out the arbitrary origin of position channels (exact: it is linear).
-    r = jnp.where(mask, r - jnp.mean(r, axis=1, keepdims=True), r)
+    if s.masked:  # a window: only its own samples count (the first is the last one's)
+        w = data.weight[None, :]
+        mean = jnp.sum(w * r, axis=1, keepdims=True) / jnp.sum(w)
+        r = w * jnp.where(mask, r - mean, r)
+    else:
+        r = jnp.where(mask, r - jnp.mean(r, axis=1, keepdims=True), r)
     r = jnp.where(ok, r, 0.0)
-    return r, (r, ok, pred)
+    return r, (r, ok, pred, ys)
 
 
 @eqx.filter_jit
@@ -206,13 +243,13 @@ def _residuals_and_jacobian(theta, data: _Data, s: _Structure):
     J_cᵀr_c and J_cᵀJ_c of the exact Jacobian (forward mode: one tangent per
     coordinate), validity, prediction. Weights are applied outside, so re-estimating
     a noise level needs no new solve."""
-    jac, (r, ok, pred) = jax.jacfwd(
+    jac, (r, ok, pred, ys) = jax.jacfwd(
         lambda th: _residual_parts(th, data, s), has_aux=True
     )(theta)
     jac = jnp.where(ok, jac, 0.0)
     grad = jnp.einsum("cnp,cn->cp", jac, r)
     info = jnp.einsum("cnp,cnq->cpq", jac, jac)
-    return r, grad, info, ok, pred
+    return r, grad, info, ok, pred, ys
 
 
 # --------------------------------------------------------------------------------------
@@ -256,6 +293,14 @@ class IdentificationResult:
             of spline − samples, effective degrees of freedom).
         starts: per start, its starting values, estimate, final objective and
             whether it converged.
+        singular: whether the (marginal) information matrix of the fitted parameters
+            is singular (a zero diagonal, or a condition number above
+            ``SINGULAR_LIMIT``): some direction is not determined by the logs.
+        unidentifiable: the parameters with a component in such a direction: their
+            standard errors are ``inf``, their intervals unbounded and their
+            correlations NaN (no finite pseudo-inverse value is reported).
+        nan_correlations: the pairs (a, b) whose correlation is undefined (NaN in
+            ``correlation``, null in JSON).
     """
 
     names: tuple
@@ -280,6 +325,9 @@ class IdentificationResult:
     fits: tuple
     input_smoothing: dict
     starts: tuple
+    singular: bool = False
+    unidentifiable: tuple = ()
+    nan_correlations: tuple = ()
 
     def to_json(self) -> dict:
         """The JSON document of ``difffun identify`` (result.json)."""
@@ -302,6 +350,9 @@ class IdentificationResult:
             "message": self.message,
             "input_smoothing": self.input_smoothing,
             "starts": list(self.starts),
+            "singular": bool(self.singular),
+            "unidentifiable": list(self.unidentifiable),
+            "nan_correlations": [list(p) for p in self.nan_correlations],
             "units": {k: PARAM_UNITS[k] for k in self.names},
         }
 
@@ -446,6 +497,10 @@ class _Evaluator:
         self.structs = structs
         self.n_fit = n_fit
         self.blocks = blocks  # per experiment: (start, stop) of its correction in θ
+        # Outputs at θ = 0 computed while the experiments were set up (the windows
+        # of a long log, whose start states chain): used once, by the first call.
+        self.at_zero = {}
+        self.last = None  # (θ, state) of the latest call: a repeated θ is not re-run
 
     def indices(self, i):
         a, b = self.blocks[i]
@@ -454,19 +509,27 @@ class _Evaluator:
     def __call__(self, theta):
         # Dispatch every experiment before reading any result back: JAX runs them
         # asynchronously, so independent experiments can overlap on the cores.
+        theta = np.asarray(theta, dtype=float)
+        if self.last is not None and np.array_equal(self.last[0], theta):
+            return self.last[1]
+        zero = not np.any(theta)
         pending = [
-            _residuals_and_jacobian(
+            self.at_zero[i]
+            if zero and i in self.at_zero
+            else _residuals_and_jacobian(
                 jnp.asarray(theta[self.indices(i)], dtype=float), d, s
             )
             for i, (d, s) in enumerate(zip(self.data, self.structs, strict=True))
         ]
+        self.at_zero = {}
         out = {"r": [], "grad": [], "info": [], "pred": []}
         ok = True
-        for r, g, h, ok_i, pred in pending:
+        for r, g, h, ok_i, pred, _ in pending:
             for key, val in (("r", r), ("grad", g), ("info", h), ("pred", pred)):
                 out[key].append(np.asarray(val))
             ok = ok and bool(ok_i) and bool(np.all(np.isfinite(out["r"][-1])))
         out["ok"] = ok
+        self.last = (theta.copy(), out)
         return out
 
 
@@ -483,12 +546,19 @@ class _Objective:
         self.ev = evaluator
         self.meta = meta
         self.n_theta = n_theta
+        # The windows of one log share its noise levels (pooled over the windows).
+        self.groups = [m.get("group", i) for i, m in enumerate(meta)]
+        self.group_dof = {}
+        for g, m in zip(self.groups, meta, strict=True):
+            self.group_dof[g] = self.group_dof.get(g, 0.0) + m["dof"]
 
     def sigmas(self, state):
+        pooled = {}
+        for g, r in zip(self.groups, state["r"], strict=True):
+            pooled[g] = pooled.get(g, 0.0) + np.sum(r**2, axis=1)
         out = []
-        for m, r in zip(self.meta, state["r"], strict=True):
-            ss = np.sum(r**2, axis=1)
-            est = np.sqrt(ss / m["dof"])
+        for g, m in zip(self.groups, self.meta, strict=True):
+            est = np.sqrt(pooled[g] / self.group_dof[g])
             floor = 1e-12 * np.maximum(m["spread"], 1e-300)
             out.append(np.where(m["estimated"], np.maximum(est, floor), m["sigma"]))
         return out
@@ -505,17 +575,124 @@ class _Objective:
         return total
 
     def gauss_newton(self, state):
-        """(gradient, information, weighted residual sum of squares) at the state."""
+        """(gradient, information, weighted residual sum of squares) at the state.
+
+        The information is a dense matrix, or (more than ``_DENSE_LIMIT`` unknowns:
+        the windows of long logs) an :class:`_Arrow`, its block-arrow form."""
         g = np.zeros(self.n_theta)
-        H = np.zeros((self.n_theta, self.n_theta))
         wss = 0.0
+        n_fit = self.ev.n_fit
+        dense = self.n_theta <= _DENSE_LIMIT
+        if dense:
+            H = np.zeros((self.n_theta, self.n_theta))
+        else:
+            A = np.zeros((n_fit, n_fit))
+            blocks = []
         for i, sig in enumerate(self.sigmas(state)):
             w = 1.0 / sig**2
             idx = self.ev.indices(i)
             g[idx] += np.einsum("c,cp->p", w, state["grad"][i])
-            H[np.ix_(idx, idx)] += np.einsum("c,cpq->pq", w, state["info"][i])
+            Hi = np.einsum("c,cpq->pq", w, state["info"][i])
+            if dense:
+                H[np.ix_(idx, idx)] += Hi
+            else:
+                a, b = self.ev.blocks[i]
+                A += Hi[:n_fit, :n_fit]
+                blocks.append((a, b, Hi[:n_fit, n_fit:], Hi[n_fit:, n_fit:]))
             wss += float(np.sum(w * np.sum(state["r"][i] ** 2, axis=1)))
+        if not dense:
+            H = _Arrow(n_fit, self.n_theta, A, blocks)
         return g, H, wss
+
+
+#: Above this many unknowns the information matrix is kept in block-arrow form.
+_DENSE_LIMIT = 1500
+
+
+class _Arrow:
+    """A symmetric block-arrow matrix: the physical block A (n_fit, n_fit), and per
+    experiment (window) its nuisance block C_i and coupling B_i (n_fit, m_i); the
+    nuisance blocks of different experiments do not couple. Solves by the Schur
+    complement on the physical block, O(Σ m_i³) instead of O((Σ m_i)³)."""
+
+    def __init__(self, n_fit, n, A, blocks):
+        self.n_fit, self.n, self.A, self.blocks = n_fit, n, A, blocks
+
+    def diag(self):
+        d = np.zeros(self.n)
+        d[: self.n_fit] = np.diag(self.A)
+        for a, b, _, C in self.blocks:
+            d[a:b] = np.diag(C)
+        return d
+
+    def __matmul__(self, x):
+        x = np.asarray(x)
+        n = self.n_fit
+        out = np.zeros(self.n)
+        out[:n] = self.A @ x[:n]
+        for a, b, B, C in self.blocks:
+            out[:n] += B @ x[a:b]
+            out[a:b] = B.T @ x[:n] + C @ x[a:b]
+        return out
+
+    def _inv(self, C, exact):
+        return np.linalg.inv(C) if exact else np.linalg.pinv(C)
+
+    def marginal(self, add=None, exact=False):
+        """A − Σ B_i C_i⁻¹ B_iᵀ (pseudo-inverse unless ``exact``), with an optional
+        diagonal ``add`` (length n) on the whole matrix first."""
+        n = self.n_fit
+        S = self.A.copy()
+        if add is not None:
+            S[np.diag_indices(n)] += add[:n]
+        for a, b, B, C in self.blocks:
+            if add is not None:
+                C = C + np.diag(add[a:b])
+            S -= B @ self._inv(C, exact) @ B.T
+        return S
+
+    def solve(self, g, add=None, exact=True):
+        """x with (H + diag(add)) x = g; least squares on singular blocks unless
+        ``exact``."""
+        n = self.n_fit
+        S = self.A.copy()
+        rhs = g[:n].copy()
+        if add is not None:
+            S[np.diag_indices(n)] += add[:n]
+        parts = []
+        for a, b, B, C in self.blocks:
+            if add is not None:
+                C = C + np.diag(add[a:b])
+            Ci = self._inv(C, exact)
+            X = Ci @ np.column_stack([B.T, g[a:b]])
+            S -= B @ X[:, :n]
+            rhs -= B @ X[:, n]
+            parts.append((a, b, X))
+        if exact:
+            x_phys = np.linalg.solve(S, rhs)
+        else:
+            x_phys = np.linalg.lstsq(S, rhs, rcond=None)[0]
+        x = np.zeros(self.n)
+        x[:n] = x_phys
+        for a, b, X in parts:
+            x[a:b] = X[:, n] - X[:, :n] @ x_phys
+        return x
+
+
+def _diag_of(H):
+    return H.diag() if isinstance(H, _Arrow) else np.diag(H)
+
+
+def _lstsq(H, g):
+    if isinstance(H, _Arrow):
+        return H.solve(g, exact=False)
+    return np.linalg.lstsq(H, g, rcond=None)[0]
+
+
+def _solve_damped(H, add, g):
+    if isinstance(H, _Arrow):
+        return H.solve(g, add=add, exact=True)
+    return np.linalg.solve(H + np.diag(add), g)
 
 
 def _levenberg_marquardt(
@@ -538,20 +715,21 @@ def _levenberg_marquardt(
     while True:
         g, H, wss = obj.gauss_newton(state)
         s2 = max(wss / max(n_dof, 1), 1e-300)
-        step_gn = -np.linalg.lstsq(H, g, rcond=None)[0]
-        length2 = float(step_gn @ H @ step_gn) / s2
+        step_gn = -_lstsq(H, g)
+        length2 = float(step_gn @ (H @ step_gn)) / s2
         if length2 < step_tol**2:
             return theta, state, it, True, "Gauss-Newton step below tolerance"
         if it >= max_iterations:
             return theta, state, it, False, "iteration limit reached"
-        d = np.maximum(np.diag(H), 1e-12 * max(np.max(np.diag(H)), 1e-300))
-        step = -np.linalg.solve(H + mu * np.diag(d), g)
+        dH = _diag_of(H)
+        d = np.maximum(dH, 1e-12 * max(np.max(dH), 1e-300))
+        step = -_solve_damped(H, mu * d, g)
         trial = np.clip(theta + step, lower, upper)
         step = trial - theta
         it += 1
         new = obj.ev(trial)
         value_new = obj.value(new)
-        predicted = -(g @ step + 0.5 * step @ H @ step)
+        predicted = -(g @ step + 0.5 * step @ (H @ step))
         rho = (value - value_new) / predicted if predicted > 0 else -1.0
         if math.isfinite(value_new) and rho > 1e-4:
             theta, state, value = trial, new, value_new
@@ -589,6 +767,7 @@ def identify(
     input: str = "capstan",
     smoothing: float | None = None,
     input_correction: float | None = 0.5,
+    window: float | None = 20.0,
     starts: int = 1,
     start_spread: float = 3.0,
     seed: int = 0,
@@ -626,7 +805,32 @@ def identify(
     dimensionless and of order one. Bounds are enforced by projection. The covariance
     is the Gauss–Newton (JᵀJ)⁻¹, scaled by the residual variance when any noise level
     was estimated; standard errors and 95% intervals are linearised (Bates & Watts
-    1988, ch. 2).
+    1988, ch. 2). Where the information matrix is singular (a zero diagonal, or a
+    condition number of its unit-diagonal marginal above ``SINGULAR_LIMIT``), the
+    parameters involved get an infinite standard error, an unbounded interval and
+    NaN correlations, the result says so (``singular``, ``unidentifiable``,
+    ``nan_correlations``, ``warnings``) and an :class:`IdentifiabilityWarning` is
+    raised: no pseudo-inverse value is passed off as a standard error.
+
+    **Long logs.** A whole-log fit costs memory and time in proportion to
+    samples × (duration / ``input_correction``) (the Jacobian of every sample in
+    every correction coefficient), which is gigabytes and minutes at 30,000 samples.
+    A log at least three ``window`` lengths long is therefore cut into windows of
+    equal sample count; each window is one experiment of the joint fit, with every
+    sample counted exactly once (consecutive windows share their boundary sample,
+    counted by the earlier one), its own input correction (the same knot spacing),
+    and its own fitted start state (4 coordinates, 6 in torque mode; the first
+    window starts from steady motion like a whole log). The windows of a log share
+    its noise levels, estimated from all of them, and the position offsets are
+    profiled per window. Nothing is decimated or down-weighted: the Fisher
+    information is the sum of the windows' information with their nuisance
+    coordinates (corrections, start states) integrated out exactly (Schur
+    complement of the block-arrow information matrix), so the standard errors are
+    those of the windowed model. What the windows give up is the continuity of the
+    state between windows and the positions' common origin, so the intervals are
+    slightly wider than those of a whole-log fit, never narrower. Memory is
+    bounded by one window (plus the log itself); time grows linearly with the
+    duration.
 
     Args:
         logs: one log or a sequence: :class:`~difffun.Log` objects or CSV paths.
@@ -654,6 +858,10 @@ def identify(
             on the test bed of experiments/identify_wire.py, the same estimates and
             interval coverage as the exact input; 1 s and 2 s left biases of about
             0.5 and 1 standard error.
+        window: length (s) of the windows a long log is cut into, or ``None`` to fit
+            every log whole. A log at least three windows long is fitted as
+            ⌊duration/window⌋ windows of equal sample count (see **Long logs**);
+            shorter logs are fitted whole, exactly as without windows.
         starts: number of starts. The first is the guess; the others are drawn
             log-uniformly within a factor ``start_spread`` of it (within the bounds
             where given). The best converged start wins.
@@ -683,6 +891,15 @@ def identify(
         raise DifffunInputError(
             "input_correction must be a knot spacing > 0 s, or None; got "
             f"{input_correction!r}"
+        )
+    if window is not None and not (
+        isinstance(window, int | float)
+        and not isinstance(window, bool)
+        and math.isfinite(window)
+        and window > 0
+    ):
+        raise DifffunInputError(
+            f"window must be a length > 0 s, or None; got {window!r}"
         )
     if isinstance(logs, Log | str | os.PathLike):
         logs = [logs]
@@ -765,7 +982,7 @@ def identify(
     n_fit = len(fit)
 
     # Experiments: rebuild the input, pick the outputs, check the scenario at the guess.
-    data, structs, meta = [], [], []
+    data, structs, meta, at_zero = [], [], [], {}
     for k, (log, p, (_, v0_scen, opts), ename) in enumerate(
         zip(logs, params_list, scen, names, strict=True)
     ):
@@ -773,6 +990,12 @@ def identify(
         opts = dataclasses.replace(opts, adjoint=diffrax.ForwardMode())
         p_guess = p.replace(**guess)
         radius = float(p_guess.capstan_radius)
+        n_win = 1 if window is None else max(1, int(log.duration // window))
+        if n_win < 3:
+            n_win = 1  # up to 3 windows long: fitted whole, as one experiment
+        # Windows carry their own correction; the whole log's input has none (its
+        # basis would be (samples × duration/spacing), gigabytes for an hour).
+        whole_corr = input_correction if n_win == 1 else None
         if input == "capstan":
             src = next(
                 (c for c in ("capstan_speed", "capstan_angle") if c in log), None
@@ -788,7 +1011,7 @@ def identify(
                 if src == "capstan_speed"
                 else SmoothingSplineLaw.from_angle
             )
-            law, sfit = build(log.t, log[src], radius, smoothing, input_correction)
+            law, sfit = build(log.t, log[src], radius, smoothing, whole_corr)
             drive = CapstanKinematics(law)
             # Θ̇(0) of the smoothed input (the correction starts at zero); in the fit the
             # initial speed follows the corrected law (see _model_of).
@@ -803,7 +1026,7 @@ def identify(
                 )
             src = "motor_torque"
             torque, sfit = SmoothedTorque.from_samples(
-                log.t, log[src], smoothing, input_correction
+                log.t, log[src], smoothing, whole_corr
             )
             drive = MotorTorque(torque)
             v0, v0_is_rate = _initial_speed(log, radius, v0_scen, smoothing)
@@ -838,60 +1061,91 @@ def identify(
             ename,
         )
         offsets = tuple(c in _OFFSET_CHANNELS for c in channels)
-        data.append(
-            _Data(
-                params=p_guess,
-                drive=drive,
-                v0=jnp.asarray(v0, dtype=float),
-                corr_scale=jnp.asarray(corr_unit, dtype=float),
-                ts=jnp.asarray(log.t),
-                input_base=jnp.asarray(base),
-                input_corr=jnp.asarray(basis),
-                measured=jnp.asarray(np.stack([log[c] for c in channels])),
-                ref=jnp.asarray(ref, dtype=float),
-                scale=jnp.asarray(scale, dtype=float),
-            )
+        struct = _Structure(
+            fit=fit,
+            logscale=tuple(logscale),
+            channels=channels,
+            offsets=offsets,
+            mode=input,
+            v0_is_rate=v0_is_rate,
+            options=opts,
         )
-        structs.append(
-            _Structure(
-                fit=fit,
-                logscale=tuple(logscale),
-                channels=channels,
-                offsets=offsets,
-                mode=input,
-                v0_is_rate=v0_is_rate,
-                options=opts,
+        smoothing_meta = {
+            "input": src,
+            "lam": sfit.lam,
+            "residual_rms": sfit.residual_rms,
+            "effective_dof": sfit.effective_dof,
+            "correction_knot_spacing_s": input_correction,
+            "correction_terms": holder.n_correction,
+        }
+        common = {
+            "name": ename,
+            "group": k,
+            "channels": channels,
+            "sigma": sigma,
+            "estimated": estimated,
+            "offsets": offsets,
+            "spread": np.array([float(np.std(log[c])) or 1.0 for c in channels]),
+            "corr_unit": corr_unit,
+        }
+        check = (p_guess, v0 * radius if v0_is_rate else v0, drive, log.duration)
+        if n_win == 1:
+            data.append(
+                _Data(
+                    params=p_guess,
+                    drive=drive,
+                    v0=jnp.asarray(v0, dtype=float),
+                    corr_scale=jnp.asarray(corr_unit, dtype=float),
+                    ts=jnp.asarray(log.t),
+                    input_base=jnp.asarray(base),
+                    input_corr=jnp.asarray(basis),
+                    measured=jnp.asarray(np.stack([log[c] for c in channels])),
+                    ref=jnp.asarray(ref, dtype=float),
+                    scale=jnp.asarray(scale, dtype=float),
+                )
             )
-        )
-        n = log.t.shape[0]
-        meta.append(
-            {
-                "name": ename,
-                "channels": channels,
-                "sigma": sigma,
-                "estimated": estimated,
-                "offsets": offsets,
-                "dof": np.array([n - (1 if o else 0) for o in offsets], dtype=float),
-                "spread": np.array([float(np.std(log[c])) or 1.0 for c in channels]),
-                "n": n,
-                "n_corr": holder.n_correction,
-                "corr_unit": corr_unit,
-                "check": (
-                    p_guess,
-                    v0 * radius if v0_is_rate else v0,
-                    drive,
-                    log.duration,
-                ),
-                "smoothing": {
-                    "input": src,
-                    "lam": sfit.lam,
-                    "residual_rms": sfit.residual_rms,
-                    "effective_dof": sfit.effective_dof,
-                    "correction_knot_spacing_s": input_correction,
-                    "correction_terms": holder.n_correction,
+            structs.append(struct)
+            n = log.t.shape[0]
+            meta.append(
+                {
+                    **common,
+                    "dof": np.array(
+                        [n - (1 if o else 0) for o in offsets], dtype=float
+                    ),
+                    "n": n,
+                    "n_corr": holder.n_correction,
+                    "n_input_corr": holder.n_correction,
+                    "window": None,
+                    "check": check,
+                    "smoothing": smoothing_meta,
+                }
+            )
+        else:
+            _add_windows(
+                at_zero,
+                data,
+                structs,
+                meta,
+                log,
+                holder,
+                input,
+                n_win,
+                input_correction,
+                struct,
+                common,
+                check,
+                smoothing_meta,
+                {
+                    "params": p_guess,
+                    "v0": v0,
+                    "corr_unit": corr_unit,
+                    "radius": radius,
+                    "channels": channels,
+                    "ref": ref,
+                    "scale": scale,
+                    "n_fit": n_fit,
                 },
-            }
-        )
+            )
 
     blocks, at = [], n_fit
     for m in meta:
@@ -909,6 +1163,7 @@ def identify(
         )
     any_estimated = any(bool(np.any(m["estimated"])) for m in meta)
     objective = _Objective(_Evaluator(data, structs, n_fit, blocks), meta, n_theta)
+    objective.ev.at_zero = at_zero
 
     # The model must run at the guess (a solver failure is reported clearly).
     first = objective.ev(np.zeros(n_theta))
@@ -955,21 +1210,18 @@ def identify(
     sigmas = objective.sigmas(state)
     _, H, wss = objective.gauss_newton(state)
     s2 = wss / n_dof if any_estimated else 1.0
-    cov_full = np.linalg.pinv(H)
-    cov_theta = s2 * cov_full[:n_fit, :n_fit]  # marginal: corrections integrated out
+    cov_theta, se_theta, corr, singular = _covariance(H, n_fit, s2, fit)
     dvalue = np.array(
         [v if lg else sc for v, lg, sc in zip(values, logscale, scale, strict=True)]
     )
-    cov = cov_theta * np.outer(dvalue, dvalue)
-    se_theta = np.sqrt(np.maximum(np.diag(cov_theta), 0.0))
+    with np.errstate(invalid="ignore"):  # inf · 0 where a variance is infinite
+        cov = cov_theta * np.outer(dvalue, dvalue)
     se = se_theta * np.abs(dvalue)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov_theta / np.outer(se_theta, se_theta)
-    corr = np.where(np.isfinite(corr), corr, 0.0)
-    np.fill_diagonal(corr, 1.0)
     ci = {}
     for j, k in enumerate(fit):
-        if logscale[j]:
+        if not math.isfinite(se_theta[j]):
+            ci[k] = (0.0, math.inf) if logscale[j] else (-math.inf, math.inf)
+        elif logscale[j]:
             ci[k] = (
                 float(values[j] * math.exp(-_Z95 * se_theta[j])),
                 float(values[j] * math.exp(_Z95 * se_theta[j])),
@@ -978,6 +1230,7 @@ def identify(
             ci[k] = (float(values[j] - _Z95 * se[j]), float(values[j] + _Z95 * se[j]))
 
     cond, notes = _identifiability(H, n_fit, fit, corr, se_theta)
+    notes.extend(singular["notes"])
     if warn:
         for note in notes:
             warnings.warn(note, IdentifiabilityWarning, stacklevel=2)
@@ -986,32 +1239,44 @@ def identify(
 
     estimates = {k: float(v) for k, v in zip(fit, values, strict=True)}
     rms, noise_used, fits, final_params, smoothing_info = {}, {}, [], [], {}
-    for i, (m, log) in enumerate(zip(meta, logs, strict=True)):
-        res = state["r"][i]
-        rms[m["name"]] = {
-            c: float(np.sqrt(np.mean(res[j] ** 2))) for j, c in enumerate(m["channels"])
+    for k_log, log in enumerate(logs):
+        idxs = [i for i, m in enumerate(meta) if m["group"] == k_log]
+        m0 = meta[idxs[0]]
+        count = sum(meta[i]["n"] for i in idxs)
+        ss = sum(np.sum(state["r"][i] ** 2, axis=1) for i in idxs)
+        rms[m0["name"]] = {
+            c: float(np.sqrt(ss[j] / count)) for j, c in enumerate(m0["channels"])
         }
-        noise_used[m["name"]] = {
-            c: float(sigmas[i][j]) for j, c in enumerate(m["channels"])
+        noise_used[m0["name"]] = {
+            c: float(sigmas[idxs[0]][j]) for j, c in enumerate(m0["channels"])
         }
         fitted = {"t": log.t}
-        for j, c in enumerate(m["channels"]):
+        for j, c in enumerate(m0["channels"]):
             meas = log[c]
-            pred = state["pred"][i][j]
-            if m["offsets"][j]:
-                pred = pred + np.mean(meas - pred)
+            pred = np.empty(meas.shape)
+            for i in idxs:
+                a, b, first = meta[i]["window"] or (0, meas.shape[0] - 1, 0)
+                part = state["pred"][i][j][first - a :]
+                if m0["offsets"][j]:
+                    part = part + np.mean(meas[first : b + 1] - part)
+                pred[first : b + 1] = part
             fitted[c] = (meas, pred)
         fits.append(fitted)
-        final_params.append(data[i].params.replace(**estimates))
-        a, b = blocks[i]
-        info = dict(m["smoothing"])
-        basis = np.asarray(data[i].input_corr)[1 if input == "capstan" else 0]
-        info["correction_rms"] = (
-            float(np.sqrt(np.mean((basis @ (theta[a:b] * m["corr_unit"])) ** 2)))
-            if b > a
-            else 0.0
-        )
-        smoothing_info[m["name"]] = info
+        final_params.append(data[idxs[0]].params.replace(**estimates))
+        info = dict(m0["smoothing"])
+        corr_ss = 0.0
+        for i in idxs:
+            a, _ = blocks[i]
+            kc = meta[i]["n_input_corr"]
+            if kc:
+                basis = np.asarray(data[i].input_corr)[1 if input == "capstan" else 0]
+                w = meta[i]["window"]
+                basis = basis[w[2] - w[0] :] if w else basis
+                corr_ss += float(
+                    np.sum((basis @ (theta[a : a + kc] * meta[i]["corr_unit"])) ** 2)
+                )
+        info["correction_rms"] = float(np.sqrt(corr_ss / count))
+        smoothing_info[m0["name"]] = info
     return IdentificationResult(
         names=fit,
         estimates=estimates,
@@ -1035,7 +1300,136 @@ def identify(
         fits=tuple(fits),
         input_smoothing=smoothing_info,
         starts=tuple(start_log),
+        singular=singular["singular"],
+        unidentifiable=singular["unidentifiable"],
+        nan_correlations=singular["nan_correlations"],
     )
+
+
+#: Scale of the fitted start state of a window (m, m/s; rad, rad/s in torque mode).
+_START_SCALE = 1e-3
+
+
+def _window_bounds(n: int, n_win: int):
+    """(first, last, first counted) sample of each window: windows of equal sample
+    count N + 1 that share their end samples (each is counted once, by the earlier
+    window); the last one ends at the last sample and counts what is left."""
+    size = -(-(n - 1) // n_win)  # N, rounded up
+    out = []
+    for j in range(n_win):
+        a = min(j * size, n - 1 - size)
+        b = a + size
+        first = 0 if j == 0 else out[-1][1] + 1
+        out.append((a, b, first))
+        if b >= n - 1:
+            break
+    return out
+
+
+def _add_windows(
+    at_zero,
+    data,
+    structs,
+    meta,
+    log,
+    holder,
+    mode,
+    n_win,
+    spacing,
+    struct,
+    common,
+    check,
+    smoothing_meta,
+    known,
+):
+    """The experiments of a long log cut into windows (see identify's ``window``).
+
+    Each window is the log's smoothed input on its samples (the same piecewise
+    polynomial, times shifted to start at 0), with its own input correction, and
+    starts from a *fitted* state (reference: the state that the previous window
+    reaches at the starting guess), except the first, which starts from the log's
+    steady motion as a whole-log fit does. Each sample counts once; the windows of
+    a log share its noise levels."""
+    t = log.t
+    bounds = _window_bounds(t.shape[0], n_win)
+    coefs = np.asarray(holder.coefs)
+    n_state = 4 if mode == "capstan" else 6
+    n_fit = known["n_fit"]
+    measured_all = np.stack([log[c] for c in known["channels"]])
+    shared = None  # (times, basis on device): the same for evenly spaced windows
+    v0 = jnp.asarray(known["v0"], dtype=float)
+    prev = None  # (first sample, saved states) of the previous window at the guess
+    for j, (a, b, first) in enumerate(bounds):
+        tw = t[a : b + 1] - t[a]
+        if mode == "capstan":
+            law = SmoothingSplineLaw(tw, coefs[a:b], known["radius"], spacing)
+            drive, holder_w = CapstanKinematics(law), law
+        else:
+            holder_w = SmoothedTorque(tw, coefs[a:b], spacing)
+            drive = MotorTorque(holder_w)
+        base, basis = holder_w.samples(tw)
+        if (
+            shared is not None
+            and shared[0].shape == tw.shape
+            and np.allclose(shared[0], tw, rtol=0.0, atol=1e-9 * (tw[-1] / tw.size))
+            and shared[1].shape == basis.shape
+        ):
+            basis_dev = shared[1]
+        else:
+            basis_dev = jnp.asarray(basis)
+            shared = (tw, basis_dev)
+        weight = np.ones(tw.shape)
+        weight[: first - a] = 0.0
+        free = j > 0
+        y0_ref = np.zeros(n_state)
+        if free:
+            y0_ref = prev[1][a - prev[0]]
+        d = _Data(
+            params=known["params"],
+            drive=drive,
+            v0=v0,
+            corr_scale=jnp.asarray(known["corr_unit"], dtype=float),
+            ts=jnp.asarray(tw),
+            input_base=jnp.asarray(base),
+            input_corr=basis_dev,
+            measured=jnp.asarray(measured_all[:, a : b + 1]),
+            ref=jnp.asarray(known["ref"], dtype=float),
+            scale=jnp.asarray(known["scale"], dtype=float),
+            weight=jnp.asarray(weight),
+            y0_ref=jnp.asarray(y0_ref, dtype=float),
+            y0_scale=jnp.full(n_state, _START_SCALE),
+            v0_statics=v0,
+        )
+        st = dataclasses.replace(struct, free_start=free, masked=True)
+        k_corr = holder_w.n_correction
+        n_nuis = k_corr + (n_state if free else 0)
+        outputs = _residuals_and_jacobian(jnp.zeros(n_fit + n_nuis), d, st)
+        at_zero[len(data)] = outputs
+        ok = outputs[3]
+        prev = (a, np.asarray(outputs[5]))
+        data.append(d)
+        structs.append(st)
+        cnt = b - first + 1
+        meta.append(
+            {
+                **common,
+                "dof": np.array(
+                    [cnt - (1 if o else 0) for o in common["offsets"]], dtype=float
+                ),
+                "n": cnt,
+                "n_corr": n_nuis,
+                "n_input_corr": k_corr,
+                "window": (a, b, first),
+                "check": check if j == 0 else None,
+                "smoothing": {
+                    **smoothing_meta,
+                    "windows": len(bounds),
+                    "correction_terms": k_corr * len(bounds),
+                },
+            }
+        )
+        if not bool(ok):
+            break  # the evaluation at the guess fails and explains why
 
 
 def _explain_failed_start(meta) -> None:
@@ -1044,6 +1438,8 @@ def _explain_failed_start(meta) -> None:
     from ._solve import failure_message
 
     for m in meta:
+        if m["check"] is None:  # a later window of a long log: its first one checks
+            continue
         p, v0, drive, duration = m["check"]
         sol = simulate(p, v0, drive, duration=duration, dt_save=duration, throw=False)
         if not bool(sol.ok):
@@ -1115,19 +1511,108 @@ def _phys(theta, ref, scale, logscale, fit):
     )
 
 
+def _marginal_information(H_full, n_fit):
+    """Information on the physical coordinates with the nuisance ones (input
+    corrections) integrated out: the Schur complement A − B C⁺ Bᵀ."""
+    if isinstance(H_full, _Arrow):
+        return H_full.marginal()
+    H_full = np.asarray(H_full)
+    if H_full.shape[0] == n_fit:
+        return H_full
+    A = H_full[:n_fit, :n_fit]
+    B = H_full[:n_fit, n_fit:]
+    C = H_full[n_fit:, n_fit:]
+    return A - B @ np.linalg.pinv(C) @ B.T
+
+
+def _covariance(H_full, n_fit, s2, fit):
+    """Marginal covariance of the physical coordinates, their standard errors and
+    correlations, and what is singular about them.
+
+    Where the marginal information S is regular, cov = s2·S⁻¹ (equal to the physical
+    block of (JᵀJ)⁻¹). Where it is singular (a zero diagonal, or a condition number of
+    the unit-diagonal S above SINGULAR_LIMIT), the parameters with a component in a
+    null direction get an infinite variance and NaN covariances; the others (if
+    any) keep the covariance of the regular part, which is the right one for them
+    (they are orthogonal to the null space). Every NaN correlation is listed.
+    """
+    S = _marginal_information(H_full, n_fit)
+    S = 0.5 * (S + S.T)
+    d = np.diag(S).copy()
+    live = np.isfinite(d) & (d > 1e-300)
+    bad = set(np.flatnonzero(~live).tolist())
+    cov = np.full((n_fit, n_fit), np.nan)
+    idx = np.flatnonzero(live)
+    if idx.size:
+        dn = 1.0 / np.sqrt(d[idx])
+        Ss = S[np.ix_(idx, idx)] * np.outer(dn, dn)
+        if np.all(np.isfinite(Ss)):
+            eig, vec = np.linalg.eigh(Ss)
+            null = eig <= eig[-1] / SINGULAR_LIMIT
+            keep = ~null
+            inv = (vec[:, keep] / eig[keep]) @ vec[:, keep].T
+            if np.any(null):
+                involved = np.linalg.norm(vec[:, null], axis=1) > 1e-6
+                bad |= set(idx[involved].tolist())
+            cov[np.ix_(idx, idx)] = s2 * inv * np.outer(dn, dn)
+        else:
+            bad |= set(idx.tolist())
+    bad = sorted(bad)
+    for j in bad:
+        cov[j, :] = np.nan
+        cov[:, j] = np.nan
+        cov[j, j] = math.inf
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    se = np.where(np.isnan(np.diag(cov)), math.inf, se)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    corr = np.where(np.isfinite(corr), corr, np.nan)
+    for j in range(n_fit):
+        if j not in bad and np.isfinite(se[j]) and se[j] > 0:
+            corr[j, j] = 1.0
+    nan_pairs = tuple(
+        (fit[i], fit[j])
+        for i in range(n_fit)
+        for j in range(i + 1, n_fit)
+        if np.isnan(corr[i, j])
+    )
+    notes = []
+    names = tuple(fit[j] for j in bad)
+    if names:
+        notes.append(
+            "the information matrix is singular: "
+            + ", ".join(names)
+            + (" is" if len(names) == 1 else " are")
+            + " not identifiable from these logs (standard error inf, interval "
+            "unbounded, correlations NaN); fix "
+            + ("it" if len(names) == 1 else "some of them")
+            + ", or log an experiment that determines "
+            + ("it" if len(names) == 1 else "them")
+        )
+    if nan_pairs:
+        notes.append(
+            "undefined (NaN) correlations: "
+            + ", ".join(f"{a}/{b}" for a, b in nan_pairs)
+        )
+    return (
+        cov,
+        se,
+        corr,
+        {
+            "singular": bool(names),
+            "unidentifiable": names,
+            "nan_correlations": nan_pairs,
+            "notes": notes,
+        },
+    )
+
+
 def _identifiability(H_full, n_fit, fit, corr, se_theta):
     """Condition number of the unit-diagonal (marginal) information matrix of the
     physical parameters, and warnings."""
     notes = []
-    H_full = np.asarray(H_full)
-    if H_full.shape[0] > n_fit:
-        # Marginal information: the Schur complement of the correction block.
-        A = H_full[:n_fit, :n_fit]
-        B = H_full[:n_fit, n_fit:]
-        C = H_full[n_fit:, n_fit:]
-        H = A - B @ np.linalg.pinv(C) @ B.T
-    else:
-        H = H_full
+    # Marginal information: the Schur complement of the correction block.
+    H = _marginal_information(H_full, n_fit)
     d = np.diag(H)
     dead = [k for k, v in zip(fit, d, strict=True) if not v > 1e-300]
     if dead:
@@ -1153,6 +1638,7 @@ def _identifiability(H_full, n_fit, fit, corr, se_theta):
         )
     elif len(fit) > 1:
         off = np.abs(corr - np.eye(len(fit)))
+        off = np.where(np.isfinite(off), off, 0.0)
         i, j = np.unravel_index(np.argmax(off), off.shape)
         if off[i, j] > 0.999:
             notes.append(
@@ -1160,7 +1646,7 @@ def _identifiability(H_full, n_fit, fit, corr, se_theta):
                 f"({corr[i, j]:+.4f}): only a combination of them is well determined"
             )
     for k, s in zip(fit, se_theta, strict=True):
-        if s > 0.5:
+        if math.isfinite(s) and s > 0.5:
             notes.append(f"{k} is poorly determined (relative standard error {s:.2g})")
     return cond, notes
 
