@@ -188,6 +188,11 @@ def read_log(path, *, name: str | None = None) -> Log:
     Blank lines and lines starting with ``#`` are skipped. The columns may come in any
     order; ``t`` is required, the others are any subset of :data:`difffun.COLUMNS`.
 
+    Plain files (numbers separated by commas, no quotes) are parsed in one vectorised
+    call (``np.loadtxt``); anything else, and every file with an error, goes through
+    the row-by-row checker, so that the accepted files, the values and the error
+    messages (file, row, line, column) are those of the row reader.
+
     Args:
         path: the CSV file.
         name: label for reports; default the file name without extension.
