@@ -192,9 +192,86 @@ def test_tension_only_case_A_reports_slack_intervals_and_never_pushes():
     assert len(events) == len(flips)
     for f in flips:
         assert np.min(np.abs(events - f - 0.005)) <= 0.0051
-    # The event times are roots of the linear tension (to the solver's accuracy).
+    # The energy still balances with the tension-only law (the events themselves are
+    # checked in the two tests below).
     assert float(df.power_balance(sol)["relative_residual"]) <= 1e-6
     assert float(slack.total_time()[1]) > 1.0
+
+
+@pytest.fixture(scope="module")
+def slack_run():
+    """Case A with tension-only wires, sampled every 1 ms at tight tolerances, with the
+    linear tension of wire 2 at every sample and the reported slack starts and ends."""
+    p, v0 = df.paper_case("A")
+    p1 = p.replace(tension_only=True)
+    tight = df.SolverOptions(rtol=1e-10, atol=1e-10)
+    sol = df.plan(p1, v0, df.ConstantDeceleration(0.25), dt_save=0.001, options=tight)
+    st = df.initial_statics(p1, v0)
+    R = p.capstan_radius
+    lin = model.linear_tensions(p1, st, sol.capstan_angle * R, sol.capstan_speed * R,
+                                sol.car1_position, sol.car1_speed, sol.car2_position,
+                                sol.car2_speed)
+    t = np.asarray(sol.t)
+    n = [int(c) for c in sol.slack.count]
+    events = [np.concatenate([np.asarray(sol.slack.start[i, :n[i]]),
+                              np.asarray(sol.slack.end[i, :n[i]])]) for i in range(2)]
+    events = [e[e < t[-1]] for e in events]  # an interval still open ends at the run's end
+    assert n[0] == 0 and len(events[1]) >= 10
+    return t, np.asarray(lin[1]), events[1], np.asarray(sol.impulse_times)
+
+
+def _value_at(t, y, te):
+    """y at te from a degree-5 fit to the 6 nearest samples (1 ms apart)."""
+    i = np.argsort(np.abs(t - te))[:6]
+    return float(np.polyfit(t[i] - te, y[i], 5)[-1])
+
+
+# Events this close to a jump of the linear tension across zero are checked by the
+# second test (the last real root before case A's jump at 12 s is 11.6 ms earlier).
+WINDOW = 0.008
+
+
+def _jumps_across_zero(t, lin, breaks):
+    """The law's breakpoints inside the run where the linear tension jumps across 0
+    (the sample at a breakpoint is the right limit, the one before it the left)."""
+    out = []
+    for b in breaks:
+        if 0 < b < t[-1]:
+            k = int(np.searchsorted(t, b))
+            if lin[k - 1] * lin[k] < 0:
+                out.append(float(b))
+    return np.array(out)
+
+
+def test_tension_only_slack_events_are_roots_of_the_linear_tension(slack_run):
+    """At every reported slack start and end, except next to a breakpoint where the
+    linear tension of model.md (k·e + σw·ė) jumps across zero, that tension is zero."""
+    t, lin, events, breaks = slack_run
+    jumps = _jumps_across_zero(t, lin, breaks)
+    roots = [te for te in events if jumps.size == 0 or np.min(np.abs(te - jumps)) > WINDOW]
+    assert len(roots) >= 10
+    worst = max(abs(_value_at(t, lin, te)) for te in roots)
+    # Achieved 0.03 N (7e-9 s of the tension's 3.7e6 N/s slope: the event's root
+    # finding and the degree-5 interpolation) on a 2e5 N signal; 0.3 N is 10x that. A
+    # wire-1 tension reported as wire 2's, or events shifted by one 1 ms sample, are
+    # thousands of N off.
+    assert worst <= 0.3, worst
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 12 A.6: where the linear tension jumps across zero at a breakpoint of the "
+    "law (case A, t = 12 s: -5.6 kN to +0.36 kN from the capstan speed's jump), the slack "
+    "end is reported at 11.99453 s, 5.5 ms early, where the tension is still -2.9 kN"))
+def test_tension_only_slack_end_at_a_tension_jump_is_the_breakpoint(slack_run):
+    """A slack interval that ends (or starts) by a jump of the linear tension across
+    zero (the planner's capstan speed jumps where the law's acceleration steps) ends
+    (starts) at the breakpoint itself, and no event is reported just before it."""
+    t, lin, events, breaks = slack_run
+    jumps = _jumps_across_zero(t, lin, breaks)
+    assert jumps.size == 1 and jumps[0] == 12.0  # the stop of case A's law
+    for b in jumps:
+        near = events[np.abs(events - b) <= WINDOW]
+        assert near.size == 1 and abs(near[0] - b) <= 1e-9, (near, b)
 
 
 # ------------------------------------------------------------------ closed-loop drives
