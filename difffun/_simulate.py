@@ -46,7 +46,7 @@ def check_scenario(params: FunicularParams, initial_speed, drive, duration):
     of the imposed law. Eagerly the errors are :class:`~difffun.DifffunInputError`;
     under jit they are equinox runtime errors with the same message.
     """
-    p = params.validate()
+    p = params.validate(scalar=True)
     v0 = jnp.asarray(initial_speed, dtype=float)
     v0 = check(
         v0, ~jnp.isfinite(v0), "initial speed is NaN or infinite; give a value in m/s"

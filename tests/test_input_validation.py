@@ -346,12 +346,6 @@ def test_params_check_scalar_names_the_field():
         ),
     ],
 )
-@pytest.mark.xfail(
-    strict=True,
-    reason="needs difffun/_simulate.py check_scenario to call "
-    "params.validate(scalar=True) (outside this change's files); remove this marker "
-    "when it does",
-)
 def test_simulate_refuses_a_param_of_the_wrong_shape(change, match):
     params = PARAMS.replace(**change)
     with pytest.raises(df.DifffunInputError, match=match):
@@ -362,12 +356,6 @@ def test_simulate_refuses_a_param_of_the_wrong_shape(change, match):
         jax.jit(lambda p: df.plan(p, V0, df.Cycloidal(12.0)).car2_speed[-1])(params)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="needs difffun/_simulate.py check_scenario to call "
-    "params.validate(scalar=True) (outside this change's files); remove this marker "
-    "when it does",
-)
 def test_vmap_with_a_batched_field_missing_from_in_axes():
     batch = PARAMS.replace(
         passengers_1=jnp.array([0.0, 150.0]), wire_length_1=jnp.array([1283.0, 1000.0])
