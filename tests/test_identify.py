@@ -80,6 +80,8 @@ def plant(name):
 
 
 TRUTH = {k: float(getattr(plant("B_up"), k)) for k in FIT}
+#: The scenario's values, where the fit starts (same in both experiments).
+PRESET = {k: float(getattr(preset("B_up"), k)) for k in FIT}
 
 
 def scenario(name):
@@ -309,9 +311,11 @@ def test_identify_recovers_the_plant_within_the_targets(bed_fit):
     errors = relative_errors(res)
     for k in FIT:
         assert abs(errors[k]) <= TARGETS[k], (k, errors[k])
-        # the preset is far outside the interval, the truth (this seed) inside
+        # the preset (the fit's start) is far outside the interval, the truth (this
+        # seed) inside; `lo < estimate < hi` held by construction and proved nothing
         lo, hi = res.ci95[k]
-        assert lo < res.estimates[k] < hi
+        assert lo <= TRUTH[k] <= hi, (k, lo, TRUTH[k], hi)
+        assert not lo <= PRESET[k] <= hi, (k, lo, PRESET[k], hi)
         assert abs(res.std_errors[k] / res.estimates[k]) < TARGETS[k] / 2
     assert res.names == FIT
     assert res.experiments == tuple(EXPERIMENTS)
@@ -693,7 +697,15 @@ def test_cli_identify_end_to_end(cli_bed, tmp_path):
     for k in FIT:
         assert abs(doc["estimates"][k] / TRUTH[k] - 1) <= TARGETS[k], k
         lo, hi = doc["ci95"][k]
-        assert lo < doc["estimates"][k] < hi and doc["std_errors"][k] > 0
+        se = doc["std_errors"][k]
+        assert se > 0
+        # The preset (the fit's start) lies outside the 95 % interval. With these logs'
+        # seeds the truth of rolling_friction lies 2.1 standard errors off (a 95 %
+        # interval misses 1 parameter of 4 about every 5th seed; coverage itself is
+        # tested over 20 seeds above), so the truth is asserted within 3 of them.
+        assert abs(doc["estimates"][k] - TRUTH[k]) <= 3 * se, (k, doc["estimates"][k], se)
+        assert lo <= doc["estimates"][k] - 1.9 * se and doc["estimates"][k] + 1.9 * se <= hi
+        assert not lo <= PRESET[k] <= hi, (k, lo, PRESET[k], hi)
     assert np.asarray(doc["correlation"]).shape == (4, 4)
     assert set(doc["rms_residuals"]) == {"B_up", "C_down"}
     assert set(doc["rms_residuals"]["B_up"]) == set(NOISE)
