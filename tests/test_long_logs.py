@@ -152,6 +152,36 @@ def test_long_log_identifies_in_windows_with_the_truth_inside():
     _check_long_fit(res, log, windows=3)
 
 
+def test_long_log_in_windows_with_the_torque_as_input():
+    # Torque mode: the windows' start states are the capstan angle and speed and the
+    # cars' (6 coordinates), the capstan angle absolute across windows. The windowed
+    # fit of a 60 s log agrees with the whole-log fit of the same log to a fraction
+    # of a standard error, with standard errors no smaller and at most 25% larger.
+    # (Not against the truth: with an exact torque this bed's whole-log torque fit
+    # itself is 0.4% off in car_damping, 20 of its standard errors.)
+    noise = {k: v for k, v in NOISE.items() if k != "motor_torque"}
+    sol = df.simulate(TRUTH, 3.0, LAW, duration=60.0, dt_save=0.01)
+    log = synthetic_log(sol, noise, seed=8, name="B_up", channels=list(NOISE))
+    fit = ("wire_damping", "car_damping")
+    kw = dict(
+        fit=fit,
+        input="torque",
+        fixed={k: float(getattr(TRUTH, k)) for k in FIT if k not in fit},
+    )
+    res = identify(log, SCENARIO, window=20.0, **kw)
+    whole = identify(log, SCENARIO, window=None, **kw)
+    assert res.converged and whole.converged
+    assert res.input_smoothing["B_up"]["windows"] == 3
+    assert "windows" not in whole.input_smoothing["B_up"]
+    assert not res.warnings
+    for k in fit:
+        se, se_whole = res.std_errors[k], whole.std_errors[k]
+        assert abs(res.estimates[k] - whole.estimates[k]) < 0.7 * se, k
+        assert 0.99 * se_whole <= se <= 1.25 * se_whole, (k, se, se_whole)
+    for ch, sigma in noise.items():
+        assert res.noise["B_up"][ch] == pytest.approx(sigma, rel=0.05)
+
+
 def test_window_bounds_count_every_sample_once():
     from difffun._identify import _window_bounds
 
