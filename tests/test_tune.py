@@ -78,7 +78,25 @@ def _cli(argv, capsys):
     return rc, out, err
 
 
-def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def designed_start_C():
+    """The start `difffun tune --cases C --loads 0,150` uses (its default limits: 18 m,
+    5 kN, 5 mm): the best designed stop and its measured worst metrics m0 (m0[0] is the
+    peak car acceleration, m/s²). summary.json does not report them, so the test
+    recomputes them with the same public call."""
+    scen = [df.Scenario(*df.paper_case("C", passengers_1=n)) for n in (0.0, 150.0)]
+
+    def feasible(m):
+        return m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3
+
+    law0, m0, _ = df.design_free_form_stop(scen, 30, distances=(0.995 * 18.0,),
+                                           feasible=feasible)
+    assert bool(m0[5]) and feasible(m0)
+    return law0, [float(x) for x in m0]
+
+
+def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(
+        tmp_path, capsys, designed_start_C):
     """`difffun tune` for case C at two loads from the designed start, few steps: the
     files of the issue, the core metric names, tuned better than the paper's law in
     the worst case, and the tuned law's TOML runs in `difffun simulate` with the
@@ -109,6 +127,13 @@ def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(tmp_pa
     assert set(summary["worst"]) == {"baseline", "tuned"}
     w = summary["worst"]
     assert peak(w["tuned"]) < 0.35 < peak(w["baseline"])  # the paper's law: 0.438 m/s²
+    # The optimiser improved on its start: the CLI keeps the design if tuning did not
+    # (then chosen = "design"), and the design alone gives 0.3069 m/s², so "< 0.35"
+    # passed with a broken optimiser. Three Adam steps reach 0.3028; a broken (no-op)
+    # optimiser would give 0 improvement and chosen "tuned" with equal metrics.
+    _, m0 = designed_start_C
+    assert summary["chosen"] == {"C": "tuned"}
+    assert peak(w["tuned"]) <= m0[0] - 1e-3, (peak(w["tuned"]), m0[0])
     assert summary["wall_time_s"] > 0
     for load in ("0", "150"):
         log = df.read_log(str(out / f"tuned_C_{load}.csv"))
@@ -128,6 +153,30 @@ def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(tmp_pa
     tuned = next(s["tuned"] for s in summary["scenarios"] if s["passengers_1"] == default_load)
     for k in ("car1_stop_distance", "car2_peak_acceleration", "wire2_min_tension"):
         np.testing.assert_allclose(sim[k], tuned[k], rtol=1e-6, err_msg=k)
+
+
+def test_tune_cli_falls_back_to_the_design_when_tuning_makes_it_worse(
+        tmp_path, capsys, designed_start_C):
+    """The other path: one Adam step of 0.5 (the coefficients are B-spline weights of
+    order 1) spoils the designed stop, so the CLI reports chosen = "design" and writes
+    the design's law and metrics, not the optimiser's."""
+    import json
+
+    import numpy as np
+
+    law0, m0 = designed_start_C
+    out = tmp_path / "tune"
+    rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "1",
+                       "--learning-rate", "0.5", "--out", str(out)], capsys)
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["chosen"] == {"C": "design"} and summary["feasible"] == {"C": True}
+    w = summary["worst"]["tuned"]
+    peak = max(w["car1_peak_acceleration"], w["car2_peak_acceleration"])
+    # the same runs as the design's own evaluation (both 24 s at dt_save 0.01)
+    assert peak == pytest.approx(m0[0], rel=1e-9)
+    np.testing.assert_allclose(summary["parameters"]["C"]["coefficients"],
+                               np.asarray(law0.coefficients), rtol=1e-12)
 
 
 @pytest.mark.parametrize("argv, field", [
