@@ -48,6 +48,12 @@ def check_scenario(params: FunicularParams, initial_speed, drive, duration):
     """
     p = params.validate(scalar=True)
     v0 = jnp.asarray(initial_speed, dtype=float)
+    if v0.ndim != 0:
+        raise DifffunInputError(
+            f"initial_speed (m/s) must be a scalar, one value per scenario; got shape "
+            f"{v0.shape}. For several speeds, map the run: jax.vmap(lambda v: "
+            "df.simulate(params, v, law))(speeds)"
+        )
     v0 = check(
         v0, ~jnp.isfinite(v0), "initial speed is NaN or infinite; give a value in m/s"
     )

@@ -17,6 +17,7 @@ import os
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 import difffun as df
@@ -384,3 +385,12 @@ def test_vmap_with_every_batched_field_in_in_axes_still_works():
         run, in_axes=(df.batch_axes(batch, "passengers_1", "wire_length_1"),)
     )(batch)
     assert got.shape == (2,) and bool(jnp.all(jnp.isfinite(got)))
+
+
+def test_initial_speed_of_the_wrong_shape_is_named():
+    with pytest.raises(df.DifffunInputError, match="initial_speed"):
+        df.plan(PARAMS, [3.0, 2.0], df.ConstantDeceleration(0.25))
+    speeds = jnp.asarray([-3.0, -2.5])  # mapped, it is a scalar again
+    out = jax.vmap(lambda v: df.plan(PARAMS, v, df.ConstantDeceleration(0.25),
+                                     duration=14.0, dt_save=0.1).car1_speed[0])(speeds)
+    np.testing.assert_allclose(np.asarray(out), np.asarray(speeds), rtol=1e-12)
