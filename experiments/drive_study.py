@@ -9,8 +9,9 @@
 3. PI speed drive tracking a law: by default the per-case tuned laws of the tuning
    study (``--tuned results/tune_study/study.json``, from
    experiments/tune_deceleration.py), or ``--law TOML`` (a ``[law]`` table such as the
-   tuned law written by ``difffun tune``), else a 12 s 4-5-6-7 stop on car 1,
-   gains tuned with optax through the closed loop over cases A, B, C × loads 0/150,
+   tuned law written by ``difffun tune``), or ``--tuned none`` for a 12 s 4-5-6-7
+   stop on car 1 (asked for, never a silent fallback: a missing study file is an
+   error, since the README's PI figures are about the tuned laws), gains tuned with optax through the closed loop over cases A, B, C × loads 0/150,
    under a motor torque limit 1.2 × the ideal law's peak.
 4. The energy-shaping stop controller, gains tuned with optax over cases A, B, C ×
    loads 0/150: stop error, minimum tensions, peak accelerations against the same
@@ -51,14 +52,23 @@ TUNED = os.path.join("results", "tune_study", "study.json")
 def load_laws(path, tuned):
     """{case: (law, on)} and a description. Priority: --law TOML (one law for every
     case), else the per-case tuned laws of the tuning study (``--tuned`` JSON, written
-    by experiments/tune_deceleration.py), else a 12 s 4-5-6-7 stop on car 1."""
+    by experiments/tune_deceleration.py); ``--tuned none`` asks for a 12 s 4-5-6-7 stop
+    on car 1. A ``--tuned`` file that does not exist is an error, not a fallback."""
     if path is not None:
         with open(path, "rb") as f:
             doc = tomllib.load(f)
         law, on = df.law_from_table(dict(doc.get("law", doc)))
         return {c: (law, on) for c in CASES}, path
-    if tuned is not None and os.path.exists(tuned):
+    if tuned is not None and tuned.lower() != "none":
         import json
+
+        if not os.path.exists(tuned):
+            raise SystemExit(
+                f"drive_study: {tuned} does not exist: run "
+                "experiments/tune_deceleration.py first (its per-case tuned laws are "
+                "what the README's PI figures are about), or pass --tuned none for a "
+                "12 s 4-5-6-7 stop"
+            )
 
         with open(tuned) as f:
             study = json.load(f)
@@ -260,7 +270,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=25)
     ap.add_argument("--law", default=None, help="TOML with a [law] table, for every case")
     ap.add_argument("--tuned", default=TUNED,
-                    help="study.json of the tuning study: its per-case tuned laws")
+                    help="study.json of the tuning study: its per-case tuned laws "
+                    "('none': a 12 s 4-5-6-7 stop instead)")
     ap.add_argument("--out", default=os.path.join("results", "drive_study"))
     ap.add_argument("--parts", default="1,2,3,4")
     args = ap.parse_args(argv)
