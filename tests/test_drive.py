@@ -215,7 +215,8 @@ def slack_run():
     n = [int(c) for c in sol.slack.count]
     events = [np.concatenate([np.asarray(sol.slack.start[i, :n[i]]),
                               np.asarray(sol.slack.end[i, :n[i]])]) for i in range(2)]
-    events = [e[e < t[-1]] for e in events]  # an interval still open ends at the run's end
+    # an interval still open ends at the run's end
+    events = [e[e < t[-1]] for e in events]
     assert n[0] == 0 and len(events[1]) >= 10
     return t, np.asarray(lin[1]), events[1], np.asarray(sol.impulse_times)
 
@@ -248,7 +249,8 @@ def test_tension_only_slack_events_are_roots_of_the_linear_tension(slack_run):
     linear tension of model.md (k·e + σw·ė) jumps across zero, that tension is zero."""
     t, lin, events, breaks = slack_run
     jumps = _jumps_across_zero(t, lin, breaks)
-    roots = [te for te in events if jumps.size == 0 or np.min(np.abs(te - jumps)) > WINDOW]
+    roots = [te for te in events
+             if jumps.size == 0 or np.min(np.abs(te - jumps)) > WINDOW]
     assert len(roots) >= 10
     worst = max(abs(_value_at(t, lin, te)) for te in roots)
     # Achieved 0.03 N (7e-9 s of the tension's 3.7e6 N/s slope: the event's root
@@ -260,7 +262,8 @@ def test_tension_only_slack_events_are_roots_of_the_linear_tension(slack_run):
 
 @pytest.mark.xfail(strict=True, reason=(
     "issue 12 A.6: where the linear tension jumps across zero at a breakpoint of the "
-    "law (case A, t = 12 s: -5.6 kN to +0.36 kN from the capstan speed's jump), the slack "
+    "law (case A, t = 12 s: -5.6 kN to +0.36 kN from the capstan speed's jump), the "
+    "slack "
     "end is reported at 11.99453 s, 5.5 ms early, where the tension is still -2.9 kN"))
 def test_tension_only_slack_end_at_a_tension_jump_is_the_breakpoint(slack_run):
     """A slack interval that ends (or starts) by a jump of the linear tension across

@@ -703,8 +703,9 @@ def test_cli_identify_end_to_end(cli_bed, tmp_path):
         # seeds the truth of rolling_friction lies 2.1 standard errors off (a 95 %
         # interval misses 1 parameter of 4 about every 5th seed; coverage itself is
         # tested over 20 seeds above), so the truth is asserted within 3 of them.
-        assert abs(doc["estimates"][k] - TRUTH[k]) <= 3 * se, (k, doc["estimates"][k], se)
-        assert lo <= doc["estimates"][k] - 1.9 * se and doc["estimates"][k] + 1.9 * se <= hi
+        est = doc["estimates"][k]
+        assert abs(est - TRUTH[k]) <= 3 * se, (k, est, se)
+        assert lo <= est - 1.9 * se and est + 1.9 * se <= hi
         assert not lo <= PRESET[k] <= hi, (k, lo, PRESET[k], hi)
     assert np.asarray(doc["correlation"]).shape == (4, 4)
     assert set(doc["rms_residuals"]) == {"B_up", "C_down"}

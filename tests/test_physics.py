@@ -171,10 +171,13 @@ def test_torque_equals_capstan_equation_from_finite_differences():
         float(params.wire_length_1) + float(params.wire_length_2)
     ) * R**2 / 2  # model.md: I = I_c + ρ(l01 + l02)R²/2
     w = np.asarray(sol.capstan_speed)
-    acc = (-w[:-6] + 9 * w[1:-5] - 45 * w[2:-4] + 45 * w[4:-2] - 9 * w[5:-1] + w[6:]) / (60 * dt)
+    acc = (
+        -w[:-6] + 9 * w[1:-5] - 45 * w[2:-4] + 45 * w[4:-2] - 9 * w[5:-1] + w[6:]
+    ) / (60 * dt)
     tension = np.asarray(sol.wire1_tension - sol.wire2_tension)[3:-3]
     m_fd = inertia * acc + R * tension
-    # Not across the stop at 12 s, where the cycloid's snap steps (the stencil spans it).
+    # Not across the stop at 12 s, where the cycloid's snap steps (the stencil spans
+    # it).
     away = np.abs(t[3:-3] - 12.0) > 4 * dt
     err_fd = np.max(np.abs(M[3:-3] - m_fd)[away]) / scale
     # Achieved 3.0e-7 of the 34 kN m peak, the same at dt 1, 2 and 5 ms (so not the

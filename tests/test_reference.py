@@ -45,7 +45,8 @@ class Plant:
         self.R = p["capstan_radius"]
         self.rho = p["wire_mass_per_length"]
         self.sw, self.sc = p["wire_damping"], p["car_damping"]
-        self.mu, self.g, self.ve = p["rolling_friction"], p["gravity"], p["friction_velocity_scale"]
+        self.mu, self.g = p["rolling_friction"], p["gravity"]
+        self.ve = p["friction_velocity_scale"]
         self.sa, self.ca = math.sin(p["slope_angle"]), math.cos(p["slope_angle"])
         self.I = p["capstan_inertia"] + self.rho * (self.l01 + self.l02) * self.R**2 / 2
         m1, m2 = self.masses(0.0, 0.0)
@@ -58,9 +59,9 @@ class Plant:
 
     def masses(self, x1, x2):
         base = self.car_mass
-        m1 = base + self.passengers_1 * self.passenger_mass + self.rho * (self.l01 - x1) / 2
-        m2 = base + self.passengers_2 * self.passenger_mass + self.rho * (self.l02 + x2) / 2
-        return m1, m2
+        m1 = base + self.passengers_1 * self.passenger_mass
+        m2 = base + self.passengers_2 * self.passenger_mass
+        return m1 + self.rho * (self.l01 - x1) / 2, m2 + self.rho * (self.l02 + x2) / 2
 
     def sign(self, v):
         return math.tanh(v / self.ve)
@@ -127,11 +128,11 @@ class Cycloid:
         return [self.T]
 
 
-# Reference tolerances: far below the 1e-6 asserted. The planner's capstan ODE is
+# Reference tolerances: far below the 1e-7 asserted. The planner's capstan ODE is
 # stiff-ish (time constant σw/k1 = 6 ms for case B's 39 m wire 1): there DOP853 at
-# rtol 1e-12 agreed with difffun to 9e-8 and at 1e-13 to 8e-9 (the reference's own error;
-# difffun's Tsit5 and Kvaerno5 agree with each other to 1e-9). Radau was as accurate but
-# 10x slower in case A.
+# rtol 1e-12 agreed with difffun to 9e-8 and at 1e-13 to 8e-9 (the reference's own
+# error; difffun's Tsit5 and Kvaerno5 agree with each other to 1e-9). Radau was as
+# accurate but 10x slower in case A.
 METHOD, RTOL = "DOP853", 1e-13
 
 
@@ -249,7 +250,8 @@ DT = 0.05
 DURATION = 24.0
 STATE = ("capstan_angle", "capstan_speed", "car1_position", "car1_speed",
          "car2_position", "car2_speed", "wire1_tension", "wire2_tension")
-DERIVED = ("car1_acceleration", "car2_acceleration", "capstan_acceleration", "motor_torque")
+DERIVED = ("car1_acceleration", "car2_acceleration", "capstan_acceleration",
+           "motor_torque")
 
 
 def _plain(params):
@@ -294,7 +296,8 @@ def _run(params, v0, mode, law_kind, law_arg, car=1):
         sol = df.simulate(params, v0, law, duration=DURATION, dt_save=DT, options=OPTS)
         ref = reference_capstan(p, v0, ref_law, DURATION, ts)
     else:
-        sol = df.plan(params, v0, law, car=car, duration=DURATION, dt_save=DT, options=OPTS)
+        sol = df.plan(params, v0, law, car=car, duration=DURATION, dt_save=DT,
+                      options=OPTS)
         ref, _ = reference_planner(p, v0, ref_law, DURATION, ts, car=car)
     np.testing.assert_allclose(np.asarray(sol.t), ts, rtol=0, atol=1e-12)
     return sol, ref
@@ -324,18 +327,21 @@ def test_planner_with_the_law_on_car_2_matches_the_reference():
 
 
 def _random_plant(rng):
-    """A plausible plant far from the preset (every field changed), with v0 and a law."""
+    """A plausible plant far from the preset (every field changed) and a v0."""
     while True:
         total = rng.uniform(600.0, 2000.0)
         l1 = rng.uniform(40.0, total - 40.0)
         p = dict(
             car_mass=rng.uniform(4e3, 2e4), passenger_mass=rng.uniform(55.0, 95.0),
             passengers_1=rng.uniform(0.0, 150.0), passengers_2=rng.uniform(0.0, 150.0),
-            wire_mass_per_length=rng.uniform(0.0, 9.0), wire_area=rng.uniform(3e-4, 9e-4),
+            wire_mass_per_length=rng.uniform(0.0, 9.0),
+            wire_area=rng.uniform(3e-4, 9e-4),
             wire_modulus=rng.uniform(0.8e11, 1.6e11), wire_length_1=l1,
             wire_length_2=total - l1, slope_angle=rng.uniform(0.05, 0.45),
-            capstan_radius=rng.uniform(1.0, 2.5), capstan_inertia=rng.uniform(400.0, 6000.0),
-            rolling_friction=rng.uniform(0.002, 0.02), car_damping=rng.uniform(0.0, 1500.0),
+            capstan_radius=rng.uniform(1.0, 2.5),
+            capstan_inertia=rng.uniform(400.0, 6000.0),
+            rolling_friction=rng.uniform(0.002, 0.02),
+            car_damping=rng.uniform(0.0, 1500.0),
             wire_damping=rng.uniform(4e3, 3e4), gravity=rng.uniform(9.78, 9.83),
             friction_velocity_scale=rng.uniform(0.005, 0.05),
         )

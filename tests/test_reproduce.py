@@ -51,16 +51,21 @@ def test_torque_impulses_at_the_acceleration_steps(runs, case):
     sol = runs[case]
     np.testing.assert_allclose(np.asarray(sol.impulse_times), [0.0, 12.0])
     p, v0 = df.paper_case(case)
-    rho, R, sw = float(p.wire_mass_per_length), float(p.capstan_radius), float(p.wire_damping)
+    rho, R = float(p.wire_mass_per_length), float(p.capstan_radius)
+    sw = float(p.wire_damping)
     l01, l02 = float(p.wire_length_1), float(p.wire_length_2)
     inertia = float(p.capstan_inertia) + rho * (l01 + l02) * R**2 / 2
     a = -np.sign(v0) * 0.25  # the law's acceleration while it brakes
     x1_stop = np.sign(v0) * 18.0
 
     def m1(x1):
-        return float(p.car_mass + p.passengers_1 * p.passenger_mass) + rho * (l01 - x1) / 2
+        m_load = float(p.car_mass + p.passengers_1 * p.passenger_mass)
+        return m_load + rho * (l01 - x1) / 2
 
-    expected = [inertia * m1(0.0) * a / (sw * R), inertia * m1(x1_stop) * (-a) / (sw * R)]
+    expected = [
+        inertia * m1(0.0) * a / (sw * R),
+        inertia * m1(x1_stop) * (-a) / (sw * R),
+    ]
     # Achieved: 5e-8..2.1e-6 relative (worst: case B at t = 0). The residue is not the
     # solver's (the same with rtol 1e-10): difffun takes I·(ṡ(b+ε) − ṡ(b−ε))/R with
     # ε = 1e-9 s at one state y(b), so the law's x1(b ± ε) shifts e1 by ∓v·ε and adds
@@ -68,4 +73,6 @@ def test_torque_impulses_at_the_acceleration_steps(runs, case):
     # tanh(v1(b − ε)/v_ε) adds 1.3e-7. 5e-6 still rejects the t = 0 mass at the stop
     # (2.4e-3 off: ρ·18/2 over m1), the capstan inertia without
     # the wires' halves (I_c alone: 10x off) or the sign.
-    np.testing.assert_allclose(np.asarray(sol.torque_impulses), expected, rtol=5e-6, atol=0)
+    np.testing.assert_allclose(
+        np.asarray(sol.torque_impulses), expected, rtol=5e-6, atol=0
+    )
