@@ -747,6 +747,25 @@ def _levenberg_marquardt(
             mu *= nu
             nu *= 2.0
             if mu > 1e12:
+                # No step decreases the cost: the remaining Gauss–Newton step is
+                # below what the solver's precision resolves in the objective (a
+                # long log sums the solver's error over many samples). Converged
+                # if the fitted parameters' own step (in their marginal metric,
+                # the nuisance coordinates integrated out) is below 10% of a
+                # standard error; the message gives its size.
+                n_fit = obj.ev.n_fit
+                phys = step_gn[:n_fit]
+                S = _marginal_information(H, n_fit)
+                phys_len = math.sqrt(max(float(phys @ S @ phys) / s2, 0.0))
+                if phys_len < 0.1:
+                    return (
+                        theta,
+                        state,
+                        it,
+                        True,
+                        "no further decrease at the solver's precision (remaining "
+                        f"step {100 * phys_len:.2g}% of a standard error)",
+                    )
                 return theta, state, it, False, "no step decreases the cost: stuck"
 
 
