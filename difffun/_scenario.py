@@ -24,8 +24,8 @@ from ._laws import (
     Polynomial4567,
     SCurve,
 )
-from ._params import CASES, PARAM_UNITS, FunicularParams, check_names, paper, paper_case
-from ._solve import MAX_SAVED_SAMPLES, SolverOptions, check_saved_samples
+from ._plant.params import CASES, PARAM_UNITS, FunicularParams, check_names, paper, paper_case
+from ._engine.solve import MAX_SAVED_SAMPLES, SolverOptions, check_saved_samples
 
 __all__ = [
     "Scenario",
@@ -129,7 +129,7 @@ class Scenario(eqx.Module):
 
         Keyword arguments go to :func:`~difffun.simulate` / :func:`~difffun.plan`.
         """
-        from ._simulate import plan, simulate
+        from ._engine.simulate import plan, simulate
 
         kwargs.setdefault("duration", self.duration)
         kwargs.setdefault("options", self.options)
@@ -549,8 +549,8 @@ def _read_table(doc: dict, name: str) -> dict | None:
 def _plant_options(doc: dict) -> dict:
     """The plant options of issue 7 from the ``[track]``, ``[wires]`` and ``[gearbox]``
     tables (see parse_scenario)."""
-    from ._drivetrain import Gearbox
-    from ._track import TrackProfile
+    from ._plant.drivetrain import Gearbox
+    from ._plant.track import TrackProfile
 
     out = {}
     track = _read_table(doc, "track")
@@ -575,7 +575,7 @@ def _default_dt_save() -> float:
     """The sample interval of :meth:`Scenario.run` (simulate's default dt_save), s."""
     import inspect
 
-    from ._simulate import simulate
+    from ._engine.simulate import simulate
 
     return float(inspect.signature(simulate).parameters["dt_save"].default)
 

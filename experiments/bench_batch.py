@@ -10,7 +10,7 @@ For batch sizes 1, 16, 256, 1024, 4096 it measures, after compilation and best o
 several repeats (the machine may be shared: treat single figures loosely):
 
 * ``core``: ``jax.jit(jax.vmap(simulate))`` (the batch helpers of the core);
-* ``sweep``: :func:`difffun._batch.sweep`, the metrics-only fast engine, sharded over
+* ``sweep``: :func:`difffun.sweep`, the metrics-only fast engine, sharded over
   every device (adaptive steps, and constant steps of ``--fixed-dt``);
 * for 1024 points also every metric at dt_save = 0.01 s;
 * for 1024 points the two multi-device dispatches of the sweep, interleaved:
@@ -63,9 +63,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import difffun as df  # noqa: E402
-from difffun import _batch  # noqa: E402
-from difffun import _model as model  # noqa: E402
-from difffun._batch import compare_tables, grid, sweep  # noqa: E402
+from difffun._batch import batch as _batch  # noqa: E402  (compile cache, on purpose)
+from difffun import model  # noqa: E402
+from difffun import compare_tables, grid, sweep  # noqa: E402
 
 TOL = 1e-6
 OPTS = df.SolverOptions(rtol=TOL, atol=TOL)
@@ -537,7 +537,7 @@ def main(argv=None) -> int:
         "targets_met": targets,
         "peak_rss_mb": peak_rss_mb(),
     }
-    from difffun._io import write_json
+    from difffun import write_json
 
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     write_json(args.out, report)

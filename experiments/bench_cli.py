@@ -36,7 +36,7 @@ sys.path.insert(0, HERE)
 
 from identify_wire import EXPERIMENTS, FIT, NOISE, _toml  # noqa: E402  (the bed)
 
-from difffun._io import write_json  # noqa: E402
+from difffun import write_json  # noqa: E402
 
 GOALS_S = {"identify": 20.0, "sweep": 60.0}
 
@@ -66,12 +66,12 @@ duration = 12.0
 
 
 def cli(args: list[str]) -> dict:
-    """Run ``python -m difffun.cli ARGS`` in a fresh process; time it."""
+    """Run ``python -m difffun ARGS`` in a fresh process; time it."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-m", "difffun.cli", *args],
+        [sys.executable, "-m", "difffun", *args],
         capture_output=True,
         text=True,
     )

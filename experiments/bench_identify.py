@@ -48,13 +48,13 @@ import identify_wire as bed  # noqa: E402
 import jax  # noqa: E402
 
 import difffun as df  # noqa: E402
-from difffun._io import write_json  # noqa: E402
-from difffun._logs import correction_basis, smoothing_spline  # noqa: E402
+from difffun import write_json  # noqa: E402
+from difffun._identify.logs import correction_basis, smoothing_spline  # noqa: E402  (benchmarked internals)
 
 try:
     from difffun import identify  # noqa: E402
 except ImportError:  # pragma: no cover - until difffun/__init__.py exports it
-    from difffun._identify import identify  # noqa: E402
+    from difffun import identify  # noqa: E402
 
 TOL = 1e-8
 OFFSET = ("car1_position", "car2_position")
@@ -83,7 +83,7 @@ class _Piecewise:
         return v, d
 
     def samples(self, t, nu):
-        from difffun._logs import _eval_np
+        from difffun._identify.logs import _eval_np  # benchmarked internal
 
         return _eval_np(np.asarray(self.x), self.c, np.asarray(t), nu)
 
@@ -112,7 +112,7 @@ class SciPyExperiment:
         self.y = np.stack([log[c] for c in self.channels])
         # input samples at the log times: angle, speed, acceleration
         self.base_s = np.stack([self.base.samples(log.t, nu) for nu in range(3)])
-        from difffun._logs import _eval_np
+        from difffun._identify.logs import _eval_np  # benchmarked internal
 
         self.corr_s = np.stack(
             [_eval_np(self.cb, self.cbasis, log.t, nu) for nu in range(3)]

@@ -254,7 +254,7 @@ def main(argv=None) -> int:
         print(f"  {k:36s} {v:9.1f}")
     print("targets:", json.dumps(targets))
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    from difffun._io import write_json
+    from difffun import write_json
 
     write_json(args.out, report)
     print(f"wrote {args.out}")

@@ -35,9 +35,9 @@ import numpy as np
 import optax
 
 import difffun as df
-from difffun._io import write_json
-from difffun._objectives import smooth_max
-from difffun._tune import stack_scenarios
+from difffun import write_json
+
+from difffun import stack_scenarios
 from difffun.plotting import plot_audit
 
 CASES = "ABC"
@@ -158,7 +158,7 @@ def part_pi(laws, steps):
             g = {"kp": jnp.exp(u[0]), "ki": jnp.exp(u[1])}
             sols = jax.vmap(run, in_axes=(None, 0, 0, 0))(g, ref_stack, params, v0)
             err = (sols.capstan_speed - target) / jnp.max(jnp.abs(target))
-            return smooth_max(jnp.abs(err).reshape(-1)), sols
+            return df.objectives.smooth_max(jnp.abs(err).reshape(-1)), sols
 
         vg = jax.jit(jax.value_and_grad(lambda u: loss(u)[0]))
         u = jnp.log(jnp.array([2e5, 4e5]))  # deliberately soft start
@@ -216,8 +216,8 @@ def part_energy(steps, laws):
                                jnp.abs(sols.car2_acceleration)], axis=1)
         tmin = jnp.minimum(jnp.min(sols.wire1_tension, axis=1),
                            jnp.min(sols.wire2_tension, axis=1))
-        peak = smooth_max(acc.reshape(-1))
-        miss = smooth_max(jnp.abs(late).reshape(-1))
+        peak = df.objectives.smooth_max(acc.reshape(-1))
+        miss = df.objectives.smooth_max(jnp.abs(late).reshape(-1))
         # Peak acceleration, with penalties on a stop error above 1 cm and a tension
         # below 8 kN (margins under the 2 cm / 5 kN requirements).
         loss = (peak + 50.0 * jax.nn.relu(miss - 0.01) ** 2 * 100

@@ -44,10 +44,11 @@ import difffun as df
 try:  # the public names, once difffun/__init__.py exports them
     from difffun import identify, plot_identification, synthetic_log
 except ImportError:  # pragma: no cover - until then
-    from difffun._identify import identify, plot_identification
-    from difffun._logs import synthetic_log
+    from difffun import identify
+    from difffun._identify.identify import plot_identification  # not public yet
+    from difffun import synthetic_log
 
-from difffun._io import write_json
+from difffun import write_json
 
 FIT = ("wire_modulus", "wire_damping", "car_damping", "rolling_friction")
 PLANT = {
@@ -161,7 +162,7 @@ def run_cli(workdir, seed=0) -> dict:
             [
                 sys.executable,
                 "-m",
-                "difffun.cli",
+                "difffun",
                 "simulate",
                 truth,
                 "--out",
@@ -186,7 +187,7 @@ def run_cli(workdir, seed=0) -> dict:
         [
             sys.executable,
             "-m",
-            "difffun.cli",
+            "difffun",
             "identify",
             *logs,
             "--scenario",

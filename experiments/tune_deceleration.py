@@ -14,7 +14,7 @@ Method, parts 1 and 2: a forward-only search over a small family of designed
 deceleration shapes (a fast start, optionally ZV-shaped at a wire-span frequency and
 smoothed over ``eps`` seconds, a plateau, and a long smooth ramp-down of ``tau`` seconds,
 which lets the friction release at the stop happen while the car still moves; see
-``difffun._tune.designed_stop_shape``), each fitted by a ``FreeFormStop`` of N coefficients
+``difffun.designed_stop_shape``), each fitted by a ``FreeFormStop`` of N coefficients
 (``fit_free_form_stop``; the search is ``design_free_form_stop``) that stops in
 exactly the given distance; then gradient
 fine-tuning of all N coefficients and the distance with ``tune`` (Adam, cosine decay)
@@ -60,7 +60,7 @@ import numpy as np
 import optax
 
 import difffun as df
-from difffun._io import write_json
+from difffun import write_json
 from difffun import (
     design_free_form_stop,
     fit_free_form_stop,
@@ -69,7 +69,7 @@ from difffun import (
     stack_scenarios,
     tune,
 )
-from difffun._tune import _smoothstep  # the C2 smooth step of the designed shapes
+from difffun._tune.tune import _smoothstep  # the C2 smooth step of the designed shapes
 from difffun.plotting import plot_before_after, plot_convergence
 
 LOADS = (0.0, 75.0, 150.0)

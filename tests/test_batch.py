@@ -61,7 +61,7 @@ def test_new_parameter_values_do_not_retrace():
 
 def test_library_jit_cache_is_reused_across_calls():
     """df.plan itself compiles once per structure, not once per value."""
-    from difffun._simulate import _run
+    from difffun._engine.simulate import _run  # the compiled core, on purpose
 
     params, v0 = df.paper_case("C")
     df.plan(params, v0, df.ConstantDeceleration(0.25))

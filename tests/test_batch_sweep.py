@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 import difffun as df
-from difffun import _batch
-from difffun._batch import fixed_step_deviation, grid, sweep
+from difffun._batch import batch as _batch  # the engine's internals, on purpose
+from difffun import fixed_step_deviation, grid, sweep
+from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
 TOL = df.SolverOptions(rtol=1e-9, atol=1e-9, max_steps=20_000)
 CHUNK = 4  # every default test runs chunks of 4 points: one compile for all of them
@@ -111,7 +112,7 @@ def test_failing_and_infeasible_points_do_not_poison_the_batch(base, table):
 
 
 def test_infeasibility_codes_agree_with_check_scenario(base):
-    from difffun._simulate import check_scenario
+    from difffun import check_scenario
 
     pts = {"wire_length_2": [39.0, 10.0, 39.0], "slope_angle": [0.12, 0.12, 0.0005]}
     plan = _batch._make_plan(
@@ -171,23 +172,7 @@ def test_fixed_step_accuracy_check(base):
 
 
 def _cli(argv):
-    """difffun.cli.main with the sweep sub-command registered (until cli.py has it)."""
-    from difffun import _sweep_cli, cli
-
-    orig = cli._build_parser
-
-    def build():
-        parser = orig()
-        action = parser._subparsers._group_actions[0]
-        if "sweep" not in action.choices:
-            _sweep_cli.add_parser(action)
-        return parser
-
-    cli._build_parser = build
-    try:
-        return cli.main(argv)
-    finally:
-        cli._build_parser = orig
+    return main(argv)
 
 
 SCENARIO = """\
@@ -272,8 +257,8 @@ SHARDING = textwrap.dedent(
     import json, sys
     import jax, numpy as np
     import difffun as df
-    from difffun import _batch
-    from difffun._batch import sweep
+    from difffun._batch import batch as _batch  # the engine's internals, on purpose
+    from difffun import sweep
 
     assert len(jax.devices()) == 4, jax.devices()
     params, v0 = df.paper_case("A")
@@ -426,7 +411,7 @@ def test_cli_64_by_16_sweep_with_heatmaps(tmp_path):
         [
             sys.executable,
             "-m",
-            "difffun.cli",
+            "difffun",
             "sweep",
             str(scen),
             "--grid",
@@ -457,7 +442,7 @@ MULTIHOST = textwrap.dedent(
                                process_id=int(sys.argv[1]))
     import numpy as np
     import difffun as df
-    from difffun._batch import sweep
+    from difffun import sweep
     params, v0 = df.paper_case("A")
     base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan",
                        options=df.SolverOptions(rtol=1e-6, atol=1e-6))

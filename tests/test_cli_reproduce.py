@@ -6,7 +6,7 @@ import json
 import numpy as np
 
 import difffun as df
-from difffun.cli import main
+from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
 
 def test_reproduce_writes_summary_csvs_and_figures(tmp_path, capsys):

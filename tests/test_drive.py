@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 import difffun as df
-from difffun import _model as model
+from difffun import model  # the public model functions
 
 SMOOTH = df.Polynomial4567(12.0)
 
 
 @pytest.fixture
 def run_cli(capsys):
-    from difffun.cli import main
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
     def run(argv):
         rc = main(argv)
@@ -315,7 +315,7 @@ def test_pi_anti_windup_keeps_the_torque_within_a_binding_limit():
 
 def test_energy_shaping_stop_reaches_the_target_within_2_cm_without_slack():
     scen = [df.Scenario(*df.paper_case(c, passengers_1=n)) for c in "ABC" for n in (0.0, 150.0)]
-    from difffun._tune import stack_scenarios
+    from difffun import stack_scenarios
 
     params, v0 = stack_scenarios(scen)
 

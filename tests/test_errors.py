@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import pytest
 
 import difffun as df
-from difffun.cli import main
+from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
 BAD_PARAMS = [
     ({"car_mass": -12_000.0}, "car_mass must be > 0 kg"),
@@ -188,7 +188,7 @@ def test_cli_simulate_writes_summary_csv_and_figure(tmp_path, capsys):
 def test_cli_as_a_subprocess_has_no_traceback(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[params]\ncar_mass = -1\n")
-    proc = subprocess.run([sys.executable, "-m", "difffun.cli", "simulate", str(path)],
+    proc = subprocess.run([sys.executable, "-m", "difffun", "simulate", str(path)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip() == (

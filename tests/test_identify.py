@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 
 import difffun as df
-from difffun._identify import IdentifiabilityWarning, identify
-from difffun._logs import (
+from difffun import IdentifiabilityWarning, identify
+from difffun._identify.logs import (  # spline and basis internals, on purpose
     MIN_SAMPLES,
     Log,
     SmoothingSplineLaw,
@@ -37,7 +37,7 @@ from difffun._logs import (
     smoothing_spline,
     synthetic_log,
 )
-from difffun.cli import main
+from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
 FIT = ("wire_modulus", "wire_damping", "car_damping", "rolling_friction")
 PLANT = {
@@ -368,8 +368,8 @@ def test_fit_observes_the_model_exactly_as_the_drives_do(truth_runs):
     import jax.numpy as jnp
 
     from difffun import model
-    from difffun._identify import _observe
-    from difffun._logs import SmoothedTorque
+    from difffun._identify.identify import _observe  # internal, on purpose
+    from difffun._identify.logs import SmoothedTorque  # internal, on purpose
 
     log = bed_logs(truth_runs, seed=1)[0]
     p = plant("B_up")
@@ -677,7 +677,7 @@ def test_cli_identify_end_to_end(cli_bed, tmp_path):
         [
             sys.executable,
             "-m",
-            "difffun.cli",
+            "difffun",
             "identify",
             *logs,
             "--scenario",

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import difffun as df
-from difffun.cli import main
+from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
 # ------------------------------------------------------------------ C.4, the CLI
 

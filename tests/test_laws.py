@@ -23,7 +23,7 @@ import ruckig
 from scipy.integrate import quad
 
 import difffun as df
-from difffun._laws import (
+from difffun import (
     FourierDeceleration,
     FreeFormDeceleration,
     InputShaped,

@@ -20,10 +20,11 @@ import numpy as np
 import pytest
 
 import difffun as df
-import difffun._logs as logs_mod
-from difffun._identify import IdentifiabilityWarning, identify
-from difffun._io import jsonable
-from difffun._logs import read_log, smoothing_spline, synthetic_log
+import difffun._identify.logs as logs_mod  # the reader and spline internals, on purpose
+from difffun import IdentifiabilityWarning, identify
+from difffun._io import jsonable  # internal, on purpose
+from difffun import read_log, synthetic_log
+from difffun._identify.logs import smoothing_spline  # internal, on purpose
 
 FIT = ("wire_modulus", "wire_damping", "car_damping", "rolling_friction")
 PLANT = {
@@ -183,7 +184,7 @@ def test_long_log_in_windows_with_the_torque_as_input():
 
 
 def test_window_bounds_count_every_sample_once():
-    from difffun._identify import _window_bounds
+    from difffun._identify.identify import _window_bounds  # internal, on purpose
 
     for n, k in [(6001, 3), (30_000, 15), (360_001, 180), (1001, 7)]:
         bounds = _window_bounds(n, k)

@@ -10,7 +10,7 @@ import pytest
 
 import difffun as df
 from difffun import _io  # the writer is an internal on purpose: its failure paths
-from difffun.cli import main
+from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
 SCENARIO = """
 case = "C"

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import pytest
 
 import difffun as df
-from difffun._tune import min_peak_acceleration_problem, shortest_stop_problem, tune, tuning_objective
+from difffun import min_peak_acceleration_problem, shortest_stop_problem, tune, tuning_objective
 
 
 def _scenarios(cases="AC", loads=(0.0, 150.0)):
@@ -43,7 +43,7 @@ def test_fit_free_form_stop_fits_a_shape_and_keeps_its_distance():
     law stops in exactly the distance asked for, and its duration is the shape's."""
     import numpy as np
 
-    from difffun._tune import fit_free_form_stop
+    from difffun import fit_free_form_stop
 
     t = np.linspace(0.0, 12.5, 2501)
 
@@ -71,7 +71,7 @@ def test_fit_free_form_stop_fits_a_shape_and_keeps_its_distance():
 
 
 def _cli(argv, capsys):
-    from difffun.cli import main
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
     rc = main(argv)
     out, err = capsys.readouterr()

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from .._errors import DifffunInputError, check
-from .._solve import SolverOptions, integrate
+from .._engine.solve import SolverOptions, integrate
 from ._control import control, desired_hamiltonian, holding_input
 from ._elastic import (
     ElasticCable,

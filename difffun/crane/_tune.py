@@ -25,7 +25,7 @@ import optax
 from jaxtyping import Array
 
 from .._errors import DifffunInputError
-from .._solve import SolverOptions
+from .._engine.solve import SolverOptions
 from ._params import (
     SLIDE_TARGET,
     ActuatorLimits,

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from ._errors import DifffunInputError, _is_concrete, check
+from .._errors import DifffunInputError, _is_concrete, check
 
 __all__ = ["TrackProfile"]
 

@@ -14,7 +14,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ._errors import DifffunInputError, _is_concrete, check
+from .._errors import DifffunInputError, _is_concrete, check
 
 __all__ = ["Gearbox", "GearMesh", "MotorLimits", "mesh_forces"]
 

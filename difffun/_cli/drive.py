@@ -44,7 +44,7 @@ def add_parser(sub) -> None:
 
 
 def _table(doc, name, allowed):
-    from ._errors import DifffunInputError
+    from .._errors import DifffunInputError
 
     t = doc.pop(name, {})
     if not isinstance(t, dict):
@@ -58,7 +58,7 @@ def _table(doc, name, allowed):
 
 
 def _num(table, key, value, unit):
-    from ._scenario import _number
+    from .._scenario import _number
 
     return _number(table, key, value, unit)
 
@@ -70,12 +70,12 @@ def run_drive(doc: dict, controller: str = "ideal", source: str = "scenario"):
     import jax.numpy as jnp
     import numpy as np
 
-    from ._audit import audit
-    from ._closed_loop import ClosedLoop, EnergyShapingStop, SpeedPI
-    from ._drivetrain import GearMesh, MotorLimits
-    from ._errors import DifffunInputError
-    from ._scenario import parse_scenario
-    from ._simulate import simulate
+    from .._engine.audit import audit
+    from .._engine.closed_loop import ClosedLoop, EnergyShapingStop, SpeedPI
+    from .._plant.drivetrain import GearMesh, MotorLimits
+    from .._errors import DifffunInputError
+    from .._scenario import parse_scenario
+    from .._engine.simulate import simulate
 
     doc = dict(doc)
     motor = _table(doc, "motor", ("max_torque", "max_power"))
@@ -152,8 +152,8 @@ def run_drive(doc: dict, controller: str = "ideal", source: str = "scenario"):
         summary["slack_intervals"] = sol.slack.to_dict()
 
     def write(out):
-        from ._io import write_json
-        from .plotting import plot_audit, plot_drive
+        from .._io import write_json
+        from ..plotting import plot_audit, plot_drive
 
         os.makedirs(out, exist_ok=True)
         sol.to_csv(os.path.join(out, "drive.csv"))
@@ -168,7 +168,7 @@ def run_drive(doc: dict, controller: str = "ideal", source: str = "scenario"):
 def _cmd_drive(args) -> int:
     import tomllib
 
-    from ._errors import DifffunInputError
+    from .._errors import DifffunInputError
 
     try:
         with open(args.scenario, "rb") as f:

@@ -106,17 +106,17 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from . import _model as model
-from ._drives import AbstractDrive, CapstanKinematics, Planner
-from ._errors import DifffunInputError
-from ._io import write_rows
-from . import _objectives as objectives
-from ._objectives import METRIC_NAMES
-from ._objectives import metrics as core_metrics
-from ._params import PARAM_UNITS, FunicularParams
-from ._scenario import Scenario
-from ._simulate import _n_samples, check_scenario
-from ._solve import SolverOptions
+from .._plant import model
+from .._engine.drives import AbstractDrive, CapstanKinematics, Planner
+from .._errors import DifffunInputError
+from .._io import write_rows
+from .. import _objectives as objectives
+from .._objectives import METRIC_NAMES
+from .._objectives import metrics as core_metrics
+from .._plant.params import PARAM_UNITS, FunicularParams
+from .._scenario import Scenario
+from .._engine.simulate import _n_samples, check_scenario
+from .._engine.solve import SolverOptions
 
 __all__ = [
     "sweep",
@@ -962,8 +962,8 @@ def _observe(drive, p, st, v0, ts, ys) -> _Sampled:
 
 def _core_point(plan: _Plan, base: tuple, values: dict):
     """Metrics of one point through simulate()/plan() (the reference engine)."""
-    from ._simulate import plan as plan_run
-    from ._simulate import simulate
+    from .._engine.simulate import plan as plan_run
+    from .._engine.simulate import simulate
 
     p, v0, law = _point(plan, base, values)
     dt_save = plan.duration / (plan.n_samples - 1)

@@ -28,9 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from ._errors import DifffunInputError
-from ._laws import AbstractMotionLaw, Kinematics
-from ._solution import COLUMN_UNITS, COLUMNS, write_atomic_csv
+from .._errors import DifffunInputError
+from .._laws import AbstractMotionLaw, Kinematics
+from .._engine.solution import COLUMN_UNITS, COLUMNS, write_atomic_csv
 
 __all__ = [
     "Log",

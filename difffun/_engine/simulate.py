@@ -11,14 +11,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _model as model
-from ._drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
-from ._errors import DifffunInputError, LawNotFollowedWarning, _is_concrete, check
-from ._laws import AbstractMotionLaw
-from ._params import FunicularParams
-from ._slack import slack_intervals
-from ._solution import Solution
-from ._solve import SolverOptions, integrate, raise_if_failed
+from .._plant import model
+from .drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
+from .._errors import DifffunInputError, LawNotFollowedWarning, _is_concrete, check
+from .._laws import AbstractMotionLaw
+from .._plant.params import FunicularParams
+from .slack import slack_intervals
+from .solution import Solution
+from .solve import SolverOptions, integrate, raise_if_failed
 
 __all__ = ["simulate", "plan", "check_scenario", "as_drive"]
 

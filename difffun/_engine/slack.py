@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array
 
-from . import _model as model
-from ._solve import integrate
+from .._plant import model
+from .solve import integrate
 
 __all__ = ["SlackIntervals", "slack_intervals"]
 

@@ -24,8 +24,8 @@ class _UsageError(Exception):
 
 
 def _cases(text: str) -> list[str]:
-    from ._params import CASES
-    from ._errors import DifffunInputError
+    from .._plant.params import CASES
+    from .._errors import DifffunInputError
 
     cases = [c.strip().upper() for c in text.split(",") if c.strip()]
     for c in cases:
@@ -76,8 +76,8 @@ def _run_and_write(
     :class:`~difffun._io.OutputSet` after the simulations. Every path is checked and
     every file rendered before the first one replaces anything.
     """
-    from ._io import OutputSet
-    from .plotting import plot_solution
+    from .._io import OutputSet
+    from ..plotting import plot_solution
 
     solutions = {name: sc.run() for name, sc in named_scenarios.items()}
     first = next(iter(named_scenarios.values()))
@@ -107,7 +107,7 @@ def _run_and_write(
 
 
 def _cmd_reproduce(args) -> int:
-    from ._scenario import paper_scenario
+    from .._scenario import paper_scenario
 
     scenarios = {c: paper_scenario(c) for c in _cases(args.cases)}
     summary = _run_and_write(scenarios, args.out, csv_prefix="case_")
@@ -123,12 +123,12 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from ._errors import DifffunInputError
-    from ._scenario import load_scenario
+    from .._errors import DifffunInputError
+    from .._scenario import load_scenario
 
     noise = None
     if args.noise is not None:
-        from ._logs import parse_noise
+        from .._identify.logs import parse_noise
 
         noise = parse_noise(args.noise)
     if args.log is None and (noise is not None or args.seed is not None):
@@ -142,14 +142,14 @@ def _cmd_simulate(args) -> int:
     def add_log(solutions, outputs):
         # A synthetic log of the run: t and the channels named in --noise (with that
         # white noise), or every column, noise-free, without --noise.
-        from ._logs import synthetic_log
+        from .._identify.logs import synthetic_log
 
         label = os.path.splitext(os.path.basename(args.log))[0]
         log = synthetic_log(solutions[name], noise, seed=args.seed or 0, name=label)
         outputs.add(args.log, log.to_csv, "--log")
 
     if args.log is not None:  # refuse an unwritable log path before the run
-        from ._io import OutputSet
+        from .._io import OutputSet
 
         OutputSet().add(args.log, None, "--log").check()
     extra = add_log if args.log is not None else None
@@ -165,12 +165,12 @@ def _cmd_simulate(args) -> int:
 
 def _cmd_identify(args) -> int:
     """Fit parameters to logs; write result.json and one figure per experiment."""
-    from ._errors import DifffunInputError
-    from ._identify import identify, plot_identification
-    from ._io import OutputSet
-    from ._logs import parse_noise, read_log
-    from ._params import check_names
-    from ._scenario import load_scenario
+    from .._errors import DifffunInputError
+    from .._identify.identify import identify, plot_identification
+    from .._io import OutputSet
+    from .._identify.logs import parse_noise, read_log
+    from .._plant.params import check_names
+    from .._scenario import load_scenario
 
     fit = [f.strip() for f in args.fit.split(",") if f.strip()]
     if not fit:
@@ -262,17 +262,17 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="knot spacing of the fitted input correction; 0 for none")
     ide.add_argument("--out", default=os.path.join("results", "identify"))
     ide.set_defaults(func=_cmd_identify)
-    from . import _tune_cli
+    from . import tune as _tune_cli
 
     _tune_cli.add_parser(sub)
-    from . import _sweep_cli
+    from . import sweep as _sweep_cli
 
     _sweep_cli.add_parser(sub)
-    from . import _drive_cli
+    from . import drive as _drive_cli
 
     _drive_cli.add_parser(sub)
     try:
-        from .crane import _cli as crane_cli
+        from ..crane import _cli as crane_cli
     except ImportError:  # pragma: no cover - crane subpackage absent
         crane_cli = None
     if crane_cli is not None and hasattr(crane_cli, "add_parser"):
@@ -282,7 +282,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``difffun`` command; returns the exit code."""
-    from ._errors import DifffunError, one_line
+    from .._errors import DifffunError, one_line
 
     try:
         parser = _build_parser()

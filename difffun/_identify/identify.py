@@ -28,10 +28,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _model as model
-from ._drives import CapstanKinematics, MotorTorque
-from ._errors import DifffunInputError
-from ._logs import (
+from .._plant import model
+from .._engine.drives import CapstanKinematics, MotorTorque
+from .._errors import DifffunInputError
+from .logs import (
     CHANNELS,
     Log,
     SmoothedTorque,
@@ -40,9 +40,9 @@ from ._logs import (
     read_log,
     smoothing_spline,
 )
-from ._params import _NONNEGATIVE, _POSITIVE, PARAM_UNITS, FunicularParams, check_names
-from ._solution import COLUMN_UNITS
-from ._solve import SolverOptions, integrate
+from .._plant.params import _NONNEGATIVE, _POSITIVE, PARAM_UNITS, FunicularParams, check_names
+from .._engine.solution import COLUMN_UNITS
+from .._engine.solve import SolverOptions, integrate
 
 __all__ = [
     "identify",
@@ -393,7 +393,7 @@ def _as_log(item, i) -> Log:
 
 def _as_scenario(item, i):
     """(params, initial speed or None, options) of a scenario-like argument."""
-    from ._scenario import Scenario, load_scenario
+    from .._scenario import Scenario, load_scenario
 
     if isinstance(item, str | os.PathLike):
         item = load_scenario(item)
@@ -1453,8 +1453,8 @@ def _add_windows(
 
 def _explain_failed_start(meta) -> None:
     """Raise a clear error for an experiment that cannot run at the guess."""
-    from ._simulate import simulate
-    from ._solve import failure_message
+    from .._engine.simulate import simulate
+    from .._engine.solve import failure_message
 
     for m in meta:
         if m["check"] is None:  # a later window of a long log: its first one checks
@@ -1476,7 +1476,7 @@ def _check_start(p: FunicularParams, v0, drive, duration, travel, name) -> None:
     """The checks of :func:`difffun.check_scenario` before anything big is compiled:
     values in NumPy, the statics in one small compiled function (eager JAX ops would
     each compile on first use). On a failure, check_scenario gives the message."""
-    from ._simulate import check_scenario
+    from .._engine.simulate import check_scenario
 
     def fail():
         try:
@@ -1678,7 +1678,7 @@ def _identifiability(H_full, n_fit, fit, corr, se_theta):
 def plot_identification(result: IdentificationResult, index: int, path) -> None:
     """One PNG for experiment ``index``: measured vs fitted, one panel per channel,
     with the residual underneath each. Written atomically."""
-    from .plotting import _plt, save_figure
+    from ..plotting import _plt, save_figure
 
     plt = _plt()
     fitted = result.fits[index]

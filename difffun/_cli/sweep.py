@@ -41,7 +41,7 @@ import time
 
 import numpy as np
 
-from ._errors import DifffunInputError
+from .._errors import DifffunInputError
 
 __all__ = ["add_parser", "main", "parse_grid"]
 
@@ -185,8 +185,8 @@ def main(args) -> int:
 
     import jax
 
-    from ._batch import grid, sweep, sweep_names
-    from ._scenario import load_scenario
+    from .._batch.batch import grid, sweep, sweep_names
+    from .._scenario import load_scenario
 
     base = load_scenario(args.scenario)
     known = sweep_names(base)
@@ -240,8 +240,8 @@ def main(args) -> int:
     summary = _summary(table, args, wall, note)
 
     # Everything computed: now write.
-    from ._io import write_json
-    from .plotting import save_figure
+    from .._io import write_json
+    from ..plotting import save_figure
 
     if jax.process_index() == 0:
         os.makedirs(args.out, exist_ok=True)
@@ -322,8 +322,8 @@ def _summary(table, args, wall: float, note: str | None) -> dict:
 def _figures(table) -> list:
     """[(filename, figure)]: heatmaps (one panel per metric) for a 2-D sweep, curves
     for a 1-D sweep, nothing for more dimensions."""
-    from ._objectives import METRIC_UNITS
-    from .plotting import _plt
+    from .._objectives import METRIC_UNITS
+    from ..plotting import _plt
 
     plt = _plt()
     names = list(table.axes)

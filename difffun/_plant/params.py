@@ -10,7 +10,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._errors import DifffunInputError, check
+from .._errors import DifffunInputError, check
 
 __all__ = ["FunicularParams", "PARAM_UNITS", "paper", "paper_case", "CASES", "batch_axes"]
 

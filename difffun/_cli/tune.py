@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
-from ._errors import DifffunInputError
-from ._io import write_text
+from .._errors import DifffunInputError
+from .._io import write_text
 
 WORST_IS_MIN = ("wire1_min_tension", "wire2_min_tension")
 
@@ -58,13 +58,13 @@ def worst(metric_dicts: list[dict]) -> dict:
 
 def initial_law(kind: str, v0: float, max_distance: float, n_coefficients: int = 8):
     """A feasible-ish starting law of a kind: stops within ~90% of ``max_distance``."""
-    from ._scenario import LAW_KINDS, law_from_table
+    from .._scenario import LAW_KINDS, law_from_table
 
     if kind not in LAW_KINDS:
         raise DifffunInputError(f"--law: unknown kind {kind!r}; use one of {', '.join(LAW_KINDS)}")
     import jax.numpy as jnp
 
-    from . import _laws
+    from .. import _laws
 
     d = 0.99 * max_distance
     v = abs(v0)
@@ -89,9 +89,9 @@ def initial_law(kind: str, v0: float, max_distance: float, n_coefficients: int =
 def main(args) -> int:
     import difffun as df
 
-    from ._io import write_json
-    from ._scenario import law_to_table
-    from ._tune import (
+    from .._io import write_json
+    from .._scenario import law_to_table
+    from .._tune.tune import (
         min_peak_acceleration_problem,
         run_batch,
         stack_scenarios,
@@ -150,7 +150,7 @@ def main(args) -> int:
     # Everything computed: now write.
     import jax
 
-    from .plotting import plot_convergence, plot_before_after
+    from ..plotting import plot_convergence, plot_before_after
 
     scenarios_out, all_base, all_tuned, parameters = [], [], [], {}
     for name, (group, scen, res, base, tuned, _) in results.items():

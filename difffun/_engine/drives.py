@@ -16,9 +16,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from . import _model as model
-from ._laws import AbstractMotionLaw
-from ._params import FunicularParams
+from .._plant import model
+from .._laws import AbstractMotionLaw
+from .._plant.params import FunicularParams
 
 __all__ = [
     "Motion",

@@ -23,11 +23,11 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from . import _model as model
-from ._drives import AbstractDrive, CapstanState, Motion
-from ._drivetrain import MotorLimits
-from ._errors import DifffunWarning, NonFiniteGradientWarning, SimulationError
-from ._laws import AbstractMotionLaw
+from .._plant import model
+from .drives import AbstractDrive, CapstanState, Motion
+from .._plant.drivetrain import MotorLimits
+from .._errors import DifffunWarning, NonFiniteGradientWarning, SimulationError
+from .._laws import AbstractMotionLaw
 
 __all__ = [
     "AbstractController",
@@ -351,9 +351,9 @@ def tune_gains(
     """
     import optax
 
-    from ._simulate import simulate
-    from ._solve import SolverOptions
-    from ._tune import stack_scenarios
+    from .simulate import simulate
+    from .solve import SolverOptions
+    from .._tune.tune import stack_scenarios
 
     options = options or SolverOptions(rtol=1e-7, atol=1e-7)
     optimizer = optimizer or optax.adam(0.05)

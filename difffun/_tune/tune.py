@@ -22,13 +22,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import _objectives as obj
-from ._errors import DifffunInputError, NonFiniteGradientWarning
-from ._laws import AbstractMotionLaw
-from ._params import FunicularParams
-from ._scenario import Scenario
-from ._simulate import plan, simulate
-from ._solve import SolverOptions
+from .. import _objectives as obj
+from .._errors import DifffunInputError, NonFiniteGradientWarning
+from .._laws import AbstractMotionLaw
+from .._plant.params import FunicularParams
+from .._scenario import Scenario
+from .._engine.simulate import plan, simulate
+from .._engine.solve import SolverOptions
 
 __all__ = [
     "Constraint",
@@ -166,8 +166,8 @@ def fit_free_form_stop(t, deceleration, n_coefficients: int, distance: float, *,
     Raises:
         DifffunInputError: bad shapes, N < 1, or no positive sample.
     """
-    from ._laws import FreeFormStop
-    from ._laws.free_form import _PIECES
+    from .._laws import FreeFormStop
+    from .._laws.free_form import _PIECES
 
     t = np.asarray(t, dtype=float)
     y = np.asarray(deceleration, dtype=float)

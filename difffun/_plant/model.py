@@ -12,7 +12,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ._params import FunicularParams
+from .params import FunicularParams
 
 __all__ = [
     "Statics",

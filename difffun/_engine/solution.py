@@ -9,9 +9,9 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Array
 
-from ._io import write_csv
-from ._objectives import has_stopped
-from ._params import FunicularParams
+from .._io import write_csv
+from .._objectives import has_stopped
+from .._plant.params import FunicularParams
 
 __all__ = ["Solution", "COLUMNS"]
 
@@ -138,8 +138,8 @@ class Solution(eqx.Module):
         torque impulses) are encoded as repeated times, so the breakpoints must fall on
         samples: choose ``dt_save`` accordingly. Single runs only (not a batch).
         """
-        from ._laws import TabulatedLaw
-        from ._model import capstan_inertia
+        from .._laws import TabulatedLaw
+        from .._plant.model import capstan_inertia
 
         t = np.asarray(self.t, dtype=float)
         if t.ndim != 1:
@@ -172,7 +172,7 @@ class Solution(eqx.Module):
 
     def metrics(self) -> dict[str, float]:
         """The core metrics (see :func:`difffun.metrics`) as plain floats."""
-        from ._objectives import metrics
+        from .._objectives import metrics
 
         return {k: float(v) for k, v in metrics(self).items()}
 

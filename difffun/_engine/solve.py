@@ -11,7 +11,7 @@ import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 
-from ._errors import DifffunInputError, SimulationError
+from .._errors import DifffunInputError, SimulationError
 
 __all__ = [
     "SolverOptions",

@@ -1,0 +1,1 @@
+"""Scenario sweeps: grids, the chunked and sharded batch engine, the result table."""

@@ -1,0 +1,2 @@
+"""Grey-box identification from logs: log files, smoothing-spline inputs, the fit and
+its statistics."""

@@ -1,0 +1,1 @@
+"""Tuning motion laws by gradient descent through the solve (optax)."""
