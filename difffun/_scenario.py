@@ -195,10 +195,20 @@ def _number(table: str, key: str, value, unit: str) -> float:
             f"[{table}] {key} must be a number in {unit}; got {_toml(value)} "
             f"({_kind_of(value)}){fix}"
         )
-    value = float(value)
-    if not math.isfinite(value):
+    value = _finite_float(value)
+    if value is None:
         raise DifffunInputError(f"[{table}] {key} is NaN or infinite; give a value in {unit}")
     return value
+
+
+def _finite_float(value) -> float | None:
+    """``float(value)``, or None if it is NaN, infinite or too large for a float (TOML
+    integers have any size)."""
+    try:
+        x = float(value)
+    except OverflowError:
+        return None
+    return x if math.isfinite(x) else None
 
 
 def _integer(table: str, key: str, value, what: str) -> int:
@@ -287,8 +297,10 @@ def _coefficients(where: str, key: str, value, ndim: int, unit: str = "-") -> li
                 f"[{where}] {name} must be a number ({unit}); got {_toml(x)} "
                 f"({_kind_of(x)}) in {key} = {_toml(value)}"
             )
-        if not math.isfinite(x):
-            raise DifffunInputError(f"[{where}] {name} is NaN or infinite")
+        if _finite_float(x) is None:
+            raise DifffunInputError(
+                f"[{where}] {name} is NaN, infinite or too large for a float"
+            )
     if ndim == 2:
         return [[float(x) for x in row] for row in value]
     return [float(x) for x in value]

@@ -14,9 +14,9 @@ every motion law (issue 12, part D).
   lower field against the higher one, away from the breakpoints), and the law is odd
   in v0 (``InputShaped`` with a varying span: mirrored, with the opposite direction).
 
-Two library bugs are shown by strict xfails (see their reasons): a TOML integer too
-large for a float raises OverflowError, and Log.to_csv's 12 digits can turn a valid
-log into one read_log refuses.
+One library bug is shown by a strict xfail (see its reason): Log.to_csv's 12 digits
+can turn a valid log into one read_log refuses. (A TOML integer too large for a float
+used to raise OverflowError; test_huge_integer_is_refused_cleanly guards the fix.)
 
 Only the public API is used. Examples are derandomised (reproducible in CI) and few:
 JAX compiles once per law structure (every evaluation pads its times to one length),
@@ -831,13 +831,6 @@ def test_binary_garbage_is_refused_cleanly(workdir, data):
         pass
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="an integer too large for a float (tomllib returns Python ints of any size, "
-    "e.g. car_mass = 1 followed by 400 zeros) raises OverflowError from float() in "
-    "_scenario._number / math.isfinite in _coefficients instead of DifffunInputError",
-)
 @pytest.mark.parametrize(
     "text",
     [
