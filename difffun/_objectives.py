@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 __all__ = [
@@ -193,7 +194,6 @@ def smooth_max(x, temperature=None, axis=-1):
     """
     x = jnp.asarray(x)
     if temperature is None:
-        import jax
 
         temperature = jax.lax.stop_gradient(1e-3 * jnp.max(jnp.abs(x), axis=axis, keepdims=True) + 1e-12)
     return jnp.squeeze(
@@ -202,7 +202,6 @@ def smooth_max(x, temperature=None, axis=-1):
 
 
 def jax_logsumexp(x, axis=-1, keepdims=False):
-    import jax
 
     return jax.scipy.special.logsumexp(x, axis=axis, keepdims=keepdims)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import difflib
+import inspect
 import json
 import math
 import os
@@ -11,6 +13,8 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from ._engine.simulate import plan, simulate
+from ._engine.solve import MAX_SAVED_SAMPLES, SolverOptions, check_saved_samples
 from ._errors import DifffunInputError
 from ._laws import (
     AbstractMotionLaw,
@@ -24,8 +28,16 @@ from ._laws import (
     Polynomial4567,
     SCurve,
 )
-from ._plant.params import CASES, PARAM_UNITS, FunicularParams, check_names, paper, paper_case
-from ._engine.solve import MAX_SAVED_SAMPLES, SolverOptions, check_saved_samples
+from ._plant.drivetrain import Gearbox
+from ._plant.params import (
+    CASES,
+    PARAM_UNITS,
+    FunicularParams,
+    check_names,
+    paper,
+    paper_case,
+)
+from ._plant.track import TrackProfile
 
 __all__ = [
     "Scenario",
@@ -129,7 +141,6 @@ class Scenario(eqx.Module):
 
         Keyword arguments go to :func:`~difffun.simulate` / :func:`~difffun.plan`.
         """
-        from ._engine.simulate import plan, simulate
 
         kwargs.setdefault("duration", self.duration)
         kwargs.setdefault("options", self.options)
@@ -241,7 +252,6 @@ def _flag(table: str, key: str, value) -> bool:
 
 def _unknown(table: str, got, allowed, *, elsewhere: dict | None = None) -> None:
     """Refuse keys of ``got`` not in ``allowed``, with a "did you mean"."""
-    import difflib
 
     for key in got:
         if key in allowed:
@@ -395,7 +405,6 @@ def _law(table: dict, where: str, params) -> AbstractMotionLaw:
     table = dict(table)
     kind = table.pop("kind", "constant_deceleration")
     if not isinstance(kind, str) or kind not in LAW_KINDS:
-        import difflib
 
         close = difflib.get_close_matches(str(kind), list(LAW_KINDS), n=1)
         hint = f"did you mean {close[0]!r}? " if close else ""
@@ -561,8 +570,6 @@ def _read_table(doc: dict, name: str) -> dict | None:
 def _plant_options(doc: dict) -> dict:
     """The plant options of issue 7 from the ``[track]``, ``[wires]`` and ``[gearbox]``
     tables (see parse_scenario)."""
-    from ._plant.drivetrain import Gearbox
-    from ._plant.track import TrackProfile
 
     out = {}
     track = _read_table(doc, "track")
@@ -585,9 +592,7 @@ def _plant_options(doc: dict) -> dict:
 
 def _default_dt_save() -> float:
     """The sample interval of :meth:`Scenario.run` (simulate's default dt_save), s."""
-    import inspect
 
-    from ._engine.simulate import simulate
 
     return float(inspect.signature(simulate).parameters["dt_save"].default)
 

@@ -663,7 +663,7 @@ def test_cli_writes_summary_csv_and_figures(tmp_path):
 
 
 def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):
-    from difffun import cli
+    from difffun import _cli as cli  # the CLI entry point, run in-process (on purpose)
     from difffun.crane import _cli
 
     out = tmp_path / "crane"

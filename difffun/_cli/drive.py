@@ -24,7 +24,21 @@ power terms) and ``DIR/drive.png`` (torque, speed and power with the motor limit
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import tomllib
+
+import jax.numpy as jnp
+import numpy as np
+
+from .._engine.audit import audit
+from .._engine.closed_loop import ClosedLoop, EnergyShapingStop, SpeedPI
+from .._engine.simulate import simulate
+from .._errors import DifffunInputError
+from .._io import write_json
+from .._plant.drivetrain import GearMesh, MotorLimits
+from .._scenario import _number, parse_scenario
+from ..plotting import plot_audit, plot_drive
 
 __all__ = ["add_parser", "run_drive"]
 
@@ -44,7 +58,6 @@ def add_parser(sub) -> None:
 
 
 def _table(doc, name, allowed):
-    from .._errors import DifffunInputError
 
     t = doc.pop(name, {})
     if not isinstance(t, dict):
@@ -58,24 +71,14 @@ def _table(doc, name, allowed):
 
 
 def _num(table, key, value, unit):
-    from .._scenario import _number
 
     return _number(table, key, value, unit)
 
 
 def run_drive(doc: dict, controller: str = "ideal", source: str = "scenario"):
     """Run the drive study of a parsed TOML document; return (summary dict, writer)."""
-    import dataclasses
 
-    import jax.numpy as jnp
-    import numpy as np
 
-    from .._engine.audit import audit
-    from .._engine.closed_loop import ClosedLoop, EnergyShapingStop, SpeedPI
-    from .._plant.drivetrain import GearMesh, MotorLimits
-    from .._errors import DifffunInputError
-    from .._scenario import parse_scenario
-    from .._engine.simulate import simulate
 
     doc = dict(doc)
     motor = _table(doc, "motor", ("max_torque", "max_power"))
@@ -152,8 +155,6 @@ def run_drive(doc: dict, controller: str = "ideal", source: str = "scenario"):
         summary["slack_intervals"] = sol.slack.to_dict()
 
     def write(out):
-        from .._io import write_json
-        from ..plotting import plot_audit, plot_drive
 
         os.makedirs(out, exist_ok=True)
         sol.to_csv(os.path.join(out, "drive.csv"))
@@ -166,9 +167,7 @@ def run_drive(doc: dict, controller: str = "ideal", source: str = "scenario"):
 
 
 def _cmd_drive(args) -> int:
-    import tomllib
 
-    from .._errors import DifffunInputError
 
     try:
         with open(args.scenario, "rb") as f:

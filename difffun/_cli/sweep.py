@@ -34,14 +34,22 @@ CPU-only machine JAX sees one device unless the environment sets
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import math
 import os
 import sys
 import time
 
+import jax
 import numpy as np
 
+from .._batch.batch import grid, sweep, sweep_names
 from .._errors import DifffunInputError
+from .._io import write_json
+from .._objectives import METRIC_UNITS
+from .._scenario import load_scenario
+from ..plotting import _plt, save_figure
 
 __all__ = ["add_parser", "main", "parse_grid"]
 
@@ -181,18 +189,13 @@ def main(args) -> int:
     t0 = time.perf_counter()
     axes = parse_grid(args.grid)
 
-    import dataclasses
 
-    import jax
 
-    from .._batch.batch import grid, sweep, sweep_names
-    from .._scenario import load_scenario
 
     base = load_scenario(args.scenario)
     known = sweep_names(base)
     for name in axes:
         if name not in known:
-            import difflib
 
             close = difflib.get_close_matches(name, known, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
@@ -240,8 +243,6 @@ def main(args) -> int:
     summary = _summary(table, args, wall, note)
 
     # Everything computed: now write.
-    from .._io import write_json
-    from ..plotting import save_figure
 
     if jax.process_index() == 0:
         os.makedirs(args.out, exist_ok=True)
@@ -322,8 +323,6 @@ def _summary(table, args, wall: float, note: str | None) -> dict:
 def _figures(table) -> list:
     """[(filename, figure)]: heatmaps (one panel per metric) for a 2-D sweep, curves
     for a 1-D sweep, nothing for more dimensions."""
-    from .._objectives import METRIC_UNITS
-    from ..plotting import _plt
 
     plt = _plt()
     names = list(table.axes)

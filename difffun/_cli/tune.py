@@ -6,10 +6,25 @@ import dataclasses
 import os
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import optax
 
+import difffun as df
+
+from .. import _laws
 from .._errors import DifffunInputError
-from .._io import write_text
+from .._io import write_json, write_text
+from .._scenario import LAW_KINDS, law_from_table, law_to_table
+from .._tune.tune import (
+    min_peak_acceleration_problem,
+    run_batch,
+    stack_scenarios,
+    tune,
+    worst_of_batch,
+)
+from ..plotting import plot_before_after, plot_convergence
 
 WORST_IS_MIN = ("wire1_min_tension", "wire2_min_tension")
 
@@ -58,13 +73,10 @@ def worst(metric_dicts: list[dict]) -> dict:
 
 def initial_law(kind: str, v0: float, max_distance: float, n_coefficients: int = 8):
     """A feasible-ish starting law of a kind: stops within ~90% of ``max_distance``."""
-    from .._scenario import LAW_KINDS, law_from_table
 
     if kind not in LAW_KINDS:
         raise DifffunInputError(f"--law: unknown kind {kind!r}; use one of {', '.join(LAW_KINDS)}")
-    import jax.numpy as jnp
 
-    from .. import _laws
 
     d = 0.99 * max_distance
     v = abs(v0)
@@ -87,17 +99,7 @@ def initial_law(kind: str, v0: float, max_distance: float, n_coefficients: int =
 
 
 def main(args) -> int:
-    import difffun as df
 
-    from .._io import write_json
-    from .._scenario import law_to_table
-    from .._tune.tune import (
-        min_peak_acceleration_problem,
-        run_batch,
-        stack_scenarios,
-        tune,
-        worst_of_batch,
-    )
 
     cases = [c.strip().upper() for c in args.cases.split(",") if c.strip()]
     for c in cases:
@@ -118,7 +120,6 @@ def main(args) -> int:
                                             args.max_residual)
     groups = {c: [c] for c in cases} if args.per_case else {"all": cases}
     designed = args.law == "free_form_stop" and args.design
-    import optax
 
     t0 = time.perf_counter()
     results = {}
@@ -148,9 +149,7 @@ def main(args) -> int:
     wall = time.perf_counter() - t0
 
     # Everything computed: now write.
-    import jax
 
-    from ..plotting import plot_convergence, plot_before_after
 
     scenarios_out, all_base, all_tuned, parameters = [], [], [], {}
     for name, (group, scen, res, base, tuned, _) in results.items():

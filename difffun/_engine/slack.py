@@ -21,6 +21,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array
 
@@ -53,7 +54,6 @@ class SlackIntervals(eqx.Module):
 
     def to_dict(self) -> dict:
         """Plain lists (for JSON): ``{"wire1": [[start, end], ...], "wire2": ...}``."""
-        import numpy as np
 
         out = {}
         for i in range(2):

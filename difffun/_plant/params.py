@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from typing import Any
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -239,7 +241,6 @@ def check_names(names, what: str = "parameter") -> None:
     known = FunicularParams.field_names()
     for name in names:
         if name not in known:
-            import difflib
 
             close = difflib.get_close_matches(name, known, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
@@ -285,8 +286,6 @@ def batch_axes(params: FunicularParams, *names: str, axis: int = 0) -> Funicular
         batch = params.replace(passengers_1=jnp.array([0.0, 75.0, 150.0]))
         jax.vmap(run, in_axes=(df.batch_axes(batch, "passengers_1"),))(batch)
     """
-    import jax
-    import equinox as eqx
 
     check_names(names, "parameter")
     spec = jax.tree_util.tree_map(lambda _: None, params)

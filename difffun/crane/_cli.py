@@ -11,12 +11,22 @@ from __future__ import annotations
 
 import os
 
+import jax
+import numpy as np
+
+from .._errors import DifffunInputError
+from .._io import write_json
+from ._control import default_gains
+from ._params import SLIDE_RUNS, slide_run
+from ._plot import plot_comparison, plot_run
+from ._simulate import simulate
+from ._solution import METRIC_UNITS, metrics
+from ._tune import TRANSPORT_LIMITS, TUNING_MASSES, evaluate_gains, transport_task, tune
+
 __all__ = ["add_parser", "main"]
 
 
 def _run_numbers(text: str) -> list[int]:
-    from .._errors import DifffunInputError
-    from ._params import SLIDE_RUNS
 
     parts = [s.strip() for s in str(text).split(",") if s.strip()]
     if not parts:
@@ -36,18 +46,7 @@ def _run_numbers(text: str) -> list[int]:
 
 def _tuning(steps: int):
     """Tune on the transport task; the summary entry, solutions and comparison plots."""
-    import jax
-    import numpy as np
 
-    from ._control import default_gains
-    from ._solution import metrics
-    from ._tune import (
-        TRANSPORT_LIMITS,
-        TUNING_MASSES,
-        evaluate_gains,
-        transport_task,
-        tune,
-    )
 
     task = transport_task()
     nominal = jax.tree_util.tree_map(lambda a: a[1], task)  # the 1 kg member
@@ -127,11 +126,6 @@ def main(args) -> int:
         DifffunInputError: bad ``--run`` or ``--tune-steps``.
         SimulationError: a solve failed.
     """
-    from .._errors import DifffunInputError
-    from ._control import default_gains
-    from ._params import slide_run
-    from ._simulate import simulate
-    from ._solution import METRIC_UNITS, metrics
 
     runs = _run_numbers(args.run)
     steps = getattr(args, "tune_steps", 150)
@@ -162,8 +156,6 @@ def main(args) -> int:
         solutions.update(tuned_solutions)
 
     # 2. then write, each file atomically
-    from .._io import write_json
-    from ._plot import plot_comparison, plot_run
 
     os.makedirs(out, exist_ok=True)
     for name, sol in solutions.items():

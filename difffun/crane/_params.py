@@ -11,6 +11,7 @@ validate in one go.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 
 import equinox as eqx
@@ -42,7 +43,6 @@ def _f64(x) -> Array:
 def _replace_checked(module, known: tuple[str, ...], what: str, changes: dict):
     for name in changes:
         if name not in known:
-            import difflib
 
             close = difflib.get_close_matches(name, known, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""

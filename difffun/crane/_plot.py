@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..plotting import _plt, save_figure
+
 __all__ = ["plot_run", "plot_comparison"]
 
 
@@ -15,7 +17,6 @@ def plot_run(sol, path, title: str = "") -> None:
         path: the PNG to write (atomically).
         title: the figure title.
     """
-    from ..plotting import _plt, save_figure
 
     plt = _plt()
     t = np.asarray(sol.t)
@@ -55,7 +56,6 @@ def plot_comparison(named_solutions: dict, path, title: str = "") -> None:
         named_solutions: label → single-run :class:`~difffun.crane.CraneSolution`.
         path: the PNG to write (atomically).
     """
-    from ..plotting import _plt, save_figure
 
     plt = _plt()
     fig, ax = plt.subplots(1, 3, figsize=(14, 4))

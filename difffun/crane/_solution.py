@@ -8,8 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._errors import DifffunError
+from .._engine.solution import write_atomic_csv
 from .._engine.solve import raise_if_failed
+from .._errors import DifffunError
 from ._params import CraneScenario
 
 __all__ = [
@@ -119,7 +120,6 @@ class CraneSolution(eqx.Module):
 
     def to_csv(self, path) -> None:
         """Write :data:`COLUMNS` to ``path`` (CSV, a header, SI units), atomically."""
-        from .._engine.solution import write_atomic_csv
 
         cols = self.columns()
         if cols["t"].ndim != 1:
