@@ -260,11 +260,6 @@ def test_tension_only_slack_events_are_roots_of_the_linear_tension(slack_run):
     assert worst <= 0.3, worst
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 12 A.6: where the linear tension jumps across zero at a breakpoint of the "
-    "law (case A, t = 12 s: -5.6 kN to +0.36 kN from the capstan speed's jump), the "
-    "slack "
-    "end is reported at 11.99453 s, 5.5 ms early, where the tension is still -2.9 kN"))
 def test_tension_only_slack_end_at_a_tension_jump_is_the_breakpoint(slack_run):
     """A slack interval that ends (or starts) by a jump of the linear tension across
     zero (the planner's capstan speed jumps where the law's acceleration steps) ends

@@ -7,7 +7,9 @@ linear law would push, the real wire hangs loose and its force is (nearly) zero.
 The run is integrated a second time in segments. Each segment ends at the next sign
 change of either wire's T, found by a ``diffrax.Event`` with a Newton root finder on the
 solver's dense interpolant, so every onset and end of slack is located to the solver's
-tolerance rather than to the sampling interval. The next segment restarts there with the
+tolerance rather than to the sampling interval, or at the law's next breakpoint: where
+the law's acceleration steps, the planner's capstan speed (hence T) jumps, and a jump
+across zero is an event exactly at the breakpoint, not a root inside a step. The next segment restarts there with the
 sign of that wire's condition flipped. Events are downcrossings of ±T only, so a
 restart exactly on the root does not trigger again.
 
@@ -84,9 +86,18 @@ def slack_intervals(drive, p, st, v0, duration, options, max_intervals: int = 32
             model.linear_tensions(p, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
         )
 
+    breaks = jnp.sort(jnp.clip(drive.breakpoints(v0), 0.0, duration))
+
+    def left(t, t_end):
+        """``t``, or just before the segment's end: the law may jump at a breakpoint,
+        and the condition must be the left limit there, so that a jump of the linear
+        tension across zero is not mistaken for a root inside the last step."""
+        return jnp.where(t >= t_end, t_end - 1e-12 * (1.0 + jnp.abs(t_end)), t)
+
     def cond(i):
         def fn(t, y, args, **kwargs):
-            return args[i] * linear(t, y)[i]
+            signs, t_end = args
+            return signs[i] * linear(left(t, t_end), y)[i]
 
         return fn
 
@@ -95,14 +106,17 @@ def slack_intervals(drive, p, st, v0, duration, options, max_intervals: int = 32
         root_finder=optx.Newton(rtol=1e-8, atol=1e-8),
         direction=False,
     )
-    breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
-    jumps = breaks if breaks.shape[0] > 0 else None
-    n_events = 2 * max_intervals + 2
+    n_events = 2 * max_intervals + 2 + breaks.shape[0]
 
-    def segment(t0, y, signs):
+    def segment_end(t):
+        """The next breakpoint after ``t``, or the end of the run: segments never
+        contain a breakpoint, where the tension may jump."""
+        later = jnp.where(breaks > t + 1e-12 * (1.0 + jnp.abs(t)), breaks, duration)
+        return jnp.minimum(jnp.min(later, initial=duration), duration)
+
+    def segment(t0, y, signs, t_end):
         sol = integrate(
-            field, y, t0, duration, None, signs, options=options, jump_ts=jumps,
-            event=event,
+            field, y, t0, t_end, None, (signs, t_end), options=options, event=event,
         )
         return sol.ts[-1], sol.ys[-1], sol.event_mask, sol.result
 
@@ -114,8 +128,14 @@ def slack_intervals(drive, p, st, v0, duration, options, max_intervals: int = 32
 
     def body(carry):
         t, y, signs, times, count, k, _ = carry
-        t1, y1, mask, result = segment(t, y, signs)
-        fired = jnp.stack([mask[0], mask[1]]) & (t1 < duration)
+        t_end = segment_end(t)
+        t1, y1, mask, result = segment(t, y, signs, t_end)
+        crossed = jnp.stack([mask[0], mask[1]]) & (t1 < duration)
+        # No root inside: at a breakpoint, a wire whose tension jumps across zero
+        # changes state exactly there (the right limit has the other sign).
+        at_break = ~jnp.any(crossed) & (t1 >= t_end) & (t_end < duration)
+        jumped = at_break & (signs * linear(t1, y1) < 0)
+        fired = crossed | jumped
         # A wire going slack opens an interval; one becoming taut closes it.
         opens = fired & (signs > 0)
         closes = fired & (signs < 0)
@@ -131,7 +151,7 @@ def slack_intervals(drive, p, st, v0, duration, options, max_intervals: int = 32
         )
         count = count + (opens & room).astype(jnp.int32)
         signs = jnp.where(fired, -signs, signs)
-        done = ~jnp.any(fired) | (t1 >= duration)
+        done = t1 >= duration
         return t1, y1, signs, times, count, k + 1, done
 
     def keep_going(carry):
