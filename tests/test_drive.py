@@ -97,7 +97,10 @@ def test_mesh_forces_and_motor_limits():
 # --------------------------------------------------------------------- power balance
 
 
-@pytest.mark.parametrize("rho,limit", [(0.0, 1e-6), (6.0, 1e-4)])
+# Limits ~10x what is achieved (2026-12-16: 2.4e-8 with rho = 0, 2.5e-7 with rho = 6,
+# the ideal law's run being the worst of the three): the balance is exact up to the
+# solver's tolerance, so a missing or wrong power term fails by orders of magnitude.
+@pytest.mark.parametrize("rho,limit", [(0.0, 2.5e-7), (6.0, 2.5e-6)])
 def test_power_balance_closes_for_the_ideal_law_and_the_closed_loops(rho, limit):
     p, v0 = df.paper_case("B", wire_mass_per_length=rho,
                           gearbox=df.Gearbox(ratio=40.0, efficiency=0.93, motor_inertia=1.0))
@@ -276,7 +279,7 @@ def test_tension_only_slack_end_at_a_tension_jump_is_the_breakpoint(slack_run):
 
 
 def test_pi_drive_tracks_the_ideal_law_under_a_torque_limit():
-    """Within 1% speed error and 10% of the ideal peaks, with the motor limited to 1.2×
+    """Within 1% speed error (achieved 0.16-0.17%) and 3% of the ideal peaks, with the motor limited to 1.2×
     the ideal law's peak torque (here: a smooth 4-5-6-7 stop on car 1; the tuned laws
     of the tuning study are checked by experiments/drive_study.py)."""
     for case in "AB":
@@ -290,7 +293,8 @@ def test_pi_drive_tracks_the_ideal_law_under_a_torque_limit():
         assert float(err / jnp.max(jnp.abs(ideal.capstan_speed))) <= 0.01
         mi, mc = ideal.metrics(), sol.metrics()
         for k in ("car1_peak_acceleration", "car2_peak_acceleration"):
-            assert abs(mc[k] - mi[k]) <= 0.10 * mi[k]
+            # achieved 0.28-0.45% (2026-12-16); 3% keeps it within ~10x
+            assert abs(mc[k] - mi[k]) <= 0.03 * mi[k]
         motor = p.gearbox.motor_torque(sol.motor_torque, sol.capstan_speed)
         assert float(jnp.max(jnp.abs(motor))) <= 1.2 * peak_motor
 
