@@ -1,0 +1,56 @@
+"""Result artefacts of the studies and benchmarks: JSON with the provenance a reader
+needs to trust a figure (date, commit, machine, package versions).
+
+Every figure the README quotes comes from one of these files under
+``experiments/results/``, and ``tests/test_readme_figures.py`` keeps the two equal.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib.metadata
+import os
+import platform
+import subprocess
+
+import difffun as df
+
+PACKAGES = ("difffun", "jax", "jaxlib", "diffrax", "equinox", "optimistix", "optax",
+            "numpy", "scipy")
+
+
+def provenance() -> dict:
+    """Date (UTC), git commit (with ``+dirty`` for uncommitted changes), machine and
+    package versions."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def git(*args):
+        try:
+            return subprocess.run(["git", *args], cwd=root, capture_output=True,
+                                  text=True, check=True).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            return None
+
+    commit = git("rev-parse", "HEAD")
+    if commit and git("status", "--porcelain", "--untracked-files=no"):
+        commit += "+dirty"
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return {
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "commit": commit,
+        "machine": {"platform": platform.platform(), "processor": platform.machine(),
+                    "cpus": os.cpu_count(), "python": platform.python_version()},
+        "versions": versions,
+    }
+
+
+def write_artefact(path, data: dict) -> dict:
+    """Write ``data`` with a ``provenance`` entry to ``path`` (atomically); return it."""
+    doc = {"provenance": provenance(), **data}
+    df.write_json(path, doc)
+    return doc
