@@ -23,7 +23,6 @@ from ._engine.closed_loop import AbstractController as AbstractController  # noq
 from ._engine.closed_loop import ClosedLoop as ClosedLoop  # noqa: E402
 from ._engine.closed_loop import EnergyShapingStop as EnergyShapingStop  # noqa: E402
 from ._engine.closed_loop import SpeedPI as SpeedPI  # noqa: E402
-from ._engine.closed_loop import tune_gains as tune_gains  # noqa: E402
 from ._engine.drives import AbstractDrive as AbstractDrive  # noqa: E402
 from ._engine.drives import CapstanKinematics as CapstanKinematics  # noqa: E402
 from ._engine.drives import CapstanState as CapstanState  # noqa: E402
@@ -35,6 +34,7 @@ from ._plant.drivetrain import MotorLimits as MotorLimits  # noqa: E402
 from ._plant.drivetrain import mesh_forces as mesh_forces  # noqa: E402
 from ._errors import DifffunError as DifffunError  # noqa: E402
 from ._errors import DifffunInputError as DifffunInputError  # noqa: E402
+from ._errors import RESULTS as RESULTS  # noqa: E402
 from ._errors import SimulationError as SimulationError  # noqa: E402
 from ._errors import DifffunWarning as DifffunWarning  # noqa: E402
 from ._io import write_json as write_json  # noqa: E402
@@ -86,6 +86,7 @@ from ._engine.solution import COLUMNS as COLUMNS  # noqa: E402
 from ._engine.solution import Solution as Solution  # noqa: E402
 from ._engine.solve import SolverOptions as SolverOptions  # noqa: E402
 from ._plant.track import TrackProfile as TrackProfile  # noqa: E402
+from ._tune.gains import tune_gains as tune_gains  # noqa: E402
 from ._tune.tune import Constraint as Constraint  # noqa: E402
 from ._tune.tune import TuneProblem as TuneProblem  # noqa: E402
 from ._tune.tune import TuneResult as TuneResult  # noqa: E402
@@ -100,4 +101,4 @@ from ._tune.tune import stack_scenarios as stack_scenarios  # noqa: E402
 from ._tune.tune import tune as tune  # noqa: E402
 from ._tune.tune import tuning_objective as tuning_objective  # noqa: E402
 
-__version__ = "0.1.0"
+from ._version import __version__ as __version__  # noqa: E402
