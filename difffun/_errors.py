@@ -1,21 +1,34 @@
-"""Errors raised by difffun, and a check that works eagerly and under jit.
+"""Errors raised by difffun, the one type of failure, and a check that works eagerly
+and under jit.
 
 Two tiers, as in equinox: facts known before tracing (names, shapes, types) raise
 :class:`DifffunInputError` directly; value checks go through :func:`check`, which
 raises :class:`DifffunInputError` when the value is concrete and inserts an
 ``equinox.error_if`` when it is traced (under ``jit``/``vmap``/``grad``), so the same
 message reaches the user either way.
+
+Every way a run can fail is a member of :class:`RESULTS` (diffrax's solver results
+and the scenario checks): ``Solution.result``, a sweep's ``status`` column and the
+messages of :class:`SimulationError` and of the scenario checks come from it.
 """
 
 from __future__ import annotations
 
+import diffrax
 import equinox as eqx
 import jax
 import numpy as np
 
 
 class DifffunError(Exception):
-    """Base class of every error difffun raises on purpose."""
+    """Base class of every error difffun raises on purpose.
+
+    Attributes:
+        result: the :class:`RESULTS` member the error reports, where there is one (a
+            scenario check, a solver failure); else ``None``.
+    """
+
+    result = None
 
 
 class DifffunInputError(DifffunError, ValueError):
@@ -27,6 +40,71 @@ class DifffunInputError(DifffunError, ValueError):
 
 class SimulationError(DifffunError, RuntimeError):
     """The ODE solver did not reach the end of the run."""
+
+
+class RESULTS(diffrax.RESULTS):  # pyright: ignore[reportGeneralTypeIssues]
+    """Why a run failed, or ``RESULTS.successful``: one equinox enumeration.
+
+    Every member of ``diffrax.RESULTS`` (the solver's outcomes: ``successful``,
+    ``max_steps_reached``, ``dt_min_reached``, ``nonfinite``, ...), plus one member per
+    scenario check (:func:`~difffun.check_scenario`), whose message is the check's:
+
+    - ``initial_speed_nonfinite``: the initial speed (m/s) is NaN or infinite;
+    - ``slack_wire_1``, ``slack_wire_2``: a wire is slack at t = 0 (tension <= 0 N);
+    - ``law_end_time``: the motion law ends at a negative or infinite time (s);
+    - ``wire_1_too_short``, ``wire_2_too_short``: a wire (m) is shorter than the
+      travel of its car towards the capstan.
+
+    ``Solution.result`` is a member (batched under ``vmap``); compare with ``==``
+    (``sol.result == df.RESULTS.successful``), read the message with
+    ``df.RESULTS[item]``, and turn a ``diffrax.RESULTS`` into a member with
+    ``df.RESULTS.promote``. A sweep's ``status`` column names the member: ``"ok"``,
+    the solver's name (``"max_steps_reached"``, ``"dt_min_reached"``,
+    ``"nonfinite"``) or ``"invalid:<check>"``.
+    """
+
+    initial_speed_nonfinite = "initial speed is NaN or infinite; give a value in m/s"
+    slack_wire_1 = (
+        "wire 1 is slack at t = 0 (T1(0) <= 0 N): the initial steady state needs a "
+        "pulling wire; check slope_angle (rad), the masses (kg) and the initial speed"
+    )
+    slack_wire_2 = (
+        "wire 2 is slack at t = 0 (T2(0) <= 0 N): car 2's weight along the slope does "
+        "not exceed its friction and damping; increase slope_angle (rad) or car 2's "
+        "mass (kg), lower rolling_friction or car_damping (N s/m), or the speed (m/s)"
+    )
+    law_end_time = (
+        "the motion law ends at a negative or infinite time: check its parameters "
+        "(deceleration must be > 0 m/s^2, duration > 0 s)"
+    )
+    wire_1_too_short = (
+        "wire_length_1 (m) is shorter than the travel of car 1 towards the capstan: "
+        "the car would reach the top station. Use a longer wire_length_1, or a shorter "
+        "stop"
+    )
+    wire_2_too_short = (
+        "wire_length_2 (m) is shorter than the travel of car 2 towards the capstan: "
+        "the car would reach the top station. Use a longer wire_length_2, or a shorter "
+        "stop"
+    )
+
+
+#: The members of :class:`RESULTS` that the scenario checks report, in check order.
+SCENARIO_CHECKS: tuple[str, ...] = (
+    "initial_speed_nonfinite",
+    "slack_wire_1",
+    "slack_wire_2",
+    "law_end_time",
+    "wire_1_too_short",
+    "wire_2_too_short",
+)
+
+
+def as_results(result) -> RESULTS:
+    """``result`` as a :class:`RESULTS` member (promoted from ``diffrax.RESULTS``)."""
+    if isinstance(result, RESULTS):
+        return result
+    return RESULTS.promote(result)
 
 
 class DifffunWarning(UserWarning):
@@ -66,6 +144,21 @@ def check(x, bad, msg: str):
             raise DifffunInputError(msg)
         return x
     return eqx.error_if(x, bad, msg)
+
+
+def check_result(x, bad, result: RESULTS):
+    """:func:`check` with the message of a :class:`RESULTS` member.
+
+    Eagerly the :class:`DifffunInputError` carries the member as ``.result``; under a
+    JAX transformation it is the member's ``error_if`` (the same message).
+    """
+    if _is_concrete(bad):
+        if bool(np.any(np.asarray(bad))):
+            err = DifffunInputError(RESULTS[result])
+            err.result = result
+            raise err
+        return x
+    return result.error_if(x, bad)
 
 
 def one_line(exc: BaseException) -> str:
