@@ -11,6 +11,8 @@ import subprocess
 import sys
 import textwrap
 
+import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -111,30 +113,43 @@ def test_failing_and_infeasible_points_do_not_poison_the_batch(base, table):
             assert out[name][j] == table[name][i], name
 
 
-def test_infeasibility_codes_agree_with_check_scenario(base):
-    from difffun import check_scenario
-
-    pts = {"wire_length_2": [39.0, 10.0, 39.0], "slope_angle": [0.12, 0.12, 0.0005]}
+def test_infeasible_status_is_the_member_check_scenario_reports(base):
+    """One list of checks: a point's status is the df.RESULTS member that
+    check_scenario raises for it (``.result`` of its error), with its message."""
+    pts = {
+        "wire_length_2": [39.0, 10.0, 39.0, 39.0],
+        "slope_angle": [0.12, 0.12, 0.0005, 0.12],
+        "law.duration": [12.0, 12.0, 12.0, -1.0],
+    }
     plan = _batch._make_plan(
         base, dict(pts), _batch._check_metrics(None), 0.01, base.options, "auto", 16
     )
     values = {k: np.asarray(v) for k, v in pts.items()}
     tree = (base.params, base.initial_speed, base.law)
-    codes, _ = _batch._feasibility(plan, tree, values)
-    assert [_batch._status_name(int(c)) for c in codes] == [
+    codes, info = _batch._feasibility(plan, tree, values)  # the sweep's own first step
+    status = [_batch._status_name(int(c)) for c in codes]
+    assert status == [
         "ok",
         "invalid:wire_2_too_short",
         "invalid:slack_wire_1",
+        "invalid:law_end_time",
     ]
-    for i, code in enumerate(codes):
-        p = base.params.replace(**{k: v[i] for k, v in pts.items()})
-        if code == 0:
-            check_scenario(p, base.initial_speed, df.CapstanKinematics(base.law), 24.0)
-        else:
-            with pytest.raises(df.DifffunInputError):
-                check_scenario(
-                    p, base.initial_speed, df.CapstanKinematics(base.law), 24.0
-                )
+    for i, s in enumerate(status):
+        p = base.params.replace(wire_length_2=pts["wire_length_2"][i],
+                                slope_angle=pts["slope_angle"][i])
+        law = eqx.tree_at(lambda lw: lw.duration, base.law,
+                          jnp.asarray(pts["law.duration"][i]))
+        drive = df.CapstanKinematics(law)
+        if s == "ok":
+            df.check_scenario(p, base.initial_speed, drive, base.duration)
+            continue
+        with pytest.raises(df.DifffunInputError) as err:
+            df.check_scenario(p, base.initial_speed, drive, base.duration)
+        name = s.removeprefix("invalid:")
+        assert bool(err.value.result == getattr(df.RESULTS, name)), (s, err.value)
+        assert str(err.value) == df.RESULTS[err.value.result]
+        assert info[name]["message"] == str(err.value)
+        assert info[name]["first_index"] == i and info[name]["count"] == 1
 
 
 def test_input_errors(base):

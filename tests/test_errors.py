@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import pytest
@@ -73,6 +74,29 @@ def test_solver_failure_is_reported_clearly():
     sol = df.plan(params, v0, df.ConstantDeceleration(0.25),
                   options=df.SolverOptions(max_steps=50), throw=False)
     assert not bool(sol.ok)
+
+
+def test_failures_are_one_type_results():
+    """Solution.result, the SimulationError and the scenario checks' errors all carry
+    a df.RESULTS member (diffrax's members plus one per scenario check)."""
+    params, v0 = df.paper_case("B")
+    starved = df.SolverOptions(max_steps=50)
+    sol = df.plan(params, v0, df.ConstantDeceleration(0.25), options=starved,
+                  throw=False)
+    assert isinstance(sol.result, df.RESULTS)
+    assert bool(sol.result == df.RESULTS.max_steps_reached)
+    assert bool(sol.result == df.RESULTS.promote(diffrax.RESULTS.max_steps_reached))
+    with pytest.raises(df.SimulationError, match="max_steps") as err:
+        df.plan(params, v0, df.ConstantDeceleration(0.25), options=starved)
+    assert bool(err.value.result == df.RESULTS.max_steps_reached)
+    good = _run(params, v0)
+    assert bool(good.result == df.RESULTS.successful) and df.RESULTS[good.result] == ""
+    bad, _ = df.paper_case("B", slope_angle=0.0)
+    with pytest.raises(df.DifffunInputError, match="wire 2 is slack") as err:
+        _run(bad, v0)
+    assert bool(err.value.result == df.RESULTS.slack_wire_2)
+    assert str(err.value) == df.RESULTS[df.RESULTS.slack_wire_2]
+    assert len(df.RESULTS) == len(diffrax.RESULTS) + 6  # diffrax's and 6 checks
 
 
 def test_bad_law_parameters():

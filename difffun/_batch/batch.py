@@ -63,7 +63,10 @@ Failures. A point whose solve fails (diverges, exceeds ``max_steps``) has ``ok =
 False``, NaN metrics and a status; a point that :func:`difffun.check_scenario` would
 reject (slack wire at t = 0, a wire shorter than the travel) is run as a feasible
 point and reported as ``"invalid:<reason>"`` with check_scenario's message. Neither
-changes the other points' results.
+changes the other points' results. Every status names a :class:`difffun.RESULTS`
+member: the solver's (both engines report them as ``simulate`` does) or the first
+failing check of ``scenario_checks`` (in _engine/simulate.py), the very list that
+check_scenario raises from.
 
 Devices. On a CPU-only machine JAX shows one device; to shard over N cores set
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` in the environment before
@@ -89,7 +92,9 @@ only its own shards (``jax.make_array_from_callback``), its devices run only tho
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import dataclasses
+import difflib
 import functools
 import math
 import os
@@ -108,14 +113,15 @@ from jax.sharding import PartitionSpec as P
 
 from .._plant import model
 from .._engine.drives import AbstractDrive, CapstanKinematics, Planner
-from .._errors import DifffunInputError
+from .._errors import RESULTS, SCENARIO_CHECKS, DifffunInputError
 from .._io import write_rows
 from .. import _objectives as objectives
 from .._objectives import METRIC_NAMES
 from .._objectives import metrics as core_metrics
 from .._plant.params import PARAM_UNITS, FunicularParams
 from .._scenario import Scenario
-from .._engine.simulate import _n_samples, check_scenario
+from .._engine.simulate import _n_samples, scenario_checks, simulate
+from .._engine.simulate import plan as plan_run
 from .._engine.solve import SolverOptions
 
 __all__ = [
@@ -146,17 +152,19 @@ SAMPLES_PER_STEP = 16
 #: mesh, one compile; agrees to ~1e-11 relative).
 DISPATCHES: tuple[str, ...] = ("per_device", "spmd")
 
-_STATUS = ("ok", "max_steps_reached", "dt_min_reached", "nonfinite")
-_INVALID = 100  # status codes >= this are infeasible inputs (see _PROBLEMS)
-
-# Infeasible-scenario checks, in check_scenario's order: (code, short reason).
-_PROBLEMS = (
-    ("slack_wire_1", "wire 1 is slack at t = 0"),
-    ("slack_wire_2", "wire 2 is slack at t = 0"),
-    ("law_end_time", "the motion law ends at a negative or infinite time"),
-    ("wire_1_too_short", "wire_length_1 is shorter than the travel of car 1"),
-    ("wire_2_too_short", "wire_length_2 is shorter than the travel of car 2"),
+#: The chunk functions' status codes: a point's :class:`~difffun.RESULTS` member as its
+#: index in this table (by name). A solver failure not named here is ``"nonfinite"``,
+#: as a failed fixed step is. The ``status`` column shows ``"ok"``, the name, or
+#: ``"invalid:<name>"`` for a scenario check.
+_STATUS_NAMES: tuple[str, ...] = (
+    "successful",
+    "max_steps_reached",
+    "dt_min_reached",
+    "nonfinite",
+    *SCENARIO_CHECKS,
 )
+_FIRST_CHECK = _STATUS_NAMES.index(SCENARIO_CHECKS[0])  # codes >= this: infeasible
+_OTHER_FAILURE = _STATUS_NAMES.index("nonfinite")
 
 _LENGTHS = ("wire_length_1", "wire_length_2")
 
@@ -197,8 +205,6 @@ def _check_sweep_names(base: Scenario, names) -> None:
     known = sweep_names(base)
     for name in names:
         if name not in known:
-            import difflib
-
             close = difflib.get_close_matches(name, known, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise DifffunInputError(
@@ -421,33 +427,40 @@ def _point(plan: _Plan, base: tuple, values: dict):
 
 
 # ------------------------------------------------------------------------------------
-# Per-point feasibility (the value checks of check_scenario, as a code, not an error)
+# Per-point status: RESULTS members as codes
 
 
-def _problem_code(plan: _Plan, base: tuple, values: dict):
-    """0 if check_scenario accepts the point, else _INVALID + index into _PROBLEMS.
+def _status_code(result) -> jax.Array:
+    """The status code (int32) of a :class:`~difffun.RESULTS` member: its index in
+    :data:`_STATUS_NAMES`."""
+    code = jnp.asarray(_OTHER_FAILURE, dtype=jnp.int32)
+    for i, name in reversed(list(enumerate(_STATUS_NAMES))):
+        code = jnp.where(result == getattr(RESULTS, name), jnp.int32(i), code)
+    return code
 
-    The same conditions as :func:`difffun.check_scenario` (after the per-field checks,
-    which :func:`sweep` makes eagerly), evaluated as a boolean per point so that an
-    infeasible point is reported rather than failing the whole batch. A test keeps
-    the two in step.
+
+def _status_name(code: int) -> str:
+    """The ``status`` column's text of a status code."""
+    name = _STATUS_NAMES[code]
+    if code >= _FIRST_CHECK:
+        return "invalid:" + name
+    return "ok" if name == "successful" else name
+
+
+def _scenario_status(plan: _Plan, base: tuple, values: dict):
+    """The status code of :func:`~difffun.scenario_checks` at one point: its first
+    failing check's member, or ``successful``.
+
+    The very checks of :func:`difffun.check_scenario` (after the per-field checks,
+    which :func:`sweep` makes eagerly), as a value per point, so that an infeasible
+    point is reported rather than failing the whole batch.
     """
     p, v0, law = _point(plan, base, values)
-    drive = _drive(plan, law)
-    st = model.initial_statics(p, v0)
-    end = drive.end_time(v0)
-    lo, hi = drive.imposed_travel(v0, plan.duration)
-    bad = [
-        st.tension1 <= 0,
-        st.tension2 <= 0,
-        ~jnp.isfinite(end) | (end < 0),
-        p.wire_length_1 <= hi,
-        p.wire_length_2 <= -lo,
-    ]
-    code = jnp.asarray(0)
-    for i in reversed(range(len(bad))):  # the first failing check wins
-        code = jnp.where(bad[i], _INVALID + i, code)
-    return code
+    checks, _ = scenario_checks(p, v0, _drive(plan, law), plan.duration)
+    result = RESULTS.successful
+    for bad, member in reversed(checks):  # the first failing check wins
+        result = RESULTS.where(bad, member, result)
+    return _status_code(result)
 
 
 # ------------------------------------------------------------------------------------
@@ -633,36 +646,97 @@ def _fast_chunk(plan: _Plan, base: tuple, values: dict):
     :func:`difffun.metrics`. The sample times are shared by the chunk, so the law is
     evaluated once per sample for all members.
     """
-    opts = plan.options
-    solver = opts.solver
-    duration = plan.duration
-    n_s = plan.n_samples
-    ts = jnp.linspace(0.0, duration, n_s)
-    slots = _slots(plan)
-    shared = _shared_time(plan)
-    adaptive = opts.fixed_dt is None
-    a_tab, b_tab, e_tab, c_tab = _tableau(solver)
     n_lanes = next(iter(values.values())).shape[0] if values else 1
+    loop = _FastLoop(plan, base, n_lanes)
+    S, y0 = jax.vmap(loop.lane_init, axis_name="lane")(values)
+    T0 = {
+        "t": jnp.asarray(0.0),
+        "next_k": jnp.asarray(1, jnp.int32),
+        "fresh": jnp.asarray(False),
+        "steps": jnp.asarray(0, jnp.int32),
+    }
+    if not loop.shared:
+        T0 = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_lanes,)), T0)
+    buf = (
+        tuple(
+            jnp.zeros((n_lanes, loop.n_s + loop.slots)).at[:, 0].set(a) for a in y0
+        )
+        if loop.slots
+        else ()
+    )
+    t_axes = None if loop.shared else 0
+    step = jax.vmap(
+        loop.adaptive_step if loop.adaptive else loop.fixed_step,
+        in_axes=(0, 0, t_axes),
+        out_axes=(0, t_axes, 0, 0),
+        axis_name="lane",
+    )
 
-    def ends_of(lane: _Lane):
-        breaks = jnp.clip(lane.drive.breakpoints(lane.v0), 0.0, duration)
-        return jnp.concatenate([breaks, jnp.asarray([duration])])
+    def cond(carry):
+        S, T, _ = carry
+        return jnp.any(loop.running(S, T))
 
-    def segment_end(ends, t):
-        # The first breakpoint (or the end of the run) strictly after t.
-        return jnp.min(jnp.where(ends > t, ends, duration))
+    def body(carry):
+        return loop.iterate(step, values, *carry)
 
-    def stages(lane, t, y, f_first, h, t_limit):
+    S, T, buf = jax.lax.while_loop(cond, body, (S, T0, buf))
+    return jax.vmap(loop.lane_metrics, axis_name="lane")(values, S, buf)
+
+
+class _FastLoop:
+    """The pieces of the fast engine's loop over one chunk (used while tracing).
+
+    Per member (under ``vmap`` over the chunk's points): :meth:`lane_init` (state,
+    FSAL derivative, first step), :meth:`adaptive_step` / :meth:`fixed_step` (one
+    step: :meth:`stages`, the error :meth:`_control`, the sample rows), and
+    :meth:`lane_metrics` (observe the samples, reduce). Over the chunk:
+    :meth:`running` and :meth:`iterate` (one iteration of the while loop).
+    A member's failure is a :class:`~difffun.RESULTS` member (``S["status"]``).
+    """
+
+    def __init__(self, plan: _Plan, base: tuple, n_lanes: int):
+        opts = plan.options
+        self.plan, self.base, self.n_lanes = plan, base, n_lanes
+        self.opts = opts
+        self.solver = opts.solver
+        self.duration = plan.duration
+        self.n_s = plan.n_samples
+        self.ts = jnp.linspace(0.0, plan.duration, plan.n_samples)
+        self.slots = _slots(plan)
+        self.shared = _shared_time(plan)
+        self.adaptive = opts.fixed_dt is None
+        self.a_tab, self.b_tab, self.e_tab, self.c_tab = _tableau(self.solver)
+        self.expo = (
+            1.0
+            / float(self.solver.error_order(diffrax.ODETerm(lambda t, y, args: y)))
+            if self.adaptive
+            else 0.0
+        )
+        self.fdt = None if self.adaptive else float(opts.fixed_dt)
+
+    # ---- the pieces of a step
+
+    def ends_of(self, lane: _Lane):
+        """The lane's breakpoints and the end of the run."""
+        breaks = jnp.clip(lane.drive.breakpoints(lane.v0), 0.0, self.duration)
+        return jnp.concatenate([breaks, jnp.asarray([self.duration])])
+
+    def segment_end(self, ends, t):
+        """The first breakpoint (or the end of the run) strictly after t."""
+        return jnp.min(jnp.where(ends > t, ends, self.duration))
+
+    def stages(self, lane, t, y, f_first, h, t_limit):
+        """The Runge–Kutta stages of a step of size ``h`` and the new state."""
         ks = [f_first]
-        for i, row in enumerate(a_tab):
+        for i, row in enumerate(self.a_tab):
             yi = _axpy(y, h, _lincomb(row, ks))
-            ti = jnp.minimum(t + c_tab[i] * h, t_limit)
+            ti = jnp.minimum(t + self.c_tab[i] * h, t_limit)
             ks.append(lane.field(ti, yi))
-        return ks, _axpy(y, h, _lincomb(b_tab, ks))
+        return ks, _axpy(y, h, _lincomb(self.b_tab, ks))
 
-    def fresh_f(lane, fresh, t, y, f_prev):
-        # After a breakpoint the FSAL derivative is the left limit: evaluate the field
-        # again, but only on iterations where some member of the chunk needs it.
+    def fresh_f(self, lane, fresh, t, y, f_prev):
+        """The FSAL derivative, evaluated again after a breakpoint (the left limit),
+        only on iterations where some member of the chunk needs it."""
         need = jax.lax.pmax(fresh.astype(jnp.int32), "lane") > 0
         return jax.lax.cond(
             need,
@@ -673,80 +747,93 @@ def _fast_chunk(plan: _Plan, base: tuple, values: dict):
             lambda: f_prev,
         )
 
-    def sample_rows(t0, t1, h, y, y1, ks, next_k):
+    def sample_rows(self, t0, t1, h, y, y1, ks, next_k):
         """The dense interpolant at ts[next_k], ..., ts[next_k + slots - 1] and how
         many of those lie in (t0, t1]."""
+        n_s = self.n_s
         k_stack = tuple(jnp.stack([h * k[i] for k in ks]) for i in range(len(y)))
-        interp = solver.interpolation_cls(t0=t0, t1=t1, y0=y, y1=y1, k=k_stack)
-        idx = next_k + jnp.arange(slots)
-        tk = ts[jnp.minimum(idx, n_s - 1)]
+        interp = self.solver.interpolation_cls(t0=t0, t1=t1, y0=y, y1=y1, k=k_stack)
+        idx = next_k + jnp.arange(self.slots)
+        tk = self.ts[jnp.minimum(idx, n_s - 1)]
         rows = jax.vmap(interp.evaluate)(tk)
         count = jnp.sum(((idx < n_s) & (tk <= t1)).astype(jnp.int32))
         return rows, count
 
     # ---- initial state, per member
-    def lane_init(v):
-        lane = _lane(plan, base, v)
+
+    def lane_init(self, v):
+        """(state dict, initial state) of one member."""
+        lane = _lane(self.plan, self.base, v)
         y0 = tuple(lane.drive.initial_state(lane.p, lane.st, lane.v0))
         f0 = lane.field(jnp.asarray(0.0), y0)
         S = {
             "y": y0,
             "f": f0,
             "accepted": jnp.asarray(0, jnp.int32),
-            "status": jnp.asarray(0, jnp.int32),
+            "status": RESULTS.successful,
         }
-        if adaptive:
-            rtol, atol = opts.rtol, opts.atol
-            # Initial step: Hairer, Nørsett & Wanner's algorithm, as diffrax's PID.
-            scale = tuple(atol + rtol * jnp.abs(a) for a in y0)
-            d0 = _rms([a / s for a, s in zip(y0, scale, strict=True)])
-            d1 = _rms([a / s for a, s in zip(f0, scale, strict=True)])
-            small = (d0 < 1e-5) | (d1 < 1e-5)
-            h0 = jnp.where(small, 1e-6, 0.01 * d0 / jnp.where(small, 1.0, d1))
-            f1 = lane.field(h0, _axpy(y0, h0, f0))
-            d2 = _rms([(a - b) / s for a, b, s in zip(f1, f0, scale, strict=True)]) / h0
-            max_d = jnp.maximum(d1, d2)
-            tiny = max_d <= 1e-15
-            h1 = jnp.where(
-                tiny,
-                jnp.maximum(1e-6, h0 * 1e-3),
-                (0.01 / jnp.where(tiny, 1.0, max_d)) ** expo,
-            )
+        if self.adaptive:
             S["dt"] = (
-                jnp.minimum(100 * h0, h1)
-                if opts.dt0 is None
-                else jnp.asarray(opts.dt0, float)
+                self._first_step(lane, y0, f0)
+                if self.opts.dt0 is None
+                else jnp.asarray(self.opts.dt0, float)
             )
         return S, y0
 
-    expo = (
-        1.0 / float(solver.error_order(diffrax.ODETerm(lambda t, y, args: y)))
-        if adaptive
-        else 0.0
-    )
-    S, y0 = jax.vmap(lane_init, axis_name="lane")(values)
-    T0 = {
-        "t": jnp.asarray(0.0),
-        "next_k": jnp.asarray(1, jnp.int32),
-        "fresh": jnp.asarray(False),
-        "steps": jnp.asarray(0, jnp.int32),
-    }
-    if not shared:
-        T0 = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_lanes,)), T0)
-    buf = (
-        tuple(jnp.zeros((n_lanes, n_s + slots)).at[:, 0].set(a) for a in y0)
-        if slots
-        else ()
-    )
-    t_axes = None if shared else 0
+    def _first_step(self, lane, y0, f0):
+        """Initial step: Hairer, Nørsett & Wanner's algorithm, as diffrax's PID."""
+        rtol, atol = self.opts.rtol, self.opts.atol
+        scale = tuple(atol + rtol * jnp.abs(a) for a in y0)
+        d0 = _rms([a / s for a, s in zip(y0, scale, strict=True)])
+        d1 = _rms([a / s for a, s in zip(f0, scale, strict=True)])
+        small = (d0 < 1e-5) | (d1 < 1e-5)
+        h0 = jnp.where(small, 1e-6, 0.01 * d0 / jnp.where(small, 1.0, d1))
+        f1 = lane.field(h0, _axpy(y0, h0, f0))
+        d2 = _rms([(a - b) / s for a, b, s in zip(f1, f0, scale, strict=True)]) / h0
+        max_d = jnp.maximum(d1, d2)
+        tiny = max_d <= 1e-15
+        h1 = jnp.where(
+            tiny,
+            jnp.maximum(1e-6, h0 * 1e-3),
+            (0.01 / jnp.where(tiny, 1.0, max_d)) ** self.expo,
+        )
+        return jnp.minimum(100 * h0, h1)
 
     # ---- one step, per member
-    def adaptive_step(v, S, T):
-        lane = _lane(plan, base, v)
-        rtol, atol = opts.rtol, opts.atol
+
+    def _control(self, h, dt, clipped, y, y1, ks):
+        """The error norm's verdict: (accepted, finite error, next step size).
+
+        The I-controller of diffrax's PIDController with its defaults: safety 0.9,
+        factor in [0.2, 10], never shrinking after an accepted step.
+        """
+        rtol, atol = self.opts.rtol, self.opts.atol
+        en = _rms(
+            [
+                h * e / (atol + rtol * jnp.maximum(jnp.abs(a), jnp.abs(b)))
+                for e, a, b in zip(_lincomb(self.e_tab, ks), y, y1, strict=True)
+            ]
+        )
+        finite = jnp.isfinite(en)
+        accept = finite & (en < 1)
+        inv = jnp.where(en > 0, 1.0 / jnp.where(en > 0, en, 1.0), jnp.inf)
+        factor = jnp.clip(
+            0.9 * inv**self.expo,
+            jnp.where(accept, 1.0, 0.2),
+            jnp.where(accept, 10.0, 0.9),
+        )
+        factor = jnp.where(finite, factor, 0.2)
+        # A step shortened to land on a breakpoint or a sample does not shrink the next.
+        dt_next = jnp.where(accept & clipped, jnp.maximum(factor * h, dt), factor * h)
+        return accept, finite, dt_next
+
+    def adaptive_step(self, v, S, T):
+        """One adaptive step of one member: (S, T, sample rows, accepted)."""
+        lane = _lane(self.plan, self.base, v)
+        n_s, ts, slots, duration = self.n_s, self.ts, self.slots, self.duration
         t, y, dt, next_k = T["t"], S["y"], S["dt"], T["next_k"]
-        f_first = fresh_f(lane, T["fresh"], t, y, S["f"])
-        seg = segment_end(ends_of(lane), t)
+        f_first = self.fresh_f(lane, T["fresh"], t, y, S["f"])
+        seg = self.segment_end(self.ends_of(lane), t)
         lim = seg
         if slots:  # at most `slots` samples per step
             last = next_k + slots - 1
@@ -756,32 +843,24 @@ def _fast_chunk(plan: _Plan, base: tuple, values: dict):
         clipped = dt >= lim - t
         h = jnp.where(clipped, lim - t, dt)
         t1 = jnp.where(clipped, lim, t + h)
-        ks, y1 = stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
-        en = _rms(
-            [
-                h * e / (atol + rtol * jnp.maximum(jnp.abs(a), jnp.abs(b)))
-                for e, a, b in zip(_lincomb(e_tab, ks), y, y1, strict=True)
-            ]
-        )
-        # The I-controller of diffrax's PIDController with its defaults: safety 0.9,
-        # factor in [0.2, 10], never shrinking after an accepted step.
-        finite = jnp.isfinite(en)
-        accept = finite & (en < 1)
-        inv = jnp.where(en > 0, 1.0 / jnp.where(en > 0, en, 1.0), jnp.inf)
-        factor = jnp.clip(
-            0.9 * inv**expo, jnp.where(accept, 1.0, 0.2), jnp.where(accept, 10.0, 0.9)
-        )
-        factor = jnp.where(finite, factor, 0.2)
-        # A step shortened to land on a breakpoint or a sample does not shrink the next.
-        dt_next = jnp.where(accept & clipped, jnp.maximum(factor * h, dt), factor * h)
+        ks, y1 = self.stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
+        accept, finite, dt_next = self._control(h, dt, clipped, y, y1, ks)
         steps = T["steps"] + 1
-        status = jnp.where(~accept & (t + dt_next <= t), jnp.where(finite, 2, 3), 0)
-        status = jnp.where(
-            (status == 0) & (steps >= opts.max_steps) & ~(accept & (t1 >= duration)),
-            1,
+        status = RESULTS.where(
+            ~accept & (t + dt_next <= t),
+            RESULTS.where(finite, RESULTS.dt_min_reached, RESULTS.nonfinite),
+            RESULTS.successful,
+        )
+        status = RESULTS.where(
+            (status == RESULTS.successful)
+            & (steps >= self.opts.max_steps)
+            & ~(accept & (t1 >= duration)),
+            RESULTS.max_steps_reached,
             status,
-        ).astype(jnp.int32)
-        rows, count = sample_rows(t, t1, h, y, y1, ks, next_k) if slots else ((), 0)
+        )
+        rows, count = (
+            self.sample_rows(t, t1, h, y, y1, ks, next_k) if slots else ((), 0)
+        )
         S_new = {
             "y": tuple(jnp.where(accept, a, b) for a, b in zip(y1, y, strict=True)),
             "f": tuple(
@@ -799,31 +878,38 @@ def _fast_chunk(plan: _Plan, base: tuple, values: dict):
         }
         return S_new, T_new, rows, accept
 
-    fdt = None if adaptive else float(opts.fixed_dt)
-
-    def fixed_step(v, S, T):
-        lane = _lane(plan, base, v)
+    def fixed_step(self, v, S, T):
+        """One constant step of one member: (S, T, sample rows, True)."""
+        lane = _lane(self.plan, self.base, v)
+        fdt, duration = self.fdt, self.duration
         t, y, next_k = T["t"], S["y"], T["next_k"]
-        f_first = fresh_f(lane, T["fresh"], t, y, S["f"])
-        seg = segment_end(ends_of(lane), t)
+        f_first = self.fresh_f(lane, T["fresh"], t, y, S["f"])
+        seg = self.segment_end(self.ends_of(lane), t)
         # Land on a breakpoint instead of leaving a sliver shorter than 1e-9 dt.
         clipped = fdt * (1 + 1e-9) >= seg - t
         h = jnp.where(clipped, seg - t, fdt)
         t1 = jnp.where(clipped, seg, t + h)
-        ks, y1 = stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
+        ks, y1 = self.stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
         finite = jnp.all(jnp.stack([jnp.isfinite(a) for a in y1]))
-        ok = S["status"] == 0
+        ok = S["status"] == RESULTS.successful
         steps = T["steps"] + 1
-        status = jnp.where(ok & ~finite, 3, S["status"])
-        status = jnp.where(
-            (status == 0) & (steps >= opts.max_steps) & (t1 < duration), 1, status
-        ).astype(jnp.int32)
-        rows, count = sample_rows(t, t1, h, y, y1, ks, next_k) if slots else ((), 0)
+        status = RESULTS.where(ok & ~finite, RESULTS.nonfinite, S["status"])
+        status = RESULTS.where(
+            (status == RESULTS.successful)
+            & (steps >= self.opts.max_steps)
+            & (t1 < duration),
+            RESULTS.max_steps_reached,
+            status,
+        )
+        rows, count = (
+            self.sample_rows(t, t1, h, y, y1, ks, next_k) if self.slots else ((), 0)
+        )
         S_new = {
             "y": y1,
             "f": tuple(ks[-1]),
             "status": status,
-            "accepted": S["accepted"] + (status == 0).astype(jnp.int32),
+            "accepted": S["accepted"]
+            + (status == RESULTS.successful).astype(jnp.int32),
         }
         T_new = {
             "t": t1,
@@ -833,45 +919,24 @@ def _fast_chunk(plan: _Plan, base: tuple, values: dict):
         }
         return S_new, T_new, rows, jnp.asarray(True)
 
-    step = jax.vmap(
-        adaptive_step if adaptive else fixed_step,
-        in_axes=(0, 0, t_axes),
-        out_axes=(0, t_axes, 0, 0),
-        axis_name="lane",
-    )
+    # ---- the loop over the chunk
 
-    def running(S, T):
+    def running(self, S, T):
+        """Which members still step."""
         t = T["t"]
-        if adaptive:
-            return (t < duration) & (S["status"] == 0)
-        return (t < duration) & (T["steps"] < opts.max_steps)
+        if self.adaptive:
+            return (t < self.duration) & (S["status"] == RESULTS.successful)
+        return (t < self.duration) & (T["steps"] < self.opts.max_steps)
 
-    def cond(carry):
-        S, T, _ = carry
-        return jnp.any(running(S, T))
-
-    def body(carry):
-        S, T, buf = carry
-        active = running(S, T)
-        if shared:
-            active = jnp.broadcast_to(active, (n_lanes,))
+    def iterate(self, step, values, S, T, buf):
+        """One iteration of the while loop: step every member, write its samples,
+        keep the new state of the members still running."""
+        active = self.running(S, T)
+        if self.shared:
+            active = jnp.broadcast_to(active, (self.n_lanes,))
         S_new, T_new, rows, _ = step(values, S, T)
-        if slots:
-            if shared:
-                # One window for everybody: a plain in-place dynamic-update-slice.
-                buf = tuple(
-                    jax.lax.dynamic_update_slice(b, r, (jnp.int32(0), T["next_k"]))
-                    for b, r in zip(buf, rows, strict=True)
-                )
-            else:
-                # Finished members write into the spare rows past the samples.
-                start = jnp.where(active, T["next_k"], n_s)
-                buf = tuple(
-                    jax.vmap(
-                        lambda bi, ri, si: jax.lax.dynamic_update_slice(bi, ri, (si,))
-                    )(b, r, start)
-                    for b, r in zip(buf, rows, strict=True)
-                )
+        if self.slots:
+            buf = self._write_rows(buf, rows, active, T["next_k"])
 
         def keep(new, old):
             return jnp.where(
@@ -879,45 +944,65 @@ def _fast_chunk(plan: _Plan, base: tuple, values: dict):
             )
 
         S = jax.tree_util.tree_map(keep, S_new, S)
-        T = T_new if shared else jax.tree_util.tree_map(keep, T_new, T)
+        T = T_new if self.shared else jax.tree_util.tree_map(keep, T_new, T)
         return S, T, buf
 
-    S, T, buf = jax.lax.while_loop(cond, body, (S, T0, buf))
+    def _write_rows(self, buf, rows, active, next_k):
+        """Write a step's sample rows into the per-member buffers."""
+        if self.shared:
+            # One window for everybody: a plain in-place dynamic-update-slice.
+            return tuple(
+                jax.lax.dynamic_update_slice(b, r, (jnp.int32(0), next_k))
+                for b, r in zip(buf, rows, strict=True)
+            )
+        # Finished members write into the spare rows past the samples.
+        start = jnp.where(active, next_k, self.n_s)
+        return tuple(
+            jax.vmap(lambda bi, ri, si: jax.lax.dynamic_update_slice(bi, ri, (si,)))(
+                b, r, start
+            )
+            for b, r in zip(buf, rows, strict=True)
+        )
 
     # ---- metrics, per member
-    def lane_metrics(v, S, buf):
-        lane = _lane(plan, base, v)
-        ok = S["status"] == 0
-        if slots:
-            ys = tuple(b[:n_s] for b in buf)
-            sampled = _observe(lane.drive, lane.p, lane.st, lane.v0, ts, ys)
+
+    def lane_metrics(self, v, S, buf):
+        """The metrics, ``status`` code and ``num_steps`` of one member."""
+        lane = _lane(self.plan, self.base, v)
+        ok = S["status"] == RESULTS.successful
+        if self.slots:
+            ys = tuple(b[: self.n_s] for b in buf)
+            sampled = _observe(lane.drive, lane.p, lane.st, lane.v0, self.ts, ys)
         else:  # stop distances only: the state at the end of the run
-            m_end = lane.drive.motion(
-                jnp.asarray(duration), jnp.stack(S["y"]), lane.p, lane.st, lane.v0
-            )
-            zero = jnp.zeros((1,))
-            sampled = _Sampled(
-                t=jnp.asarray([duration]),
-                car1_position=m_end.x1[None],
-                car2_position=m_end.x2[None],
-                car1_acceleration=zero,
-                car2_acceleration=zero,
-                car1_jerk=zero,
-                car2_jerk=zero,
-                wire1_tension=zero,
-                wire2_tension=zero,
-                motor_torque=zero,
-                end_time=jnp.asarray(lane.drive.end_time(lane.v0), dtype=float),
-                car1_final_speed=m_end.v1,
-                car2_final_speed=m_end.v2,
-            )
-        ms = _reduce_metrics(sampled, plan.metrics)
-        out = {k: jnp.where(ok, ms[k], jnp.nan) for k in plan.metrics}
-        out["status"] = S["status"]
+            sampled = self._final_state(lane, S["y"])
+        ms = _reduce_metrics(sampled, self.plan.metrics)
+        out = {k: jnp.where(ok, ms[k], jnp.nan) for k in self.plan.metrics}
+        out["status"] = _status_code(S["status"])
         out["num_steps"] = S["accepted"]
         return out
 
-    return jax.vmap(lane_metrics, axis_name="lane")(values, S, buf)
+    def _final_state(self, lane, y) -> _Sampled:
+        """The signals of the stop metrics from the state at the end of the run."""
+        duration = self.duration
+        m_end = lane.drive.motion(
+            jnp.asarray(duration), jnp.stack(y), lane.p, lane.st, lane.v0
+        )
+        zero = jnp.zeros((1,))
+        return _Sampled(
+            t=jnp.asarray([duration]),
+            car1_position=m_end.x1[None],
+            car2_position=m_end.x2[None],
+            car1_acceleration=zero,
+            car2_acceleration=zero,
+            car1_jerk=zero,
+            car2_jerk=zero,
+            wire1_tension=zero,
+            wire2_tension=zero,
+            motor_torque=zero,
+            end_time=jnp.asarray(lane.drive.end_time(lane.v0), dtype=float),
+            car1_final_speed=m_end.v1,
+            car2_final_speed=m_end.v2,
+        )
 
 
 def _observe(drive, p, st, v0, ts, ys) -> _Sampled:
@@ -962,9 +1047,6 @@ def _observe(drive, p, st, v0, ts, ys) -> _Sampled:
 
 def _core_point(plan: _Plan, base: tuple, values: dict):
     """Metrics of one point through simulate()/plan() (the reference engine)."""
-    from .._engine.simulate import plan as plan_run
-    from .._engine.simulate import simulate
-
     p, v0, law = _point(plan, base, values)
     dt_save = plan.duration / (plan.n_samples - 1)
     kwargs = dict(
@@ -977,20 +1059,7 @@ def _core_point(plan: _Plan, base: tuple, values: dict):
             p, v0, law, car=int(plan.on[-1]), algebraic=plan.algebraic, **kwargs
         )
     ms = core_metrics(sol)
-    index = sol.result._value
-    names = list(diffrax.RESULTS._name_to_item)
-    # diffrax result -> our status codes (0 ok, 1 max steps, 2 dt min, 3 nonfinite)
-    table = np.zeros(len(names), dtype=np.int32)
-    for i, name in enumerate(names):
-        if name == "successful":
-            table[i] = 0
-        elif name == "max_steps_reached":
-            table[i] = 1
-        elif name == "dt_min_reached":
-            table[i] = 2
-        else:
-            table[i] = 3
-    status = jnp.asarray(table)[index]
+    status = _status_code(sol.result)
     ok = status == 0
     out = {k: jnp.where(ok, ms[k], jnp.nan) for k in plan.metrics}
     out["status"] = status
@@ -1058,7 +1127,7 @@ def _spmd_chunk_function(plan: _Plan, mesh: Mesh):
 @functools.lru_cache(maxsize=64)
 def _problem_function(plan: _Plan):
     return jax.jit(
-        jax.vmap(lambda base, v: _problem_code(plan, base, v), in_axes=(None, 0))
+        jax.vmap(lambda base, v: _scenario_status(plan, base, v), in_axes=(None, 0))
     )
 
 
@@ -1243,15 +1312,7 @@ def sweep(
             invalid on its own (negative mass, ...), inconsistent point lists.
     """
     t_start = time.perf_counter()
-    if not isinstance(base, Scenario):
-        raise DifffunInputError(
-            f"base must be a difffun.Scenario; got {type(base).__name__}"
-        )
-    if dispatch not in DISPATCHES:
-        raise DifffunInputError(
-            f"dispatch must be one of {', '.join(map(repr, DISPATCHES))}; got "
-            f"{dispatch!r}"
-        )
+    _check_sweep_args(base, dispatch)
     cols, shape, axes = _points(points)
     _check_sweep_names(base, cols)
     swept = list(cols)
@@ -1271,7 +1332,7 @@ def sweep(
     # Per-point feasibility: infeasible points run as a feasible one (so that they
     # cannot fail the batch) and are reported afterwards.
     codes, invalid_info = _feasibility(plan, base_tree, values)
-    invalid = codes >= _INVALID
+    invalid = codes >= _FIRST_CHECK
     if np.any(invalid):
         good = int(np.flatnonzero(~invalid)[0])
         values = {k: np.where(invalid, v[good], v) for k, v in values.items()}
@@ -1279,19 +1340,57 @@ def sweep(
     out, run = _execute(
         plan, base, base_tree, values, devices, chunk_size, progress, dispatch
     )
+    columns = _table_columns(
+        {k: cols[k] for k in (*swept, *derived)}, metric_names, out, codes, invalid
+    )
+    info = _table_info(plan, options, columns, invalid, invalid_info, run, t_start)
+    info["keep_total_length"] = bool(derived)
+    ok = columns["ok"]
+    info["mean_steps"] = (
+        float(np.mean(columns["num_steps"][ok])) if ok.any() else None
+    )
+    return SweepTable(
+        columns=columns,
+        parameters=(*swept, *derived),
+        metrics=metric_names,
+        shape=shape,
+        axes=axes,
+        info=info,
+    )
 
+
+def _check_sweep_args(base, dispatch) -> None:
+    if not isinstance(base, Scenario):
+        raise DifffunInputError(
+            f"base must be a difffun.Scenario; got {type(base).__name__}"
+        )
+    if dispatch not in DISPATCHES:
+        raise DifffunInputError(
+            f"dispatch must be one of {', '.join(map(repr, DISPATCHES))}; got "
+            f"{dispatch!r}"
+        )
+
+
+def _table_columns(params: dict, metric_names, out: dict, codes, invalid) -> dict:
+    """The table's columns: the point's values, ok, the metrics, num_steps, status."""
     status = np.where(invalid, codes, out["status"].astype(int))
     ok = status == 0
     columns: dict[str, np.ndarray] = {
-        k: np.asarray(cols[k], dtype=float) for k in (*swept, *derived)
+        k: np.asarray(v, dtype=float) for k, v in params.items()
     }
     columns["ok"] = ok
     for m in metric_names:
         columns[m] = np.where(ok, out[m], np.nan)
     columns["num_steps"] = np.where(invalid, 0, out["num_steps"]).astype(int)
     columns["status"] = np.array([_status_name(int(c)) for c in status], dtype=object)
+    return columns
+
+
+def _table_info(plan, options, columns, invalid, invalid_info, run, t_start) -> dict:
+    """``SweepTable.info`` (less keep_total_length and mean_steps)."""
+    ok = columns["ok"]
     n_points = int(ok.size)
-    info = {
+    return {
         "engine": plan.engine,
         "points": n_points,
         "ok": int(ok.sum()),
@@ -1306,17 +1405,7 @@ def sweep(
         "atol": options.atol,
         "fixed_dt": options.fixed_dt,
         "solver": type(options.solver).__name__,
-        "keep_total_length": bool(derived),
-        "mean_steps": float(np.mean(columns["num_steps"][ok])) if ok.any() else None,
     }
-    return SweepTable(
-        columns=columns,
-        parameters=(*swept, *derived),
-        metrics=metric_names,
-        shape=shape,
-        axes=axes,
-        info=info,
-    )
 
 
 def _keep_total_length(base: Scenario, cols: dict, keep: bool | None) -> list[str]:
@@ -1351,8 +1440,6 @@ def _check_metrics(metrics) -> tuple[str, ...]:
         raise DifffunInputError("give at least one metric")
     for m in names:
         if m not in METRIC_NAMES:
-            import difflib
-
             close = difflib.get_close_matches(m, METRIC_NAMES, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise DifffunInputError(
@@ -1408,19 +1495,19 @@ def _make_plan(base, cols, metric_names, dt_save, options, engine, samples_per_s
 
 
 def _feasibility(plan, base_tree, values):
-    """Per-point problem codes, and check_scenario's message for each kind found."""
+    """Per-point status codes of the scenario checks, and for each failing check
+    found: its count, first point and message (check_scenario's, from RESULTS)."""
     fn = _problem_function(plan)
     codes = np.asarray(fn(base_tree, {k: jnp.asarray(v) for k, v in values.items()}))
     info = {}
-    for code in np.unique(codes[codes >= _INVALID]):
-        idx = int(np.flatnonzero(codes == code)[0])
-        key = _PROBLEMS[int(code) - _INVALID][0]
-        info[key] = {
+    for code in np.unique(codes[codes >= _FIRST_CHECK]):
+        name = _STATUS_NAMES[int(code)]
+        info[name] = {
             "count": int(np.sum(codes == code)),
-            "first_index": idx,
-            "message": _message_of(plan, base_tree, values, idx, key),
+            "first_index": int(np.flatnonzero(codes == code)[0]),
+            "message": RESULTS[getattr(RESULTS, name)],
         }
-    if codes.size and np.all(codes >= _INVALID):
+    if codes.size and np.all(codes >= _FIRST_CHECK):
         first = next(iter(info.values()))
         raise DifffunInputError(
             "every point of the sweep is infeasible; e.g. point "
@@ -1449,41 +1536,12 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress, dispa
     ]
     if not mine:
         raise DifffunInputError("none of the sweep's devices belongs to this process")
-    platform = devices[0].platform
-    v0 = base_tree[1]
-    n_state = int(
-        _drive(plan, base.law)
-        .initial_state(base.params, model.initial_statics(base.params, v0), v0)
-        .shape[0]
-    )
     budget = _memory_budget(devices)
-    if chunk_size is not None:
-        if int(chunk_size) < 1:
-            raise DifffunInputError("chunk_size must be >= 1")
-        lanes = math.ceil(int(chunk_size) / n_dev)
-    else:
-        cap = max(1, budget // _estimate_point_bytes(plan, n_state))
-        lanes = _lanes_per_device(n_points, n_dev, _default_target(platform, plan), cap)
-    adjustable = chunk_size is None
-    sharding = NamedSharding(mesh, P("points"))
-    if dispatch == "spmd":
-        compiled, compile_s, per_point, lanes = _compiled_spmd(
-            plan, mesh, base_tree, values, lanes, budget, adjustable=adjustable
-        )
-        n_exe = 1
-        base_dev = jax.device_put(base_tree, NamedSharding(mesh, P()))
-    else:
-        executables, compile_s, per_point, lanes = _compiled(
-            plan,
-            [d for _, d in mine],
-            base_tree,
-            values,
-            lanes,
-            budget,
-            adjustable=adjustable,
-        )
-        n_exe = len(executables)
-        base_on = [jax.device_put(base_tree, d) for _, d in mine]
+    lanes = _initial_lanes(plan, base, base_tree, devices, n_points, chunk_size, budget)
+    runner = _Runner(plan, mesh, mine, dispatch)
+    compile_s, per_point, lanes = runner.compile(
+        base_tree, values, lanes, budget, adjustable=chunk_size is None
+    )
     chunk = lanes * n_dev
     n_chunks = math.ceil(n_points / chunk)
     padded = n_chunks * chunk
@@ -1495,55 +1553,16 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress, dispa
         report = progress
     else:
         report = _Progress(n_chunks, n_points) if progress else None
-
-    outs: list = []
-    shards: dict = {}
-    pending: list = []
-
-    def launch(i):
-        # Chunk i on the mesh, computed asynchronously; the result is a dict of
-        # global arrays sharded like the chunk.
-        piece = _to_mesh(
-            {k: v[i * chunk : (i + 1) * chunk] for k, v in pad.items()}, sharding
-        )
-        if dispatch == "spmd":
-            return compiled(base_dev, piece)
-        # Every device's shard through the same single-device program (one compile
-        # per device of one HLO module), on `lanes` points each.
-        local = {
-            k: {s.device: s.data for s in a.addressable_shards}
-            for k, a in piece.items()
-        }
-        res = [
-            exe(b, {k: local[k][d] for k in piece})
-            for (_, d), exe, b in zip(mine, executables, base_on, strict=True)
-        ]
-        return _assemble(res, sharding)
-
-    def collect(out):
-        if not shards:
-            # Where each share lives: the devices that hold the result's shards.
-            for piece in out["status"].addressable_shards:
-                shards[str(piece.device)] = int(piece.data.shape[0])
-        outs.append(_from_mesh(out))
-        if report is not None:
-            report(len(outs), min(len(outs) * chunk, n_points))
-
     t_run = time.perf_counter()
-    for i in range(n_chunks):
-        pending.append(launch(i))
-        if len(pending) == 2:  # keep one chunk queued while the previous one finishes
-            collect(pending.pop(0))
-    while pending:
-        collect(pending.pop(0))
+    outs, shards = _run_chunks(runner, pad, n_chunks, chunk, n_points, report)
     run_s = time.perf_counter() - t_run
     merged = {k: np.concatenate([o[k] for o in outs])[:n_points] for k in outs[0]}
     run = {
         "dispatch": dispatch,
-        "executables": n_exe,
+        "executables": runner.n_exe,
         "devices": [str(d) for d in devices],
         "device_kind": devices[0].device_kind,
-        "platform": platform,
+        "platform": devices[0].platform,
         "process_count": jax.process_count(),
         "chunk_size": chunk,
         "chunks": n_chunks,
@@ -1557,21 +1576,104 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress, dispa
     return merged, run
 
 
-def _status_name(code: int) -> str:
-    if code >= _INVALID:
-        return "invalid:" + _PROBLEMS[code - _INVALID][0]
-    return _STATUS[code]
+def _initial_lanes(plan, base, base_tree, devices, n_points, chunk_size, budget):
+    """Points per device of a chunk before compiling: ``chunk_size`` split over the
+    devices, or the default target within the a-priori memory estimate."""
+    n_dev = len(devices)
+    if chunk_size is not None:
+        if int(chunk_size) < 1:
+            raise DifffunInputError("chunk_size must be >= 1")
+        return math.ceil(int(chunk_size) / n_dev)
+    v0 = base_tree[1]
+    n_state = int(
+        _drive(plan, base.law)
+        .initial_state(base.params, model.initial_statics(base.params, v0), v0)
+        .shape[0]
+    )
+    cap = max(1, budget // _estimate_point_bytes(plan, n_state))
+    target = _default_target(devices[0].platform, plan)
+    return _lanes_per_device(n_points, n_dev, target, cap)
 
 
-def _message_of(plan, base_tree, values, idx, key) -> str:
-    """check_scenario's own message for one infeasible point (eager)."""
-    point = {k: jnp.asarray(v[idx]) for k, v in values.items()}
-    p, v0, law = _point(plan, base_tree, point)
-    try:
-        check_scenario(p, v0, _drive(plan, law), plan.duration)
-    except DifffunInputError as e:
-        return str(e)
-    return dict(_PROBLEMS)[key]  # pragma: no cover - the two checks disagree
+class _Runner:
+    """A sweep's compiled chunk function(s) and how to launch one chunk on the mesh."""
+
+    def __init__(self, plan, mesh, mine, dispatch):
+        self.plan, self.mesh, self.mine, self.dispatch = plan, mesh, mine, dispatch
+        self.sharding = NamedSharding(mesh, P("points"))
+
+    def compile(self, base_tree, values, lanes, budget, *, adjustable):
+        """Compile (or fetch) for ``lanes`` points per device; put the base on the
+        devices. Returns (compile seconds, bytes per point, lanes)."""
+        if self.dispatch == "spmd":
+            self.compiled, compile_s, per_point, lanes = _compiled_spmd(
+                self.plan, self.mesh, base_tree, values, lanes, budget,
+                adjustable=adjustable,
+            )
+            self.n_exe = 1
+            self.base_dev = jax.device_put(base_tree, NamedSharding(self.mesh, P()))
+        else:
+            self.executables, compile_s, per_point, lanes = _compiled(
+                self.plan,
+                [d for _, d in self.mine],
+                base_tree,
+                values,
+                lanes,
+                budget,
+                adjustable=adjustable,
+            )
+            self.n_exe = len(self.executables)
+            self.base_on = [jax.device_put(base_tree, d) for _, d in self.mine]
+        return compile_s, per_point, lanes
+
+    def launch(self, piece: dict):
+        """One chunk (NumPy columns) on the mesh, computed asynchronously; the result
+        is a dict of global arrays sharded like the chunk."""
+        piece = _to_mesh(piece, self.sharding)
+        if self.dispatch == "spmd":
+            return self.compiled(self.base_dev, piece)
+        # Every device's shard through the same single-device program (one compile
+        # per device of one HLO module), on `lanes` points each.
+        local = {
+            k: {s.device: s.data for s in a.addressable_shards}
+            for k, a in piece.items()
+        }
+        res = [
+            exe(b, {k: local[k][d] for k in piece})
+            for (_, d), exe, b in zip(
+                self.mine, self.executables, self.base_on, strict=True
+            )
+        ]
+        return _assemble(res, self.sharding)
+
+
+def _run_chunks(runner: _Runner, pad: dict, n_chunks, chunk, n_points, report):
+    """Launch every chunk, keeping one queued while the previous one finishes.
+
+    Returns the chunks' results as NumPy (in order) and where each device's share
+    lived (device name -> points).
+    """
+    outs: list = []
+    shards: dict = {}
+    pending: list = []
+
+    def collect(out):
+        if not shards:
+            # Where each share lives: the devices that hold the result's shards.
+            for piece in out["status"].addressable_shards:
+                shards[str(piece.device)] = int(piece.data.shape[0])
+        outs.append(_from_mesh(out))
+        if report is not None:
+            report(len(outs), min(len(outs) * chunk, n_points))
+
+    for i in range(n_chunks):
+        piece = {k: v[i * chunk : (i + 1) * chunk] for k, v in pad.items()}
+        pending.append(runner.launch(piece))
+        if len(pending) == 2:  # keep one chunk queued while the previous one finishes
+            collect(pending.pop(0))
+    while pending:
+        collect(pending.pop(0))
+    return outs, shards
 
 
 def _compiled(plan, devices, base_tree, values, lanes, budget, *, adjustable):
@@ -1617,8 +1719,6 @@ def _compiled(plan, devices, base_tree, values, lanes, budget, *, adjustable):
         lowered = [lower_for(d, lanes) for d in devs]
         if len(lowered) == 1:
             return [lowered[0].compile()]
-        import concurrent.futures
-
         # XLA's CPU compiler already splits its code generation over threads: on a
         # small host, concurrent compiles only contend (measured on 2 cores: 3
         # compiles in 2 threads took 1.4x the serial time).

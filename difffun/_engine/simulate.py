@@ -13,14 +13,21 @@ import numpy as np
 
 from .._plant import model
 from .drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
-from .._errors import DifffunInputError, LawNotFollowedWarning, _is_concrete, check
+from .._errors import (
+    RESULTS,
+    DifffunInputError,
+    LawNotFollowedWarning,
+    _is_concrete,
+    as_results,
+    check_result,
+)
 from .._laws import AbstractMotionLaw
 from .._plant.params import FunicularParams
 from .slack import slack_intervals
 from .solution import Solution
 from .solve import SolverOptions, integrate, raise_if_failed
 
-__all__ = ["simulate", "plan", "check_scenario", "as_drive"]
+__all__ = ["simulate", "plan", "check_scenario", "scenario_checks", "as_drive"]
 
 
 def as_drive(drive) -> AbstractDrive:
@@ -38,13 +45,52 @@ def as_drive(drive) -> AbstractDrive:
     )
 
 
+def scenario_checks(p: FunicularParams, v0, drive: AbstractDrive, duration, guard=None):
+    """The value checks of a scenario, in order, each with the member that names it.
+
+    Args:
+        p: the parameters (already :meth:`~difffun.FunicularParams.validate`-d).
+        v0: the initial speed, m/s (a scalar).
+        drive: the drive.
+        duration: the run's length, s.
+        guard: ``guard(v0, bad, member) -> v0``, applied after each check before the
+            next is computed (:func:`check_scenario` raises through it, so a later
+            check never sees a scenario an earlier one rejected); ``None``: none.
+
+    Returns:
+        ``(checks, v0)``: ``checks`` a list of ``(bad, member)`` (``bad`` a boolean,
+        ``member`` the :class:`~difffun.RESULTS` member), and ``v0`` as passed
+        through ``guard``. The first failing check of a point is its reason.
+    """
+    checks = []
+
+    def add(bad, member):
+        nonlocal v0
+        checks.append((bad, member))
+        if guard is not None:
+            v0 = guard(v0, bad, member)
+
+    add(~jnp.isfinite(v0), RESULTS.initial_speed_nonfinite)
+    st = model.initial_statics(p, v0)
+    add(st.tension1 <= 0, RESULTS.slack_wire_1)
+    add(st.tension2 <= 0, RESULTS.slack_wire_2)
+    end = drive.end_time(v0)
+    add(~jnp.isfinite(end) | (end < 0), RESULTS.law_end_time)
+    lo, hi = drive.imposed_travel(v0, duration)
+    add(p.wire_length_1 <= hi, RESULTS.wire_1_too_short)
+    add(p.wire_length_2 <= -lo, RESULTS.wire_2_too_short)
+    return checks, v0
+
+
 def check_scenario(params: FunicularParams, initial_speed, drive, duration):
     """Validate a scenario; return (checked params, checked v0, statics).
 
-    Checks every parameter (:meth:`FunicularParams.validate`), a finite initial speed,
-    that neither wire is slack at t = 0 and that both wires are longer than the travel
-    of the imposed law. Eagerly the errors are :class:`~difffun.DifffunInputError`;
-    under jit they are equinox runtime errors with the same message.
+    Checks every parameter (:meth:`FunicularParams.validate`), then
+    :func:`scenario_checks`: a finite initial speed, that neither wire is slack at
+    t = 0, a law that ends, and that both wires are longer than the travel of the
+    imposed law. Eagerly the errors are :class:`~difffun.DifffunInputError` (with the
+    failing :class:`~difffun.RESULTS` member as ``.result``); under jit they are
+    equinox runtime errors with the same message.
     """
     p = params.validate(scalar=True)
     v0 = jnp.asarray(initial_speed, dtype=float)
@@ -54,45 +100,7 @@ def check_scenario(params: FunicularParams, initial_speed, drive, duration):
             f"{v0.shape}. For several speeds, map the run: jax.vmap(lambda v: "
             "df.simulate(params, v, law))(speeds)"
         )
-    v0 = check(
-        v0, ~jnp.isfinite(v0), "initial speed is NaN or infinite; give a value in m/s"
-    )
-    st = model.initial_statics(p, v0)
-    v0 = check(
-        v0,
-        st.tension1 <= 0,
-        "wire 1 is slack at t = 0 (T1(0) <= 0 N): the initial steady state needs a "
-        "pulling wire; check slope_angle (rad), the masses (kg) and the initial speed",
-    )
-    v0 = check(
-        v0,
-        st.tension2 <= 0,
-        "wire 2 is slack at t = 0 (T2(0) <= 0 N): car 2's weight along the slope does "
-        "not exceed its friction and damping; increase slope_angle (rad) or car 2's "
-        "mass (kg), lower rolling_friction or car_damping (N s/m), or the speed (m/s)",
-    )
-    end = drive.end_time(v0)
-    v0 = check(
-        v0,
-        ~jnp.isfinite(end) | (end < 0),
-        "the motion law ends at a negative or infinite time: check its parameters "
-        "(deceleration must be > 0 m/s^2, duration > 0 s)",
-    )
-    lo, hi = drive.imposed_travel(v0, duration)
-    v0 = check(
-        v0,
-        p.wire_length_1 <= hi,
-        "wire_length_1 (m) is shorter than the travel of car 1 towards the capstan: "
-        "the car would reach the top station. Use a longer wire_length_1, or a shorter "
-        "stop",
-    )
-    v0 = check(
-        v0,
-        p.wire_length_2 <= -lo,
-        "wire_length_2 (m) is shorter than the travel of car 2 towards the capstan: "
-        "the car would reach the top station. Use a longer wire_length_2, or a shorter "
-        "stop",
-    )
+    _, v0 = scenario_checks(p, v0, drive, duration, guard=check_result)
     return p, v0, model.initial_statics(p, v0)
 
 
@@ -300,7 +308,7 @@ def _to_solution(
         impulse_times=breaks,
         torque_impulses=impulses,
         energy=energy,
-        result=sol.result,
+        result=as_results(sol.result),
         num_steps=sol.stats["num_accepted_steps"],
         params=p,
         initial_speed=v0,

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import diffrax
 import equinox as eqx
 import numpy as np
 from jaxtyping import Array
 
+from .._errors import RESULTS
 from .._io import write_csv
 from .._objectives import has_stopped
 from .._plant.params import FunicularParams
@@ -71,7 +71,8 @@ class Solution(eqx.Module):
             ``input`` (∫MΘ̇ dt plus the work of the impulses after t = 0; every
             sample at t = 0 is the right limit 0+), ``dissipated`` (∫P_d),
             ``stiffness_variation`` (∫P_k) and ``mass_transfer`` (∫P_m), J.
-        result: the ``diffrax.RESULTS`` of the solve (check :attr:`ok`).
+        result: the :class:`~difffun.RESULTS` member of the solve (check :attr:`ok`;
+            ``df.RESULTS[sol.result]`` is its message).
         num_steps: accepted solver steps.
         params: the parameters of the run; initial_speed: v0, m/s.
         slack: for tension-only wires (``params.tension_only``), the
@@ -101,7 +102,7 @@ class Solution(eqx.Module):
     impulse_times: Array
     torque_impulses: Array
     energy: dict | None
-    result: diffrax.RESULTS
+    result: RESULTS
     num_steps: Array
     params: FunicularParams
     initial_speed: Array
@@ -111,7 +112,7 @@ class Solution(eqx.Module):
     @property
     def ok(self):
         """True where the solver reached the end of the run (per batch member)."""
-        return self.result == diffrax.RESULTS.successful
+        return self.result == RESULTS.successful
 
     @property
     def car1_stopped(self):

@@ -7,11 +7,20 @@ discontinuities and failure reporting behave the same everywhere.
 
 from __future__ import annotations
 
+import numbers
+
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
-from .._errors import DifffunInputError, SimulationError
+from .._errors import (
+    RESULTS,
+    SCENARIO_CHECKS,
+    DifffunInputError,
+    SimulationError,
+    as_results,
+)
 
 __all__ = [
     "SolverOptions",
@@ -88,14 +97,10 @@ class SolverOptions(eqx.Module):
 
 
 def _is_number(x) -> bool:
-    import numbers
-
     return isinstance(x, numbers.Real) and not isinstance(x, bool)
 
 
 def _is_integer(x) -> bool:
-    import numbers
-
     return isinstance(x, numbers.Integral) and not isinstance(x, bool)
 
 
@@ -243,7 +248,28 @@ def _saveat(ts, dense: bool) -> diffrax.SaveAt:
     return diffrax.SaveAt(ts=ts, dense=dense)
 
 
-_MESSAGES = {
+#: Every member of :class:`~difffun.RESULTS` a failure message names, by name: the
+#: solver's (diffrax's, which every solve reports) and the scenario checks'.
+_NAMES: tuple[str, ...] = (
+    "successful",
+    "max_steps_reached",
+    "singular",
+    "breakdown",
+    "stagnation",
+    "conlim",
+    "nonfinite_input",
+    "nonlinear_max_steps_reached",
+    "nonlinear_divergence",
+    "nonfinite",
+    "dt_min_reached",
+    "event_occurred",
+    "max_steps_rejected",
+    "internal_error",
+    *SCENARIO_CHECKS,
+)
+
+#: What to do about a solver failure: these sentences replace diffrax's messages.
+_ADVICE = {
     "max_steps_reached": (
         "the ODE solver hit max_steps before the end of the run: raise max_steps "
         "(SolverOptions(max_steps=...)), loosen rtol/atol, or check that the "
@@ -256,35 +282,53 @@ _MESSAGES = {
 }
 
 
+def _sentence(name: str) -> str:
+    """The user-facing sentence of the member ``name``."""
+    if name == "successful":
+        return ""
+    if name in _ADVICE:
+        return _ADVICE[name]
+    if name in SCENARIO_CHECKS:
+        return RESULTS[getattr(RESULTS, name)]
+    return f"the ODE solver failed ({name})"
+
+
+def _known() -> list[tuple[str, RESULTS]]:
+    # Only the names this diffrax has (a later one may drop or rename a member).
+    return [(n, getattr(RESULTS, n)) for n in _NAMES if hasattr(RESULTS, n)]
+
+
 def failure_message(result) -> str:
-    """A user-facing sentence for a concrete ``diffrax.RESULTS`` value."""
-    for name, item in diffrax.RESULTS._name_to_item.items():
-        if result == item:
-            if name == "successful":
-                return ""
-            return _MESSAGES.get(name, f"the ODE solver failed ({name})")
+    """A user-facing sentence for a concrete result (a :class:`~difffun.RESULTS` or
+    ``diffrax.RESULTS`` member; of a batch, the first failure); ``""`` if successful."""
+    result = as_results(result)
+    if not bool(jnp.any(result != RESULTS.successful)):
+        return ""
+    for name, item in _known():
+        if name != "successful" and bool(jnp.any(result == item)):
+            return _sentence(name)
     return "the ODE solver failed"
 
 
 def raise_if_failed(x, result, what: str = "simulation"):
     """Return ``x``; raise a clear error if ``result`` is not successful.
 
-    Eagerly this raises :class:`~difffun.SimulationError`; under jit it is an
-    ``eqx.branched_error_if`` with the same messages.
+    ``result``: a :class:`~difffun.RESULTS` or ``diffrax.RESULTS`` member. Eagerly
+    this raises :class:`~difffun.SimulationError` (its ``.result`` the member); under
+    jit it is an ``eqx.branched_error_if`` with the same messages.
     """
-    names = list(diffrax.RESULTS._name_to_item)
-    msgs = [
-        f"{what} failed: " + _MESSAGES.get(n, f"the ODE solver failed ({n})")
-        for n in names
-    ]
-    index = result._value
-    import jax
-
-    if not isinstance(index, jax.core.Tracer):
-        if bool(jnp.any(index != diffrax.RESULTS.successful._value)):
-            bad = int(jnp.max(index))
-            raise SimulationError(msgs[bad])
+    result = as_results(result)
+    failed = result != RESULTS.successful
+    if not isinstance(failed, jax.core.Tracer):
+        if bool(jnp.any(failed)):
+            err = SimulationError(f"{what} failed: " + failure_message(result))
+            err.result = result
+            raise err
         return x
-    return eqx.branched_error_if(
-        x, index != diffrax.RESULTS.successful._value, index, msgs
-    )
+    known = _known()
+    msgs = [f"{what} failed: " + _sentence(n) for n, _ in known]
+    msgs.append(f"{what} failed: the ODE solver failed")
+    index = jnp.asarray(len(known), dtype=jnp.int32)
+    for i, (_, item) in reversed(list(enumerate(known))):
+        index = jnp.where(result == item, jnp.int32(i), index)
+    return eqx.branched_error_if(x, failed, index, msgs)
