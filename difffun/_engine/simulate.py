@@ -120,12 +120,36 @@ def _run(
     audit: bool,
     throw: bool,
 ) -> Solution:
+    """One run: check, integrate, observe at the samples, assemble the Solution."""
     p, v0, st = check_scenario(params, v0, drive, duration)
-    R = p.capstan_radius
-    inertia = model.capstan_inertia(p)
     ts = jnp.linspace(0.0, duration, n_samples)
     breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
     n_base = drive.initial_state(p, st, v0).shape[0]
+    sol, ys, ys_breaks = _integrate_run(
+        drive, p, st, v0, duration, ts, breaks, options, audit
+    )
+    if throw:
+        ys = raise_if_failed(ys, sol.result)
+    motion, jerk, followed = _observe_samples(drive, p, st, v0, n_base, ts, ys)
+    impulses, impulse_work = _breakpoint_impulses(
+        drive, p, st, v0, n_base, duration, breaks, ys_breaks
+    )
+    energy = None
+    if audit:
+        energy = _audit_energies(
+            p, st, motion, ts, ys, n_base, duration, breaks, impulse_work
+        )
+    slack = None
+    if p.tension_only:
+        slack = slack_intervals(drive, p, st, v0, duration, options)
+    return _to_solution(
+        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol,
+        slack, jnp.all(followed),
+    )
+
+
+def _run_field(drive, p, st, v0, n_base: int, audit: bool):
+    """The vector field of a run: the drive's, plus the audit's power channels."""
 
     def base_field(t, y):
         return drive.vector_field(t, y, p, st, v0)
@@ -136,7 +160,7 @@ def _run(
         yb = y[:n_base]
         m = drive.motion(t, yb, p, st, v0)
         terms = model.power_terms(p, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
-        omega = m.vs / R
+        omega = m.vs / p.capstan_radius
         p_in = m.torque * omega
         if p.gearbox is not None:
             p_motor = p.gearbox.motor_power(m.torque, omega)
@@ -149,7 +173,13 @@ def _run(
         ]
         return jnp.concatenate([base_field(t, yb), jnp.stack(channels)])
 
+    return field
+
+
+def _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit):
+    """Integrate a run: (diffrax solution, states at ``ts``, states at ``breaks``)."""
     y0 = drive.initial_state(p, st, v0)
+    field = _run_field(drive, p, st, v0, y0.shape[0], audit)
     n_audit = 1 + len(_AUDIT_TERMS) + 3
     if audit:
         y0 = jnp.concatenate([y0, jnp.zeros(n_audit)])
@@ -167,8 +197,11 @@ def _run(
         ys, ys_breaks = sol.ys
     else:
         ys, ys_breaks = sol.ys, jnp.zeros((0, y0.shape[0]))
-    if throw:
-        ys = raise_if_failed(ys, sol.result)
+    return sol, ys, ys_breaks
+
+
+def _observe_samples(drive, p, st, v0, n_base: int, ts, ys):
+    """Every signal at the samples: (Motion, car jerks (n, 2), law followed)."""
 
     def observe(t, y):
         yb = y[:n_base]
@@ -178,61 +211,65 @@ def _run(
             mm = drive.motion(tt, yy, p, st, v0)
             return jnp.stack([mm.a1, mm.a2])
 
-        _, jerk = jax.jvp(acc, (t, yb), (jnp.ones_like(t), base_field(t, yb)))
+        flow = drive.vector_field(t, yb, p, st, v0)
+        _, jerk = jax.jvp(acc, (t, yb), (jnp.ones_like(t), flow))
         return m, jerk, drive.law_followed(t, yb, p, st, v0)
 
-    motion, jerk, followed = jax.vmap(observe)(ts, ys)
+    return jax.vmap(observe)(ts, ys)
 
-    # Torque impulses at the breakpoints: I·ΔΘ̇ from the one-sided capstan speeds.
+
+def _breakpoint_impulses(drive, p, st, v0, n_base: int, duration, breaks, ys_breaks):
+    """Torque impulses (N m s) at the breakpoints and their work (J).
+
+    I·ΔΘ̇ from the one-sided capstan speeds.
+    """
+    if breaks.shape[0] == 0:
+        return jnp.zeros((0,)), jnp.zeros((0,))
+    R = p.capstan_radius
+    inertia = model.capstan_inertia(p)
+
     def impulse(tb, yb):
         eps = 1e-9 * (1.0 + jnp.abs(tb))
         left = drive.motion(tb - eps, yb[:n_base], p, st, v0).vs
         right = drive.motion(tb + eps, yb[:n_base], p, st, v0).vs
         return inertia * (right - left) / R, 0.5 * inertia * ((right / R) ** 2 - (left / R) ** 2)
 
-    if breaks.shape[0] > 0:
-        impulses, impulse_work = jax.vmap(impulse)(breaks, ys_breaks)
-        # A breakpoint at the very end of the run has no "after" inside the run; where
-        # the law is smooth (a change of formula only, as at spline knots) the one-sided
-        # difference is only a·2ε of round-off, not an impulse.
-        inside = (breaks < duration) & _real_jumps(drive, v0, breaks)
-        impulses = jnp.where(inside, impulses, 0.0)
-        impulse_work = jnp.where(inside, impulse_work, 0.0)
-    else:
-        impulses = impulse_work = jnp.zeros((0,))
+    impulses, impulse_work = jax.vmap(impulse)(breaks, ys_breaks)
+    # A breakpoint at the very end of the run has no "after" inside the run; where
+    # the law is smooth (a change of formula only, as at spline knots) the one-sided
+    # difference is only a·2ε of round-off, not an impulse.
+    inside = (breaks < duration) & _real_jumps(drive, v0, breaks)
+    impulses = jnp.where(inside, impulses, 0.0)
+    impulse_work = jnp.where(inside, impulse_work, 0.0)
+    return impulses, impulse_work
 
-    energy = None
-    if audit:
-        kin, grav, ela = model.energies(
-            p, st, motion.s, motion.vs, motion.x1, motion.v1, motion.x2, motion.v2
-        )
-        # Work done by each impulse, added once its time has passed. The samples at
-        # t = 0 are the right limit 0+, so an impulse at t = 0 acts before the first
-        # sample: its work is already in the energies at t = 0 and is not added.
-        passed = (
-            (ts[:, None] >= breaks[None, :])
-            & (breaks[None, :] > 0)
-            & (breaks[None, :] < duration)
-        )
-        impulse_cum = jnp.sum(jnp.where(passed, impulse_work[None, :], 0.0), axis=1)
-        energy = {
-            "kinetic": kin,
-            "gravitational": grav,
-            "elastic": ela,
-            "input": ys[:, n_base] + impulse_cum,
-        }
-        for i, name in enumerate(_AUDIT_TERMS + _MOTOR_TERMS):
-            energy[name] = ys[:, n_base + 1 + i]
-        energy["dissipated"] = (
-            energy["wire_damping"] + energy["car_damping"] + energy["friction"]
-        )
-    slack = None
-    if p.tension_only:
-        slack = slack_intervals(drive, p, st, v0, duration, options)
-    return _to_solution(
-        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol,
-        slack, jnp.all(followed),
+
+def _audit_energies(p, st, motion, ts, ys, n_base: int, duration, breaks, impulse_work):
+    """``Solution.energy``: the energies at the samples and the integrated terms, J."""
+    kin, grav, ela = model.energies(
+        p, st, motion.s, motion.vs, motion.x1, motion.v1, motion.x2, motion.v2
     )
+    # Work done by each impulse, added once its time has passed. The samples at
+    # t = 0 are the right limit 0+, so an impulse at t = 0 acts before the first
+    # sample: its work is already in the energies at t = 0 and is not added.
+    passed = (
+        (ts[:, None] >= breaks[None, :])
+        & (breaks[None, :] > 0)
+        & (breaks[None, :] < duration)
+    )
+    impulse_cum = jnp.sum(jnp.where(passed, impulse_work[None, :], 0.0), axis=1)
+    energy = {
+        "kinetic": kin,
+        "gravitational": grav,
+        "elastic": ela,
+        "input": ys[:, n_base] + impulse_cum,
+    }
+    for i, name in enumerate(_AUDIT_TERMS + _MOTOR_TERMS):
+        energy[name] = ys[:, n_base + 1 + i]
+    energy["dissipated"] = (
+        energy["wire_damping"] + energy["car_damping"] + energy["friction"]
+    )
+    return energy
 
 
 #: Integrated power terms of the audit (model.power_terms), J, in this order.
