@@ -1,4 +1,11 @@
-import jax
+import os
+
+# The CLI turns on JAX's persistent compilation cache; tests that call it in-process
+# must not switch the whole test process to a disk cache (test_outputs.py checks the
+# cache itself, in a subprocess).
+os.environ["DIFFFUN_NO_CACHE"] = "1"
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

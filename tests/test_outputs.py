@@ -68,7 +68,7 @@ def test_failure_while_rendering_replaces_nothing(earlier_results, monkeypatch):
 
     monkeypatch.setattr("difffun.plotting.plot_solution", broken)
     rc = main(["simulate", str(sc), "--out", str(out)])
-    assert rc == 2
+    assert rc == 1  # an internal error, not bad input: one line, exit 1
     assert _snapshot(out) == before
     assert not [f for f in os.listdir(out) if f.startswith(".tmp-")]
 
@@ -166,3 +166,51 @@ def test_cli_flags_a_car_that_never_stopped(tmp_path, capsys):
     assert summary["stopped"]["s"] == {"car1": False, "car2": False}
     assert summary["cases"]["s"]["car1_stop_distance"] is None  # null, not 71.7
     assert summary["cases"]["s"]["car1_residual_amplitude"] is None
+
+
+def test_unexpected_errors_are_one_line_exit_1_and_debug_shows_them(
+        earlier_results, monkeypatch, capsys):
+    sc, out = earlier_results
+
+    def broken(*a, **k):
+        raise ValueError("boom inside")
+
+    monkeypatch.setattr("difffun.plotting.plot_solution", broken)
+    assert main(["simulate", str(sc), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error: ValueError: boom inside" in err[0]
+    with pytest.raises(ValueError, match="boom inside"):
+        main(["--debug", "simulate", str(sc), "--out", str(out)])
+
+
+def test_cli_version_quiet_and_defaults_in_help(earlier_results, capsys):
+    sc, out = earlier_results
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == (
+        f"difffun {df.__version__}")
+    assert main(["-q", "simulate", str(sc), "--out", str(out)]) == 0
+    assert capsys.readouterr().out == ""
+    for cmd in ("reproduce", "simulate", "identify", "tune", "sweep", "drive", "crane"):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        text = capsys.readouterr().out
+        assert "default:" in text, cmd
+
+
+def test_cli_cache_is_persistent_and_can_be_moved(tmp_path):
+    """The CLI's persistent compilation cache lands in --cache-dir (a subprocess: the
+    cache is process-wide JAX configuration)."""
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "DIFFFUN_NO_CACHE"}
+    cache = tmp_path / "cache"
+    proc = subprocess.run(
+        [sys.executable, "-m", "difffun", "--cache-dir", str(cache), "-q", "reproduce",
+         "--cases", "C", "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, env=env, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert cache.is_dir() and any(cache.iterdir())
+    assert proc.stdout == ""

@@ -8,13 +8,38 @@ atomically, so a failed run leaves what was in the output folder untouched.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import os
 import sys
+
+import jax
+
+from .._errors import DifffunError, one_line
+from .._version import __version__
 
 __all__ = ["main"]
 
 
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that shows every option's default."""
+
+
 class _Parser(argparse.ArgumentParser):
+    """One-line usage errors (exit 2) and the default of every option in its help."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args, **kwargs):
+        optional = args and str(args[0]).startswith("-")
+        if optional and not kwargs.get("help") and kwargs.get("action") not in (
+            "help", "version", "store_true", "store_false"
+        ):
+            kwargs["help"] = "default: %(default)s"
+        return super().add_argument(*args, **kwargs)
+
     def error(self, message):  # one line, exit 2
         raise _UsageError(f"{self.prog}: {message}")
 
@@ -222,6 +247,7 @@ def _cmd_identify(args) -> int:
 
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="difffun", description=__doc__.splitlines()[0])
+    _global_options(parser)
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     rep = sub.add_parser("reproduce", help="the paper's cases A, B and C")
     rep.add_argument("--out", default=os.path.join("results", "reproduce"))
@@ -280,16 +306,55 @@ def _build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``difffun`` command; returns the exit code."""
-    from .._errors import DifffunError, one_line
+def _global_options(parser) -> None:
+    parser.add_argument("--version", action="version",
+                        version=f"difffun {__version__}")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="print nothing on stdout (errors and warnings still go "
+                        "to stderr)")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an unexpected error")
+    parser.add_argument("--no-cache", action="store_true",
+                        help="do not use JAX's persistent compilation cache (also: "
+                        "DIFFFUN_NO_CACHE=1)")
+    parser.add_argument("--cache-dir", default=None, metavar="DIR",
+                        help="the compilation cache folder (also: DIFFFUN_CACHE_DIR; "
+                        "default: $XDG_CACHE_HOME/difffun/jax or ~/.cache/difffun/jax)")
 
+
+def _enable_cache(args) -> None:
+    """JAX's persistent compilation cache, so a repeated command does not recompile.
+    The CLI turns it on; the library leaves global configuration to the caller (one
+    line: ``jax.config.update("jax_compilation_cache_dir", DIR)``)."""
+    if args.no_cache or os.environ.get("DIFFFUN_NO_CACHE", "") not in ("", "0"):
+        return
+    folder = args.cache_dir or os.environ.get("DIFFFUN_CACHE_DIR")
+    if not folder:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(
+            os.path.expanduser("~"), ".cache")
+        folder = os.path.join(base, "difffun", "jax")
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``difffun`` command; returns the exit code.
+
+    0: done; 1: done with a result that needs attention (e.g. a fit that did not
+    converge) or an unexpected internal error (one line; ``--debug`` for the
+    traceback); 2: bad input, nothing written; 130: interrupted.
+    """
+    args = None
     try:
         parser = _build_parser()
         args = parser.parse_args(argv)
         if getattr(args, "func", None) is None:
             parser.print_help()
             return 2
+        _enable_cache(args)
+        if args.quiet:
+            with contextlib.redirect_stdout(io.StringIO()):
+                return int(args.func(args) or 0)
         return int(args.func(args) or 0)
     except _UsageError as e:
         print(str(e), file=sys.stderr)
@@ -298,11 +363,28 @@ def main(argv: list[str] | None = None) -> int:
         print(f"difffun: error: {one_line(e)}", file=sys.stderr)
         return 2
     except RuntimeError as e:  # equinox runtime errors raised under jit
+        if "EquinoxRuntimeError" not in type(e).__name__ and not _is_check(e):
+            return _internal(e, args)
         print(f"difffun: error: {one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("difffun: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # noqa: BLE001 - anything else: one line, exit 1
+        return _internal(e, args)
+
+
+def _is_check(e: BaseException) -> bool:
+    """An equinox runtime error raised by one of difffun's checks under jit."""
+    return "EquinoxRuntimeError" in str(e) or "error_if" in str(e)
+
+
+def _internal(e: BaseException, args) -> int:
+    if args is not None and getattr(args, "debug", False):
+        raise e
+    print(f"difffun: internal error: {type(e).__name__}: {one_line(e)} (run with "
+          "--debug for the traceback, and please report it)", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
