@@ -9,10 +9,8 @@ Wright, Numerical Optimization, 2nd ed., §17.4).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
-import sys
-import time
-import warnings
 from collections.abc import Callable, Sequence
 
 import diffrax
@@ -23,12 +21,14 @@ import numpy as np
 import optax
 
 from .. import _objectives as obj
-from .._errors import DifffunInputError, NonFiniteGradientWarning
-from .._laws import AbstractMotionLaw
+from .._errors import DifffunInputError
+from .._laws import AbstractMotionLaw, FreeFormStop
+from .._laws.free_form import _PIECES
 from .._plant.params import FunicularParams
 from .._scenario import Scenario
 from .._engine.simulate import plan, simulate
 from .._engine.solve import SolverOptions
+from .loop import descend, log_split
 
 __all__ = [
     "Constraint",
@@ -166,9 +166,6 @@ def fit_free_form_stop(t, deceleration, n_coefficients: int, distance: float, *,
     Raises:
         DifffunInputError: bad shapes, N < 1, or no positive sample.
     """
-    from .._laws import FreeFormStop
-    from .._laws.free_form import _PIECES
-
     t = np.asarray(t, dtype=float)
     y = np.asarray(deceleration, dtype=float)
     if t.ndim != 1 or t.shape != y.shape or t.size < 2 or not t[-1] > 0:
@@ -300,8 +297,6 @@ def design_free_form_stop(scenarios: Sequence[Scenario], n_coefficients: int = 3
     Returns:
         (law, m, table): the chosen law, its worst metrics, and one row per design.
     """
-    import itertools
-
     feasible = feasible or (lambda m: m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3)
     score = score or (lambda m: m[0])
     violation = violation or score
@@ -358,7 +353,8 @@ class TuneResult:
         history: per step: ``step``, ``objective`` (true, aggregated), ``lagrangian``,
             ``max_violation`` (scaled; ≤ 0 feasible), ``mu``, ``constraints`` (the worst
             true value of each constraint).
-        wall_time_s, steps.
+        wall_time_s: wall time of the tuning, s.
+        steps: the number of optimiser steps asked for.
         skipped_steps: steps whose gradient had a NaN or infinite entry: they were
             not applied (the iterate and the optimiser state stay as they were) and a
             :class:`~difffun.NonFiniteGradientWarning` was given. ``history`` marks
@@ -373,28 +369,6 @@ class TuneResult:
     wall_time_s: float
     steps: int
     skipped_steps: int = 0
-
-
-def _split(law):
-    values, static = eqx.partition(law, eqx.is_inexact_array)
-    leaves, treedef = jax.tree_util.tree_flatten(values)
-    positive = [bool(np.all(np.asarray(x) > 0)) for x in leaves]
-    u = [jnp.log(x) if pos else jnp.asarray(x) for x, pos in zip(leaves, positive, strict=True)]
-    return u, positive, treedef, static
-
-
-def _join(u, positive, treedef, static):
-    leaves = [jnp.exp(x) if pos else x for x, pos in zip(u, positive, strict=True)]
-    return eqx.combine(jax.tree_util.tree_unflatten(treedef, leaves), static)
-
-
-def _progress(step, steps, text, width=28):
-    done = int(width * step / max(steps, 1))
-    bar = "#" * done + "-" * (width - done)
-    sys.stderr.write(f"\r[{bar}] {step}/{steps} {text}")
-    if step >= steps:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -433,7 +407,7 @@ def tuning_objective(
     n_scen = v0.shape[0]
     w = jnp.ones(n_scen) / n_scen if weights is None else jnp.asarray(weights) / jnp.sum(
         jnp.asarray(weights))
-    u0, positive, treedef, static = _split(law)
+    u0, to_law = log_split(law)
     n_params = sum(int(np.size(x)) for x in u0)
     forward_mode = n_params <= 32
     if options is None:
@@ -442,9 +416,6 @@ def tuning_objective(
             adjoint=diffrax.ForwardMode() if forward_mode else None,
         )
     report_obj = problem.report or problem.objective
-
-    def to_law(u):
-        return _join(u, positive, treedef, static)
 
     def evaluate(u):
         lw = to_law(u)
@@ -480,6 +451,48 @@ def tuning_objective(
         value_and_grad = jax.value_and_grad(lagrangian, has_aux=True)
     return TuningObjective(lagrangian, value_and_grad, u0, to_law, n_scen, n_params, w)
 
+
+def _law_assessor(problem, aggregate, weights):
+    """The ``assess`` of :func:`tune` for the shared loop: the history row (true
+    aggregated objective, Lagrangian, worst scaled violation, penalty, worst true
+    constraint values) and the ranking (feasible first, then the lower objective;
+    else the lower violation; a step with a failed solve is not ranked)."""
+
+    def assess(lagrangian, aux, args, finite):
+        true_f, true_g, true_v, _, ok = aux
+        if aggregate == "worst":
+            f_val = float(jnp.max(true_f))
+        else:
+            f_val = float(jnp.sum(weights * true_f))
+        viol = max([float(jnp.max(v)) for v in true_v], default=-math.inf)
+        all_ok = bool(jnp.all(ok))
+        feasible = all_ok and viol <= 0.0
+        cons = {
+            c.name: (float(jnp.max(v)) if c.upper is not None else float(jnp.min(v)))
+            for c, v in zip(problem.constraints, true_g, strict=True)
+        }
+        row = {"objective": f_val, "lagrangian": float(lagrangian),
+               "max_violation": viol, "mu": float(args[1]), "constraints": cons}
+        key = (feasible, -f_val if feasible else -viol) if all_ok else None
+        return row, key, None
+
+    return assess
+
+
+def _multiplier_update(outer_every):
+    """Every ``outer_every`` steps: the multipliers' first-order update, and the
+    penalty doubled (up to 1e4) while a constraint is violated."""
+
+    def update(k, args, row, aux):
+        if (k + 1) % outer_every:
+            return args
+        lam, mu_ = args
+        lam = [jnp.maximum(0.0, li + mu_ * gi) for li, gi in zip(lam, aux[3], strict=True)]
+        if row["max_violation"] > 0:
+            mu_ = jnp.minimum(mu_ * 2.0, 1e4)
+        return lam, mu_
+
+    return update
 
 
 def tune(
@@ -530,89 +543,32 @@ def tune(
         law, scenarios, problem, aggregate=aggregate, weights=weights, on=on,
         duration=duration, dt_save=dt_save, options=options,
     )
-    u0, n_scen, w = objective.u0, objective.n_scenarios, objective.weights
-    value_and_grad = objective.value_and_grad
-
-    @jax.jit
-    def step_fn(u, opt_state, lam, mu_):
-        (L, aux), grad = value_and_grad(u, lam, mu_)
-        # A non-finite gradient is not applied (not zeroed either): the step is
-        # skipped, counted and reported.
-        finite = jnp.all(
-            jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(grad)])
-        )
-        updates, new_state = optimizer.update(grad, opt_state, u)
-        u_new = optax.apply_updates(u, updates)
-        u_new, new_state = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(finite, a, b), (u_new, new_state), (u, opt_state)
-        )
-        return u_new, new_state, L, aux, finite
-
-    u = u0
-    opt_state = optimizer.init(u)
-    lam = [jnp.zeros(n_scen) for _ in problem.constraints]
-    mu_ = jnp.asarray(mu)
-    history = {"step": [], "objective": [], "lagrangian": [], "max_violation": [], "mu": [],
-               "constraints": [], "finite_gradient": []}
-    skipped = 0
-    best = None  # (feasible, objective, u, constraints)
-    t0 = time.perf_counter()
-    for k in range(steps + 1):
-        u_next, opt_state_next, L, aux, finite = step_fn(u, opt_state, lam, mu_)
-        finite = bool(finite)
-        skipped += (not finite) and k < steps
-        true_f, true_g, true_v, g, ok = aux
-        if aggregate == "worst":
-            f_val = float(jnp.max(true_f))
-        else:
-            f_val = float(jnp.sum(w * true_f))
-        viol = max([float(jnp.max(v)) for v in true_v], default=-math.inf)
-        all_ok = bool(jnp.all(ok))
-        feasible = all_ok and viol <= 0.0
-        cons = {
-            c.name: (float(jnp.max(v)) if c.upper is not None else float(jnp.min(v)))
-            for c, v in zip(problem.constraints, true_g, strict=True)
-        }
-        record = {"step": k, "objective": f_val, "lagrangian": float(L),
-                  "max_violation": viol, "mu": float(mu_), "constraints": cons,
-                  "finite_gradient": finite}
-        for key, val in record.items():
-            history[key].append(val)
-        key = (feasible, -f_val if feasible else -viol)
-        if all_ok and (best is None or key > best[0]):
-            best = (key, u, f_val, cons, feasible)
-        if callback is not None:
-            callback(k, objective.to_law(u), record)
-        if progress:
-            _progress(k, steps, f"objective {f_val:.4g}  violation {viol:+.3g}")
-        if k == steps:
-            break
-        u, opt_state = u_next, opt_state_next
-        if (k + 1) % outer_every == 0:
-            lam = [jnp.maximum(0.0, li + mu_ * gi) for li, gi in zip(lam, g, strict=True)]
-            if viol > 0:
-                mu_ = jnp.minimum(mu_ * 2.0, 1e4)
-    if best is None:
+    multipliers = [jnp.zeros(objective.n_scenarios) for _ in problem.constraints]
+    run = descend(
+        jax.jit(objective.value_and_grad), objective.u0, optimizer, steps,
+        _law_assessor(problem, aggregate, objective.weights),
+        args=(multipliers, jnp.asarray(mu)),
+        update_args=_multiplier_update(outer_every),
+        evaluate_last=True,
+        progress=progress,
+        describe=lambda r: f"objective {r['objective']:.4g}  violation "
+                           f"{r['max_violation']:+.3g}",
+        callback=None if callback is None
+        else lambda k, u, r: callback(k, objective.to_law(u), r),
+    )
+    if run.best is None:
         raise DifffunInputError(
             "every tuning step failed to simulate (solver failures in all iterates); "
             "check the scenarios and the starting law"
         )
-    if skipped:
-        warnings.warn(
-            f"{skipped} of {steps} tuning steps had a NaN or infinite gradient and were "
-            "skipped (TuneResult.skipped_steps; history['finite_gradient']); a smaller "
-            "learning rate or tighter solver tolerances usually help",
-            NonFiniteGradientWarning,
-            stacklevel=2,
-        )
-    _, u_best, f_best, cons_best, feasible_best = best
+    k = run.best_step
     return TuneResult(
-        law=objective.to_law(u_best),
-        feasible=feasible_best,
-        objective=f_best,
-        constraints=cons_best,
-        history=history,
-        wall_time_s=time.perf_counter() - t0,
+        law=objective.to_law(run.best),
+        feasible=run.best_key[0],
+        objective=run.history["objective"][k],
+        constraints=run.history["constraints"][k],
+        history=run.history,
+        wall_time_s=run.wall_time_s,
         steps=steps,
-        skipped_steps=int(skipped),
+        skipped_steps=run.skipped_steps,
     )
