@@ -8,15 +8,13 @@ M_cmd is turned into the motor torque, smoothly saturated by :class:`MotorLimits
 turned back. The applied torque drives model.md's capstan equation.
 
 Every gain is an array field, so gains are tuned by gradient descent through the
-closed-loop simulation like any other parameter (:func:`tune_gains`).
+closed-loop simulation like any other parameter (:func:`~difffun.tune_gains`, in the
+tuning subpackage: the engine does not import the tuner).
 """
 
 from __future__ import annotations
 
 import abc
-import math
-import warnings
-from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
@@ -26,7 +24,6 @@ from jaxtyping import Array
 from .._plant import model
 from .drives import AbstractDrive, CapstanState, Motion
 from .._plant.drivetrain import MotorLimits
-from .._errors import DifffunWarning, NonFiniteGradientWarning, SimulationError
 from .._laws import AbstractMotionLaw
 
 __all__ = [
@@ -309,114 +306,3 @@ class EnergyShapingStop(AbstractController):
     def travel(self, v0, duration):
         z = jnp.zeros(())
         return jnp.minimum(z, self.target), jnp.maximum(z, self.target)
-
-
-# ----------------------------------------------------------------------------------
-# Gain tuning through the closed loop.
-
-
-def tune_gains(
-    drive_of: Callable[[dict], AbstractDrive],
-    gains: dict,
-    scenarios: Sequence,
-    loss: Callable,
-    *,
-    steps: int = 60,
-    optimizer=None,
-    duration: float = 24.0,
-    dt_save: float = 0.02,
-    options=None,
-    progress: bool = False,
-):
-    """Tune positive gains by optax through the vmapped closed-loop simulation.
-
-    Args:
-        drive_of: ``gains -> drive`` (a :class:`ClosedLoop` built from the gains).
-        gains: starting gains, a dict of positive floats (tuned in log space).
-        scenarios: a sequence of :class:`~difffun.Scenario` (params and initial speed),
-            simulated as one vmapped batch at every step.
-        loss: ``(batched Solution) -> scalar``, e.g. a worst case over the batch.
-        steps: optimiser steps; optimizer: an optax transformation (Adam 0.05 by default).
-
-    Returns:
-        (best gains, history of losses). The best gains are the ones with the lowest
-        loss seen among the steps where every simulation of the batch succeeded
-        (``Solution.ok``) and the gradient was finite, not necessarily the last.
-        Tuning stops at a step where a simulation failed (its loss is NaN in the
-        history; a :class:`~difffun.DifffunWarning`) or whose gradient is not finite
-        (a :class:`~difffun.NonFiniteGradientWarning`).
-
-    Raises:
-        SimulationError: no step had every simulation succeed.
-    """
-    import optax
-
-    from .simulate import simulate
-    from .solve import SolverOptions
-    from .._tune.tune import stack_scenarios
-
-    options = options or SolverOptions(rtol=1e-7, atol=1e-7)
-    optimizer = optimizer or optax.adam(0.05)
-    params, v0 = stack_scenarios(scenarios)
-    names = sorted(gains)
-    u0 = jnp.log(jnp.array([float(gains[n]) for n in names]))
-
-    def to_gains(u):
-        return {n: jnp.exp(u[i]) for i, n in enumerate(names)}
-
-    def objective(u):
-        drive = drive_of(to_gains(u))
-
-        def one(pp, vv):
-            return simulate(
-                pp, vv, drive, duration=duration, dt_save=dt_save, options=options,
-                throw=False,
-            )
-
-        sols = jax.vmap(one)(params, v0)
-        return loss(sols), jnp.all(sols.ok)
-
-    value_and_grad = eqx.filter_jit(jax.value_and_grad(objective, has_aux=True))
-    state = optimizer.init(u0)
-    u = u0
-    best_u, best = None, jnp.inf
-    history = []
-    failed = 0
-    for k in range(steps):
-        (value, all_ok), grad = value_and_grad(u)
-        value, all_ok = float(value), bool(all_ok)
-        finite = bool(jnp.all(jnp.isfinite(grad)))
-        history.append(value if all_ok else math.nan)
-        if progress:
-            print(f"\r  gain tuning {k + 1}/{steps}: loss {value:.5g}", end="", flush=True)
-        if not all_ok:
-            failed += 1
-            break  # the gradient of a failed solve is meaningless: stop here
-        if value < best and finite:
-            best, best_u = value, u
-        if not finite:
-            warnings.warn(
-                f"gain tuning stopped at step {k}: the gradient is NaN or infinite; "
-                "the best gains so far are returned",
-                NonFiniteGradientWarning,
-                stacklevel=2,
-            )
-            break
-        updates, state = optimizer.update(grad, state, u)
-        u = optax.apply_updates(u, updates)
-    if progress:
-        print()
-    if failed:
-        warnings.warn(
-            f"gain tuning stopped at step {len(history) - 1}: a closed-loop "
-            "simulation of the batch failed (Solution.ok is False); the best gains "
-            "of the steps before are returned",
-            DifffunWarning,
-            stacklevel=2,
-        )
-    if best_u is None:
-        raise SimulationError(
-            "gain tuning: no step had every closed-loop simulation succeed; check the "
-            "starting gains and the scenarios"
-        )
-    return {n: float(v) for n, v in to_gains(best_u).items()}, history
