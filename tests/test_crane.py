@@ -597,6 +597,23 @@ def test_tuning_smoke_gradient_matches_finite_differences_and_steps_run():
     result.gains.validate()  # positive gains, K_v positive semi-definite
 
 
+def test_tune_keyword_is_optimizer_and_optimiser_is_deprecated():
+    import optax
+
+    task = crane.transport_task((0.5,))
+    nominal = jax.tree_util.tree_map(lambda a: a[0], task)
+    start = crane.default_gains(nominal.params, nominal.target)
+    opt = optax.adam(0.1)
+    # both spellings at once: the deprecation is reported, then refused (no solve)
+    with pytest.warns(DeprecationWarning, match="use optimizer="):
+        with pytest.raises(DifffunInputError, match="not both"):
+            crane.tune(start, task, crane.TRANSPORT_LIMITS, optimizer=opt, optimiser=opt)
+    # the old spelling alone is taken (and reported); steps=0 then stops before a solve
+    with pytest.warns(DeprecationWarning, match="deprecated"):
+        with pytest.raises(DifffunInputError, match="steps must be"):
+            crane.tune(start, task, crane.TRANSPORT_LIMITS, steps=0, optimiser=opt)
+
+
 @pytest.mark.slow
 def test_tuned_gains_cut_the_worst_settling_time_by_30_percent():
     task = crane.transport_task()  # payload masses 0.5, 1, 2 kg

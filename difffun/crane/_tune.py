@@ -18,6 +18,10 @@ The cable tension stays positive (≥ 2.5 N).
 
 from __future__ import annotations
 
+import math
+import warnings
+from collections.abc import Callable
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -26,6 +30,7 @@ from jaxtyping import Array
 
 from .._errors import DifffunInputError
 from .._engine.solve import SolverOptions
+from .._tune.loop import descend
 from ._params import (
     SLIDE_TARGET,
     ActuatorLimits,
@@ -157,13 +162,16 @@ class TuneResult(eqx.Module):
 
     Attributes:
         gains: the tuned gains.
-        losses: the loss at every step (before that step's update).
+        losses: the loss at every step (before that step's update), dimensionless.
         best_step: the step whose gains were kept (the lowest loss seen).
+        skipped_steps: steps whose gradient had a NaN or infinite entry: they were not
+            applied (a :class:`~difffun.NonFiniteGradientWarning` was given).
     """
 
     gains: CraneGains
     losses: Array
     best_step: Array
+    skipped_steps: int = 0
 
 
 def soft_settling_time(
@@ -293,7 +301,6 @@ def _value_and_grad(raw, scenarios, limits, weights, t1, n_samples, options):
         )
 
     (loss, _), grad = jax.value_and_grad(loss_of_raw, has_aux=True)(raw)
-    grad = jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grad)
     return loss, grad
 
 
@@ -309,12 +316,19 @@ def tuning_value_and_grad(
 ):
     """(loss, gradient) of :func:`tuning_loss` in :func:`gains_to_raw` coordinates.
 
-    Jitted (one compilation per static configuration); non-finite gradient entries
-    (from a failed member) are set to 0. Each :func:`tune` step calls this.
+    Jitted (one compilation per static configuration, shared with :func:`tune`);
+    non-finite gradient entries (from a failed member) are set to 0 here. :func:`tune`
+    does not zero them: it skips such a step (the shared loop's guard).
     """
-    return _value_and_grad(
+    loss, grad = _value_and_grad(
         raw, scenarios, limits, weights, float(t1), int(n_samples), options
     )
+    return loss, jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grad)
+
+
+def _assess(loss, aux, args, finite):
+    loss = float(loss)
+    return {"loss": loss}, (-loss if loss < math.inf else None), None
 
 
 def tune(
@@ -323,11 +337,14 @@ def tune(
     limits: ActuatorLimits,
     *,
     steps: int = 150,
-    optimiser: optax.GradientTransformation | None = None,
+    optimizer: optax.GradientTransformation | None = None,
     weights: TuningWeights = TuningWeights(),
     t1: float = 20.0,
     n_samples: int = 401,
     options: SolverOptions = TUNING_OPTIONS,
+    progress: bool = False,
+    callback: Callable | None = None,
+    optimiser: optax.GradientTransformation | None = None,
 ) -> TuneResult:
     """Tune the gains by gradient descent through the simulation.
 
@@ -337,18 +354,30 @@ def tune(
             several payload masses.
         limits: actuator limits, applied as the smooth saturation to every run.
         steps: optimiser steps.
-        optimiser: any optax transformation of the unconstrained gain coordinates
+        optimizer: any optax transformation of the unconstrained gain coordinates
             (:func:`gains_to_raw`); by default Adam with a cosine learning-rate decay
             from 0.1 to 0.01 over ``steps``.
         weights: the objective (:func:`tuning_loss`).
         t1, n_samples, options: the simulation used inside the loss.
+        progress: a progress bar on stderr.
+        callback: called as ``callback(k, gains, row)`` after every step's evaluation
+            (``row`` has ``step``, ``loss`` and ``finite_gradient``).
+        optimiser: deprecated spelling of ``optimizer`` (a DeprecationWarning).
 
     Returns:
-        :class:`TuneResult` with the lowest-loss gains seen.
+        :class:`TuneResult` with the lowest-loss gains seen. A step whose gradient is
+        not finite is skipped (counted in ``skipped_steps``; a
+        :class:`~difffun.NonFiniteGradientWarning`).
 
     Raises:
         DifffunInputError: bad inputs (steps < 1, non-positive-definite K_v, ...).
     """
+    if optimiser is not None:
+        warnings.warn("crane.tune(optimiser=...) is deprecated; use optimizer=",
+                      DeprecationWarning, stacklevel=2)
+        if optimizer is not None:
+            raise DifffunInputError("give optimizer or optimiser (deprecated), not both")
+        optimizer = optimiser
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise DifffunInputError("steps must be a positive integer")
     gains = gains.validate()
@@ -359,29 +388,25 @@ def tune(
             "tune needs a positive-definite K_v (both damping channels > 0) to "
             "start from"
         )
-    if optimiser is None:
-        optimiser = optax.adam(optax.cosine_decay_schedule(0.1, steps, alpha=0.1))
-    opt = optimiser
+    if optimizer is None:
+        optimizer = optax.adam(optax.cosine_decay_schedule(0.1, steps, alpha=0.1))
 
-    @eqx.filter_jit
-    def update(r, grad, state):
-        updates, state = opt.update(grad, state, r)
-        return optax.apply_updates(r, updates), state
-
-    state = opt.init(raw)
-    best_raw, best_loss, best_step = raw, jnp.inf, 0
-    losses = []
-    for k in range(steps):
-        loss, grad = tuning_value_and_grad(
-            raw, scenarios, limits, weights, t1=t1, n_samples=n_samples, options=options
+    def value_and_grad(r):
+        loss, grad = _value_and_grad(
+            r, scenarios, limits, weights, float(t1), int(n_samples), options
         )
-        new_raw, state = update(raw, grad, state)
-        losses.append(loss)
-        if float(loss) < float(best_loss):
-            best_raw, best_loss, best_step = raw, loss, k
-        raw = new_raw
+        return (loss, None), grad
+
+    run = descend(
+        value_and_grad, raw, optimizer, steps, _assess, name="crane gain tuning",
+        progress=progress, describe=lambda r: f"loss {r['loss']:.5g}",
+        callback=None if callback is None
+        else lambda k, r, row: callback(k, raw_to_gains(r), row),
+    )
+    best_raw, best_step = (raw, 0) if run.best is None else (run.best, run.best_step)
     return TuneResult(
         gains=raw_to_gains(best_raw),
-        losses=jnp.stack(losses),
+        losses=jnp.asarray(run.history["loss"]),
         best_step=jnp.asarray(best_step),
+        skipped_steps=run.skipped_steps,
     )
