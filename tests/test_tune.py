@@ -1,5 +1,7 @@
 """Tuning: the gradient of the full objective, and that tuning improves a law."""
 
+import math
+
 import jax
 import jax.numpy as jnp
 import pytest
@@ -192,3 +194,81 @@ def test_tune_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, field):
     assert rc == 2
     assert len(err.strip().splitlines()) == 1 and field in err
     assert not out.exists()
+
+
+# ------------------------------------------------------------------- the shared loop
+
+
+def _toy_descent(on_nonfinite="skip", stop_at=None):
+    """f(u) = (u − 1)², SGD 0.25 from u = 3 (each applied step halves u − 1); the
+    gradient is NaN at steps 2 and 3 (an argument set by ``update_args``)."""
+    import optax
+
+    from difffun._tune import loop  # the one loop behind every tuner (internal, on purpose)
+
+    calls = []
+
+    def value_and_grad(u, bad):
+        calls.append(float(u))
+        return (jnp.sum((u - 1.0) ** 2), None), jnp.where(bad, jnp.nan, 2 * (u - 1.0))
+
+    def assess(value, aux, args, finite):
+        reason = "asked to" if stop_at is not None and float(value) < stop_at else None
+        return {"loss": float(value)}, -float(value), reason
+
+    def update_args(k, args, row, aux):
+        bad = k + 1 in (2, 3)
+        return args if bad == bool(args[0]) else (jnp.asarray(bad),)
+
+    run = loop.descend(value_and_grad, jnp.asarray(3.0), optax.sgd(0.25), 6, assess,
+                       args=(jnp.asarray(False),), update_args=update_args,
+                       evaluate_last=True, on_nonfinite=on_nonfinite, name="toy")
+    return run, calls
+
+
+def test_the_shared_loop_skips_a_non_finite_step_counts_it_and_keeps_the_best():
+    with pytest.warns(df.NonFiniteGradientWarning, match="2 of 6 toy steps"):
+        run, calls = _toy_descent()
+    assert run.history["finite_gradient"] == [True, True, False, False, True, True, True]
+    # not applied (not zeroed): u stays at 1.5 over the skipped steps
+    assert calls == [3.0, 2.0, 1.5, 1.5, 1.25, 1.125]  # step 3 repeats step 2: reused
+    assert run.history["loss"][2:4] == [0.25, 0.25] and len(run.history["loss"]) == 7
+    assert run.skipped_steps == 2 and run.stopped is None
+    assert run.best_step == 6 and float(run.best) == 1.125
+
+
+def test_the_shared_loop_stops_on_a_non_finite_gradient_or_when_asked():
+    with pytest.warns(df.NonFiniteGradientWarning, match="toy stopped at step 2"):
+        run, _ = _toy_descent(on_nonfinite="stop")
+    assert run.skipped_steps == 1 and len(run.history["step"]) == 3
+    assert float(run.best) == 1.5  # the step-2 iterate, ranked before the stop
+    with pytest.warns(df.DifffunWarning, match="toy stopped at step 1: asked to"):
+        run, _ = _toy_descent(stop_at=2.0)
+    assert run.history["step"] == [0, 1] and run.skipped_steps == 0
+    assert run.best_step == 0  # a stopping step is not ranked
+
+
+def test_log_split_keeps_positive_leaves_positive():
+    from difffun._tune.loop import log_split  # internal, on purpose
+
+    u, to_tree = log_split({"a": jnp.asarray(2.0), "b": jnp.asarray([-1.0, 3.0]), "n": 4})
+    assert float(u[0]) == pytest.approx(math.log(2.0)) and float(u[1][0]) == -1.0
+    back = to_tree([u[0] - 100.0, u[1]])  # any step keeps "a" positive
+    assert float(back["a"]) > 0 and back["n"] == 4
+    law = df.Cycloidal(12.0)
+    u, to_law = log_split(law)
+    assert type(to_law(u)) is df.Cycloidal
+    assert float(to_law(u).duration) == pytest.approx(12.0, rel=1e-15)
+
+
+def test_the_engine_does_not_import_the_tuner():
+    """The dependency direction is engine ← tune: no module of difffun/_engine imports
+    difffun._tune (tune_gains lives in difffun/_tune/gains.py)."""
+    import ast
+    import pathlib
+
+    engine = pathlib.Path(df.__file__).parent / "_engine"
+    for path in engine.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                assert "_tune" not in (node.module or ""), (path.name, node.module)
