@@ -38,6 +38,8 @@ from ._errors import RESULTS as RESULTS  # noqa: E402
 from ._errors import SimulationError as SimulationError  # noqa: E402
 from ._errors import DifffunWarning as DifffunWarning  # noqa: E402
 from ._io import write_json as write_json  # noqa: E402
+from ._export import render_setpoints as render_setpoints  # noqa: E402
+from ._export import setpoint_table as setpoint_table  # noqa: E402
 from ._errors import LawNotFollowedWarning as LawNotFollowedWarning  # noqa: E402
 from ._errors import NonFiniteGradientWarning as NonFiniteGradientWarning  # noqa: E402
 from ._identify.identify import IdentifiabilityWarning as IdentifiabilityWarning  # noqa: E402

@@ -294,6 +294,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from . import sweep as _sweep_cli
 
     _sweep_cli.add_parser(sub)
+    from . import export as _export_cli
+
+    _export_cli.add_parser(sub)
     from . import drive as _drive_cli
 
     _drive_cli.add_parser(sub)
