@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
 
 from ._io import atomic_write
 
 __all__ = ["plot_solution", "save_figure", "plot_audit", "plot_drive"]
+
+# Every plot_* function returns its matplotlib Figure; with ``path`` it is also saved
+# (atomically, in the format of the path's extension: .png, .svg, .pdf, ...) and closed.
 
 
 def _plt():
@@ -31,7 +38,7 @@ def save_figure(fig, path) -> None:
         plt.close(fig)
 
 
-def plot_solution(sol, path, title: str = "") -> None:
+def plot_solution(sol, path=None, title: str = "") -> Figure:
     """The paper's figures for one run, as one PNG with six panels.
 
     Capstan law (RΘ, RΘ̇, RΘ̈); car 2's law (x2, ẋ2, ẍ2); car 1's displacement against
@@ -88,10 +95,12 @@ def plot_solution(sol, path, title: str = "") -> None:
             a.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    save_figure(fig, path)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
 
 
-def plot_before_after(before, after, path, title: str = "") -> None:
+def plot_before_after(before, after, path=None, title: str = "") -> Figure:
     """Car accelerations, wire tensions and the imposed law: baseline vs tuned."""
     plt = _plt()
     fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
@@ -114,10 +123,12 @@ def plot_before_after(before, after, path, title: str = "") -> None:
     ax[1, 1].set_xlabel("t [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    save_figure(fig, path)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
 
 
-def plot_convergence(history: dict, path, title: str = "") -> None:
+def plot_convergence(history: dict, path=None, title: str = "") -> Figure:
     """Objective and worst constraint violation against the optimiser step."""
     plt = _plt()
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
@@ -131,10 +142,12 @@ def plot_convergence(history: dict, path, title: str = "") -> None:
         a.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    save_figure(fig, path)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
 
 
-def plot_audit(aud, path, title: str = "") -> None:
+def plot_audit(aud, path=None, title: str = "") -> Figure:
     """Stacked power terms of an :class:`~difffun.Audit`: where the input power goes."""
     plt = _plt()
     t = np.asarray(aud.t)
@@ -174,10 +187,12 @@ def plot_audit(aud, path, title: str = "") -> None:
     ax2.set_xlabel("t, s")
     ax2.grid(alpha=0.3)
     fig.tight_layout()
-    save_figure(fig, path)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
 
 
-def plot_drive(sol, aud, limits, path, title: str = "") -> None:
+def plot_drive(sol, aud, limits, path=None, title: str = "") -> Figure:
     """Motor torque, speed and power over time, and the torque-speed plane, with the
     motor's limits drawn in (when given)."""
     plt = _plt()
@@ -215,4 +230,6 @@ def plot_drive(sol, aud, limits, path, title: str = "") -> None:
     axes[0, 1].set_xlabel("t, s")
     fig.suptitle(title or "drive")
     fig.tight_layout()
-    save_figure(fig, path)
+    if path is not None:
+        save_figure(fig, path)
+    return fig

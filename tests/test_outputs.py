@@ -214,3 +214,16 @@ def test_cli_cache_is_persistent_and_can_be_moved(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert cache.is_dir() and any(cache.iterdir())
     assert proc.stdout == ""
+
+
+@pytest.mark.parametrize("ext,magic", [("png", b"\x89PNG"), ("svg", b"<?xml"),
+                                       ("pdf", b"%PDF")])
+def test_figures_return_the_figure_and_follow_the_extension(tmp_path, ext, magic):
+    from difffun import plotting
+
+    p, v0 = df.paper_case("C")
+    sol = df.plan(p, v0, df.ConstantDeceleration(0.25), duration=14.0, dt_save=0.1)
+    fig = plotting.plot_solution(sol, tmp_path / f"a.{ext}")
+    assert len(fig.axes) == 6
+    assert (tmp_path / f"a.{ext}").read_bytes().startswith(magic)
+    assert plotting.plot_solution(sol) is not None  # no path: only the Figure
