@@ -164,6 +164,8 @@ def test_cli_flags_a_car_that_never_stopped(tmp_path, capsys):
     assert "not stopped" in err and "lengthen [run] duration" in err
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["stopped"]["s"] == {"car1": False, "car2": False}
+    assert summary["units"]["metrics"]["car1_stop_distance"] == "m"
+    assert summary["units"]["params"]["wire_modulus"] == "Pa"
     assert summary["cases"]["s"]["car1_stop_distance"] is None  # null, not 71.7
     assert summary["cases"]["s"]["car1_residual_amplitude"] is None
 

@@ -15,7 +15,10 @@ import sys
 
 import jax
 
+from .._engine.solution import COLUMN_UNITS
 from .._errors import DifffunError, one_line
+from .._objectives import METRIC_UNITS
+from .._plant.params import PARAM_UNITS
 from .._version import __version__
 
 __all__ = ["main"]
@@ -73,6 +76,14 @@ def _impulses(sol) -> list[dict]:
     ]
 
 
+def _units() -> dict:
+    """The units of everything summary.json holds (SI)."""
+    return {"metrics": dict(METRIC_UNITS), "params": dict(PARAM_UNITS),
+            "initial_speed": "m/s", "torque_impulses": {"t": "s",
+                                                        "torque_impulse": "N m s"},
+            "columns": dict(COLUMN_UNITS)}
+
+
 def _stopped(sol) -> dict:
     return {"car1": bool(sol.car1_stopped), "car2": bool(sol.car2_stopped)}
 
@@ -114,6 +125,7 @@ def _run_and_write(
         else first.params.to_dict(),
         "initial_speed": {name: float(sc.initial_speed) for name, sc in named_scenarios.items()},
         "torque_impulses": {name: _impulses(sol) for name, sol in solutions.items()},
+        "units": _units(),
     }
     outputs = OutputSet()
     for name, sol in solutions.items():
