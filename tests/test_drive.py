@@ -61,13 +61,16 @@ def test_gear_efficiency_raises_the_energy_drawn_by_the_expected_loss():
     assert np.all(np.asarray(a.powers["gear_loss"]) >= -1e-9)
 
 
-@pytest.mark.slow
 def test_motor_inertia_is_reflected_by_the_ratio_squared():
+    """i²·(J_m + J_gear) + J_wheel adds to the capstan inertia: with the capstan's
+    kinematics prescribed, the torque grows by exactly that times Θ̈ (a short run:
+    the claim holds at every sample)."""
     p, v0 = df.paper_case("C")
     gb = df.Gearbox(ratio=30.0, motor_inertia=1.5, gear_inertia=0.5, wheel_inertia=100.0)
     assert float(gb.reflected_inertia) == pytest.approx(900 * 2.0 + 100.0)
-    a = df.simulate(p, v0, SMOOTH)
-    b = df.simulate(p.replace(gearbox=gb), v0, SMOOTH)  # capstan kinematics prescribed
+    kw = dict(duration=13.0, dt_save=0.1)
+    a = df.simulate(p, v0, SMOOTH, **kw)
+    b = df.simulate(p.replace(gearbox=gb), v0, SMOOTH, **kw)  # kinematics prescribed
     extra = np.asarray(b.motor_torque - a.motor_torque)
     np.testing.assert_allclose(extra, 1900.0 * np.asarray(a.capstan_acceleration), atol=1e-6)
 
