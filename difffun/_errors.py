@@ -118,8 +118,9 @@ class LawNotFollowedWarning(DifffunWarning):
 
 
 class NonFiniteGradientWarning(DifffunWarning):
-    """A tuning step met a NaN or infinite gradient and was skipped (counted in the
-    result's ``skipped_steps``)."""
+    """A tuning step met a NaN or infinite gradient. ``tune`` and the crane's tuning
+    skip it (counted in the result's ``skipped_steps``); ``tune_gains`` stops there and
+    returns the best gains so far."""
 
 
 def _is_concrete(x) -> bool:
