@@ -31,6 +31,7 @@ import numpy as np
 from .._plant import model
 from .._engine.drives import CapstanKinematics, MotorTorque
 from .._errors import DifffunInputError
+from .._laws import AbstractMotionLaw, Kinematics
 from .logs import (
     CHANNELS,
     Log,
@@ -147,38 +148,70 @@ def _model_of(theta, data: _Data, s: _Structure):
     return p, drive, v0, corr
 
 
-def _observe(p, st, mode, ys, inp):
-    """Every signal at the log times from the saved states and the input there.
-
-    The same model functions as the drives' ``motion`` (difffun._model), evaluated on
-    the input's samples rather than on the spline (a much smaller compiled graph).
-    """
-    R = p.capstan_radius
-    if mode == "capstan":
-        s, vs, acc_s = R * inp[0], R * inp[1], R * inp[2]
-        x1, v1, x2, v2 = ys[:, 0], ys[:, 1], ys[:, 2], ys[:, 3]
-        a1, a2, t1, t2 = model.car_accelerations(p, st, s, vs, x1, v1, x2, v2)
-        torque = model.motor_torque(p, acc_s / R, t1, t2)
-    else:
-        theta, omega, x1, v1, x2, v2 = (ys[:, i] for i in range(6))
-        s, vs = R * theta, R * omega
-        a1, a2, t1, t2 = model.car_accelerations(p, st, s, vs, x1, v1, x2, v2)
-        torque = inp[0]
-        acc_s = R * (torque - R * (t1 - t2)) / model.capstan_inertia(p)
+def _signals(m, radius):
+    """The logged channels of a drive's :class:`~difffun._engine.drives.Motion`."""
     return {
-        "capstan_angle": s / R,
-        "capstan_speed": vs / R,
-        "capstan_acceleration": acc_s / R,
-        "car1_position": x1,
-        "car1_speed": v1,
-        "car1_acceleration": a1,
-        "car2_position": x2,
-        "car2_speed": v2,
-        "car2_acceleration": a2,
-        "wire1_tension": t1,
-        "wire2_tension": t2,
-        "motor_torque": torque,
+        "capstan_angle": m.s / radius,
+        "capstan_speed": m.vs / radius,
+        "capstan_acceleration": m.acc_s / radius,
+        "car1_position": m.x1,
+        "car1_speed": m.v1,
+        "car1_acceleration": m.a1,
+        "car2_position": m.x2,
+        "car2_speed": m.v2,
+        "car2_acceleration": m.a2,
+        "wire1_tension": m.tension1,
+        "wire2_tension": m.tension2,
+        "motor_torque": m.torque,
     }
+
+
+class _HeldRim(AbstractMotionLaw):
+    """The capstan input at one log sample as a law (Θ, Θ̇, Θ̈ held, rad, rad/s,
+    rad/s²), so that CapstanKinematics.motion gives the outputs there."""
+
+    angle: jax.Array
+    radius: jax.Array
+
+    def profile(self, t, v0):
+        z = jnp.zeros_like(t)
+        r = self.radius
+        a = self.angle
+        return Kinematics(r * a[0] + z, r * a[1] + z, r * a[2] + z, z)
+
+    def end_time(self, v0):
+        return jnp.zeros(())
+
+    def breakpoints(self, v0):
+        return jnp.zeros((0,))
+
+
+class _HeldTorque(eqx.Module):
+    """The motor torque at one log sample (N m), held, for MotorTorque.motion."""
+
+    value: jax.Array
+
+    def __call__(self, t, state=None, params=None):
+        return self.value
+
+
+def _observe(p, st, mode, ys, inp):
+    """Every signal at the log times from the saved states ``ys`` and the input's
+    samples ``inp`` there ((3, n) Θ, Θ̇, Θ̈, or (1, n) M): the drives' own
+    ``motion`` (no model formula is written here), fed the input held at each
+    sample. Feeding them the spline drive instead gives the same values (to 1e-11)
+    and run time, but its compiled graph evaluates the spline and its correction
+    under the Jacobian's tangents: about 5 s more compilation per fit of a
+    windowed 60 s log (2 cores)."""
+
+    def one(y, u):
+        if mode == "capstan":
+            drive = CapstanKinematics(_HeldRim(u, p.capstan_radius))
+        else:
+            drive = MotorTorque(_HeldTorque(u[0]))
+        return drive.motion(jnp.zeros(()), y, p, st, jnp.zeros(()))
+
+    return _signals(jax.vmap(one)(ys, inp.T), p.capstan_radius)
 
 
 def _start(theta, data: _Data, s: _Structure, p, drive, v0):
