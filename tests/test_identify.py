@@ -368,8 +368,8 @@ def test_fit_observes_the_model_exactly_as_the_drives_do(truth_runs):
     import jax.numpy as jnp
 
     from difffun import model
-    from difffun._identify.identify import _observe  # internal, on purpose
     from difffun._identify.logs import SmoothedTorque  # internal, on purpose
+    from difffun._identify.residuals import _observe  # internal, on purpose
 
     log = bed_logs(truth_runs, seed=1)[0]
     p = plant("B_up")

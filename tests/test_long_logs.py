@@ -184,7 +184,7 @@ def test_long_log_in_windows_with_the_torque_as_input():
 
 
 def test_window_bounds_count_every_sample_once():
-    from difffun._identify.identify import _window_bounds  # internal, on purpose
+    from difffun._identify.windows import _window_bounds  # internal, on purpose
 
     for n, k in [(6001, 3), (30_000, 15), (360_001, 180), (1001, 7)]:
         bounds = _window_bounds(n, k)

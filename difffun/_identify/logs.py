@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import difflib
+import io
 import math
 import os
 
@@ -28,9 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from .._engine.solution import COLUMN_UNITS, COLUMNS, write_atomic_csv
 from .._errors import DifffunInputError
 from .._laws import AbstractMotionLaw, Kinematics
-from .._engine.solution import COLUMN_UNITS, COLUMNS, write_atomic_csv
 
 __all__ = [
     "Log",
@@ -263,8 +264,6 @@ def _parse_fast(text: str):
 def _parse_rows(text: str, source: str):
     """The row-by-row reader (``csv`` module): every check, with the row, line and
     column of the first problem."""
-    import io
-
     try:
         lines = [
             (i + 1, row)
