@@ -52,8 +52,8 @@ class _UsageError(Exception):
 
 
 def _cases(text: str) -> list[str]:
-    from .._plant.params import CASES
     from .._errors import DifffunInputError
+    from .._plant.params import CASES
 
     cases = [c.strip().upper() for c in text.split(",") if c.strip()]
     for c in cases:
@@ -204,8 +204,8 @@ def _cmd_identify(args) -> int:
     """Fit parameters to logs; write result.json and one figure per experiment."""
     from .._errors import DifffunInputError
     from .._identify.identify import identify, plot_identification
-    from .._io import OutputSet
     from .._identify.logs import parse_noise, read_log
+    from .._io import OutputSet
     from .._plant.params import check_names
     from .._scenario import load_scenario
 
@@ -236,6 +236,7 @@ def _cmd_identify(args) -> int:
             starts=args.starts,
             smoothing=args.smoothing,
             input_correction=args.input_correction or None,
+            window=args.window or None,
         )
     # Everything is computed: now write all files together (nothing is replaced if
     # any of them fails).
@@ -298,6 +299,13 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="smoothing spline lambda (s^3) of the input; default GCV")
     ide.add_argument("--input-correction", type=float, default=0.5, metavar="SECONDS",
                      help="knot spacing of the fitted input correction; 0 for none")
+    from .._identify.identify import WINDOW
+
+    ide.add_argument("--window", type=float, default=WINDOW, metavar="SECONDS",
+                     help="length of the windows a long log (at least 3 windows long) "
+                     "is cut into, each fitted with its own start state and input "
+                     "correction; 0 fits every log whole (default: %(default)s s, as "
+                     "identify's window)")
     ide.add_argument("--out", default=os.path.join("results", "identify"))
     ide.set_defaults(func=_cmd_identify)
     from . import tune as _tune_cli
