@@ -14,6 +14,8 @@ messages of :class:`SimulationError` and of the scenario checks come from it.
 
 from __future__ import annotations
 
+import difflib
+
 import diffrax
 import equinox as eqx
 import jax
@@ -175,3 +177,12 @@ def one_line(exc: BaseException) -> str:
         if line and set(line) != {"-"} and not line.startswith("Above is"):
             return line
     return type(exc).__name__
+
+
+def did_you_mean(name, known, template: str = "; did you mean {!r}?") -> str:
+    """The hint for an unknown name: ``template`` filled with the closest of
+    ``known`` to ``name``, or ``""`` when nothing is close. The one place the
+    "did you mean" of every unknown name (parameter, metric, column, table key, law
+    kind, sweep axis) comes from."""
+    close = difflib.get_close_matches(str(name), [str(k) for k in known], n=1)
+    return template.format(close[0]) if close else ""

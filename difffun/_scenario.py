@@ -15,7 +15,7 @@ import numpy as np
 
 from ._engine.simulate import plan, simulate
 from ._engine.solve import MAX_SAVED_SAMPLES, SolverOptions, check_saved_samples
-from ._errors import DifffunInputError
+from ._errors import DifffunInputError, did_you_mean
 from ._laws import (
     AbstractMotionLaw,
     ConstantDeceleration,
@@ -406,8 +406,7 @@ def _law(table: dict, where: str, params) -> AbstractMotionLaw:
     kind = table.pop("kind", "constant_deceleration")
     if not isinstance(kind, str) or kind not in LAW_KINDS:
 
-        close = difflib.get_close_matches(str(kind), list(LAW_KINDS), n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
+        hint = did_you_mean(kind, LAW_KINDS, "did you mean {!r}? ")
         raise DifffunInputError(
             f"unknown [{where}] kind {kind!r} ({_kind_of(kind)}); {hint}use one of "
             f"{', '.join(LAW_KINDS)} (a string)"

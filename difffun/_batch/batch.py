@@ -94,7 +94,6 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import dataclasses
-import difflib
 import functools
 import math
 import os
@@ -111,18 +110,18 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from .._plant import model
-from .._engine.drives import AbstractDrive, CapstanKinematics, Planner
-from .._errors import RESULTS, SCENARIO_CHECKS, DifffunInputError
-from .._io import write_rows
 from .. import _objectives as objectives
-from .._objectives import METRIC_NAMES
-from .._objectives import metrics as core_metrics
-from .._plant.params import PARAM_UNITS, FunicularParams
-from .._scenario import Scenario
+from .._engine.drives import AbstractDrive, CapstanKinematics, Planner
 from .._engine.simulate import _n_samples, scenario_checks, simulate
 from .._engine.simulate import plan as plan_run
 from .._engine.solve import SolverOptions
+from .._errors import RESULTS, SCENARIO_CHECKS, DifffunInputError, did_you_mean
+from .._io import write_rows
+from .._objectives import METRIC_NAMES
+from .._objectives import metrics as core_metrics
+from .._plant import model
+from .._plant.params import PARAM_UNITS, FunicularParams
+from .._scenario import Scenario
 
 __all__ = [
     "sweep",
@@ -205,8 +204,7 @@ def _check_sweep_names(base: Scenario, names) -> None:
     known = sweep_names(base)
     for name in names:
         if name not in known:
-            close = difflib.get_close_matches(name, known, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+            hint = did_you_mean(name, known)
             raise DifffunInputError(
                 f"unknown sweep name {name!r}{hint} Sweepable: any parameter name, "
                 f"initial_speed, or {', '.join(_law_fields(base.law)) or 'no law.*'}"
@@ -1440,8 +1438,7 @@ def _check_metrics(metrics) -> tuple[str, ...]:
         raise DifffunInputError("give at least one metric")
     for m in names:
         if m not in METRIC_NAMES:
-            close = difflib.get_close_matches(m, METRIC_NAMES, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+            hint = did_you_mean(m, METRIC_NAMES)
             raise DifffunInputError(
                 f"unknown metric {m!r}{hint} Known: {', '.join(METRIC_NAMES)}"
             )

@@ -35,7 +35,6 @@ CPU-only machine JAX sees one device unless the environment sets
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import os
 import sys
@@ -45,7 +44,7 @@ import jax
 import numpy as np
 
 from .._batch.batch import grid, sweep, sweep_names
-from .._errors import DifffunInputError
+from .._errors import DifffunInputError, did_you_mean
 from .._io import write_json
 from .._objectives import METRIC_UNITS
 from .._scenario import load_scenario
@@ -197,8 +196,7 @@ def main(args) -> int:
     for name in axes:
         if name not in known:
 
-            close = difflib.get_close_matches(name, known, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+            hint = did_you_mean(name, known)
             raise DifffunInputError(
                 f"grid axis: unknown name {name!r}{hint} (parameters, initial_speed, "
                 + (", ".join(n for n in known if n.startswith("law.")) or "no law.*")

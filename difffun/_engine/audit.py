@@ -13,9 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from .._objectives import power_balance
 from .._plant import model
 from .._plant.drivetrain import GearMesh, mesh_forces
-from .._objectives import power_balance
 
 __all__ = ["Audit", "audit", "ROPE_GRADE", "SUMMARY_UNITS"]
 

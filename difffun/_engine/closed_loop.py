@@ -17,14 +17,13 @@ from __future__ import annotations
 import abc
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from .._plant import model
-from .drives import AbstractDrive, CapstanState, Motion
-from .._plant.drivetrain import MotorLimits
 from .._laws import AbstractMotionLaw
+from .._plant import model
+from .._plant.drivetrain import MotorLimits
+from .drives import AbstractDrive, CapstanState, Motion
 
 __all__ = [
     "AbstractController",

@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from .._plant import model
 from .._laws import AbstractMotionLaw
+from .._plant import model
 from .._plant.params import FunicularParams
 
 __all__ = [

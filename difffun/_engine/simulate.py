@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import warnings
-
 from collections.abc import Callable
 
 import equinox as eqx
@@ -11,8 +10,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._plant import model
-from .drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
 from .._errors import (
     RESULTS,
     DifffunInputError,
@@ -22,7 +19,9 @@ from .._errors import (
     check_result,
 )
 from .._laws import AbstractMotionLaw
+from .._plant import model
 from .._plant.params import FunicularParams
+from .drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
 from .slack import slack_intervals
 from .solution import Solution
 from .solve import SolverOptions, integrate, raise_if_failed

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import difflib
 import io
 import math
 import os
@@ -30,7 +29,7 @@ import numpy as np
 from jaxtyping import Array
 
 from .._engine.solution import COLUMN_UNITS, COLUMNS, write_atomic_csv
-from .._errors import DifffunInputError
+from .._errors import DifffunInputError, did_you_mean
 from .._laws import AbstractMotionLaw, Kinematics
 
 __all__ = [
@@ -74,8 +73,7 @@ def _check_names(names, source: str) -> None:
             _fail(source, f"column {name!r} appears twice in the header")
         seen.add(name)
         if name not in COLUMNS:
-            close = difflib.get_close_matches(name, COLUMNS, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = did_you_mean(name, COLUMNS, " (did you mean {!r}?)")
             _fail(
                 source,
                 f"unknown column {name!r}{hint}; a log's columns are model.md's: "
@@ -316,8 +314,7 @@ def parse_noise(text: str) -> dict[str, float]:
             )
         name, value = (s.strip() for s in item.split("=", 1))
         if name not in CHANNELS:
-            close = difflib.get_close_matches(name, CHANNELS, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            hint = did_you_mean(name, CHANNELS, " (did you mean {!r}?)")
             raise DifffunInputError(
                 f"noise: unknown channel {name!r}{hint}; use one of "
                 + ", ".join(CHANNELS)

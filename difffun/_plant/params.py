@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from typing import Any
 
@@ -12,7 +11,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._errors import DifffunInputError, check
+from .._errors import DifffunInputError, check, did_you_mean
 
 __all__ = ["FunicularParams", "PARAM_UNITS", "paper", "paper_case", "CASES", "batch_axes"]
 
@@ -242,8 +241,7 @@ def check_names(names, what: str = "parameter") -> None:
     for name in names:
         if name not in known:
 
-            close = difflib.get_close_matches(name, known, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+            hint = did_you_mean(name, known)
             raise DifffunInputError(
                 f"unknown {what} name {name!r}{hint} Known names: {', '.join(known)}"
             )

@@ -21,13 +21,13 @@ import numpy as np
 import optax
 
 from .. import _objectives as obj
+from .._engine.simulate import plan, simulate
+from .._engine.solve import SolverOptions
 from .._errors import DifffunInputError
 from .._laws import AbstractMotionLaw, FreeFormStop
 from .._laws.free_form import _PIECES
 from .._plant.params import FunicularParams
 from .._scenario import Scenario
-from .._engine.simulate import plan, simulate
-from .._engine.solve import SolverOptions
 from .loop import descend, log_split
 
 __all__ = [

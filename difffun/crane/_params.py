@@ -11,14 +11,13 @@ validate in one go.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._errors import DifffunInputError, check
+from .._errors import DifffunInputError, check, did_you_mean
 
 __all__ = [
     "CraneParams",
@@ -44,8 +43,7 @@ def _replace_checked(module, known: tuple[str, ...], what: str, changes: dict):
     for name in changes:
         if name not in known:
 
-            close = difflib.get_close_matches(name, known, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
+            hint = did_you_mean(name, known)
             raise DifffunInputError(
                 f"unknown {what} name {name!r}{hint} Known names: {', '.join(known)}"
             )

@@ -6,8 +6,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .._errors import DifffunInputError, check
 from .._engine.solve import SolverOptions, integrate
+from .._errors import DifffunInputError, check
 from ._control import control, desired_hamiltonian, holding_input
 from ._elastic import (
     ElasticCable,

@@ -28,8 +28,8 @@ import jax.numpy as jnp
 import optax
 from jaxtyping import Array
 
-from .._errors import DifffunInputError
 from .._engine.solve import SolverOptions
+from .._errors import DifffunInputError
 from .._tune.loop import descend
 from ._params import (
     SLIDE_TARGET,
