@@ -181,9 +181,11 @@ def test_fixed_step_accuracy_check(base):
     }
     dev = fixed_step_deviation(base, pts, 0.05, chunk_size=CHUNK)
     assert dev["ok_mismatch"] == 0 and dev["fixed_steps"] == 480
-    # Documented accuracy of 0.05 s steps (README): every metric within 1e-3.
-    assert dev["max_rel"] < 1e-3, dev["metrics"]
-    assert dev["metrics"]["car1_stop_distance"]["max_rel"] < 1e-6
+    # README: 0.05 s steps are within 1.2e-4 of the adaptive solve (achieved
+    # 2026-12-16: 1.20e-4, car 2's residual amplitude; the stop distance 4.4e-12).
+    # Limits ~4x and ~20x that: a lower-order or mis-staged step fails them.
+    assert dev["max_rel"] < 5e-4, dev["metrics"]
+    assert dev["metrics"]["car1_stop_distance"]["max_rel"] < 1e-10
 
 
 def _cli(argv):
