@@ -12,14 +12,26 @@ import contextlib
 import io
 import os
 import sys
+import warnings
 
 import jax
+import numpy as np
 
 from .._engine.solution import COLUMN_UNITS
-from .._errors import DifffunError, one_line
+from .._errors import DifffunError, DifffunInputError, one_line
+from .._identify.identify import WINDOW, identify, plot_identification
+from .._identify.logs import parse_noise, read_log, synthetic_log
+from .._io import OutputSet
 from .._objectives import METRIC_UNITS
-from .._plant.params import PARAM_UNITS
+from .._plant.params import CASES, PARAM_UNITS, check_names
+from .._scenario import load_scenario, paper_scenario
 from .._version import __version__
+from ..crane import _cli as crane_cli
+from ..plotting import plot_solution
+from . import drive as _drive_cli
+from . import export as _export_cli
+from . import sweep as _sweep_cli
+from . import tune as _tune_cli
 
 __all__ = ["main"]
 
@@ -52,8 +64,6 @@ class _UsageError(Exception):
 
 
 def _cases(text: str) -> list[str]:
-    from .._errors import DifffunInputError
-    from .._plant.params import CASES
 
     cases = [c.strip().upper() for c in text.split(",") if c.strip()]
     for c in cases:
@@ -67,7 +77,6 @@ def _cases(text: str) -> list[str]:
 
 
 def _impulses(sol) -> list[dict]:
-    import numpy as np
 
     return [
         {"t": float(t), "torque_impulse": float(i)}
@@ -112,8 +121,6 @@ def _run_and_write(
     :class:`~difffun._io.OutputSet` after the simulations. Every path is checked and
     every file rendered before the first one replaces anything.
     """
-    from .._io import OutputSet
-    from ..plotting import plot_solution
 
     solutions = {name: sc.run() for name, sc in named_scenarios.items()}
     first = next(iter(named_scenarios.values()))
@@ -144,7 +151,6 @@ def _run_and_write(
 
 
 def _cmd_reproduce(args) -> int:
-    from .._scenario import paper_scenario
 
     scenarios = {c: paper_scenario(c) for c in _cases(args.cases)}
     summary = _run_and_write(scenarios, args.out, csv_prefix="case_")
@@ -160,12 +166,9 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from .._errors import DifffunInputError
-    from .._scenario import load_scenario
 
     noise = None
     if args.noise is not None:
-        from .._identify.logs import parse_noise
 
         noise = parse_noise(args.noise)
     if args.log is None and (noise is not None or args.seed is not None):
@@ -179,14 +182,12 @@ def _cmd_simulate(args) -> int:
     def add_log(solutions, outputs):
         # A synthetic log of the run: t and the channels named in --noise (with that
         # white noise), or every column, noise-free, without --noise.
-        from .._identify.logs import synthetic_log
 
         label = os.path.splitext(os.path.basename(args.log))[0]
         log = synthetic_log(solutions[name], noise, seed=args.seed or 0, name=label)
         outputs.add(args.log, log.to_csv, "--log")
 
     if args.log is not None:  # refuse an unwritable log path before the run
-        from .._io import OutputSet
 
         OutputSet().add(args.log, None, "--log").check()
     extra = add_log if args.log is not None else None
@@ -202,12 +203,6 @@ def _cmd_simulate(args) -> int:
 
 def _cmd_identify(args) -> int:
     """Fit parameters to logs; write result.json and one figure per experiment."""
-    from .._errors import DifffunInputError
-    from .._identify.identify import identify, plot_identification
-    from .._identify.logs import parse_noise, read_log
-    from .._io import OutputSet
-    from .._plant.params import check_names
-    from .._scenario import load_scenario
 
     fit = [f.strip() for f in args.fit.split(",") if f.strip()]
     if not fit:
@@ -223,7 +218,6 @@ def _cmd_identify(args) -> int:
         )
     logs = [read_log(path) for path in args.logs]
     scenarios = [load_scenario(path) for path in args.scenario]
-    import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # listed in the result and printed below
@@ -299,8 +293,6 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="smoothing spline lambda (s^3) of the input; default GCV")
     ide.add_argument("--input-correction", type=float, default=0.5, metavar="SECONDS",
                      help="knot spacing of the fitted input correction; 0 for none")
-    from .._identify.identify import WINDOW
-
     ide.add_argument("--window", type=float, default=WINDOW, metavar="SECONDS",
                      help="length of the windows a long log (at least 3 windows long) "
                      "is cut into, each fitted with its own start state and input "
@@ -308,24 +300,9 @@ def _build_parser() -> argparse.ArgumentParser:
                      "identify's window)")
     ide.add_argument("--out", default=os.path.join("results", "identify"))
     ide.set_defaults(func=_cmd_identify)
-    from . import tune as _tune_cli
 
-    _tune_cli.add_parser(sub)
-    from . import sweep as _sweep_cli
-
-    _sweep_cli.add_parser(sub)
-    from . import export as _export_cli
-
-    _export_cli.add_parser(sub)
-    from . import drive as _drive_cli
-
-    _drive_cli.add_parser(sub)
-    try:
-        from ..crane import _cli as crane_cli
-    except ImportError:  # pragma: no cover - crane subpackage absent
-        crane_cli = None
-    if crane_cli is not None and hasattr(crane_cli, "add_parser"):
-        crane_cli.add_parser(sub)
+    for module in (_tune_cli, _sweep_cli, _export_cli, _drive_cli, crane_cli):
+        module.add_parser(sub)
     return parser
 
 

@@ -10,7 +10,9 @@ from jaxtyping import Array
 
 from .._errors import RESULTS
 from .._io import write_csv
-from .._objectives import has_stopped
+from .._laws import TabulatedLaw
+from .._objectives import has_stopped, metrics
+from .._plant.model import capstan_inertia
 from .._plant.params import FunicularParams
 
 __all__ = ["Solution", "COLUMNS"]
@@ -139,8 +141,6 @@ class Solution(eqx.Module):
         torque impulses) are encoded as repeated times, so the breakpoints must fall on
         samples: choose ``dt_save`` accordingly. Single runs only (not a batch).
         """
-        from .._laws import TabulatedLaw
-        from .._plant.model import capstan_inertia
 
         t = np.asarray(self.t, dtype=float)
         if t.ndim != 1:
@@ -173,7 +173,6 @@ class Solution(eqx.Module):
 
     def metrics(self) -> dict[str, float]:
         """The core metrics (see :func:`difffun.metrics`) as plain floats."""
-        from .._objectives import metrics
 
         return {k: float(v) for k, v in metrics(self).items()}
 
