@@ -4,6 +4,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import difffun as df
 
@@ -12,6 +13,7 @@ def _batch(params, name, values):
     return params.replace(**{name: jnp.asarray(values)})
 
 
+@pytest.mark.slow  # 22 s; vmap over parameters is also checked by test_transforms and test_input_validation
 def test_vmap_over_parameters_equals_a_python_loop():
     params, v0 = df.paper_case("C")
     loads = [0.0, 75.0, 150.0]

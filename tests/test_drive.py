@@ -160,6 +160,7 @@ def test_two_gradient_track_changes_static_tensions_by_m_g_delta_sin_alpha():
     np.testing.assert_allclose(np.asarray(two.depth(d)), np.asarray(num), atol=1e-6)
 
 
+@pytest.mark.slow  # 17 s; the power balance with the gearbox stays in the default run
 def test_power_balance_with_a_varying_gradient_and_cars_crossing_it():
     p, v0 = df.paper_case("C", wire_mass_per_length=0.0)
     track = df.TrackProfile(jnp.array([0.0, 650.0, 670.0, 1400.0]),

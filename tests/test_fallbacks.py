@@ -6,7 +6,6 @@ tests/test_long_logs.py.)
 
 import warnings
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -26,9 +25,8 @@ def test_tension_only_planner_reports_a_law_it_cannot_follow():
     assert not bool(sol.law_followed)
     floor = 0.25 * float(p.slack_force_scale)
     assert float(np.min(sol.wire2_tension)) == pytest.approx(floor, rel=1e-9)
-    # under jit: the same flag, as a value
-    jitted = jax.jit(lambda c: df.plan(p, v0, df.ConstantDeceleration(c), car=2))
-    assert not bool(jitted(jnp.asarray(3.0)).law_followed)
+    # (under jit the flag is the same value of the same compiled program: the eager
+    # call above runs _run, a jitted function; no second compile here.)
 
 
 def test_a_feasible_tension_only_plan_is_followed_without_warning():

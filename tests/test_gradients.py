@@ -91,6 +91,7 @@ def _planner_peaks(peak):
     return f, params
 
 
+@pytest.mark.slow  # 25 s; the XLA:CPU regression of experiments/repro_jit_jacrev.py
 def test_jit_jacrev_through_planner_torque_with_the_library_peaks():
     """Regression: jax.jit(jax.jacrev(f)) of the peak motor torque through the planner
     gave 0.98 instead of 2.0e-4 N m per N s/m with jnp.max (see the next test); the

@@ -466,6 +466,7 @@ def test_ei_amplitudes():
     np.testing.assert_allclose(amps, [0.2625, 0.475, 0.2625], rtol=1e-14)
 
 
+@pytest.mark.slow  # 15 s; the shaper impulse amplitudes and times stay in the default run
 def test_varying_shaper_leaves_less_residual_oscillation():
     """Case A, capstan-driven, 30 s: wire 2 shortens from 39 m to 21 m during the stop.
 

@@ -153,6 +153,7 @@ def test_long_log_identifies_in_windows_with_the_truth_inside():
     _check_long_fit(res, log, windows=3)
 
 
+@pytest.mark.slow  # 16 s; the windowed fit with the capstan input stays in the default run
 def test_long_log_in_windows_with_the_torque_as_input():
     # Torque mode: the windows' start states are the capstan angle and speed and the
     # cars' (6 coordinates), the capstan angle absolute across windows. The windowed

@@ -4,6 +4,7 @@ that has not stopped reports no stop metrics (C.1)."""
 import json
 import os
 import stat
+import sys
 
 import numpy as np
 import pytest
@@ -66,7 +67,7 @@ def test_failure_while_rendering_replaces_nothing(earlier_results, monkeypatch):
     def broken(*a, **k):
         raise RuntimeError("figure failed")
 
-    monkeypatch.setattr("difffun.plotting.plot_solution", broken)
+    monkeypatch.setattr(sys.modules["difffun._cli.main"], "plot_solution", broken)
     rc = main(["simulate", str(sc), "--out", str(out)])
     assert rc == 1  # an internal error, not bad input: one line, exit 1
     assert _snapshot(out) == before
@@ -177,7 +178,7 @@ def test_unexpected_errors_are_one_line_exit_1_and_debug_shows_them(
     def broken(*a, **k):
         raise ValueError("boom inside")
 
-    monkeypatch.setattr("difffun.plotting.plot_solution", broken)
+    monkeypatch.setattr(sys.modules["difffun._cli.main"], "plot_solution", broken)
     assert main(["simulate", str(sc), "--out", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "internal error: ValueError: boom inside" in err[0]

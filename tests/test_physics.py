@@ -103,6 +103,7 @@ def test_mirrored_scenario_gives_mirrored_results(mode):
     np.testing.assert_allclose(b.motor_torque, -a.motor_torque, rtol=1e-7, atol=1e-2)
 
 
+@pytest.mark.slow  # 19 s; convergence is also checked by the fixed-step 5th-order test
 def test_halving_rtol_converges():
     """Each halving of rtol (= atol) shrinks the error against a tight reference.
 

@@ -83,9 +83,8 @@ def test_the_issue_reproducer_jit_plan_free_form_stop_closed_over():
     assert jitted == pytest.approx(float(f(jnp.ones(8))), rel=REL)
 
 
-@pytest.mark.parametrize(
-    "entry", ["plan_car1", pytest.param("simulate_law", marks=SLOW)]
-)
+@SLOW  # 25 s; gradients through plan are checked in the default run by test_gradients
+@pytest.mark.parametrize("entry", ["plan_car1", "simulate_law"])
 def test_grad_with_parameters_closed_over_and_as_arguments(entry):
     f, c = ENTRIES[entry], C0[entry]
     g_closed = float(jax.jit(jax.grad(lambda cc: f(P, cc)))(jnp.asarray(c)))
