@@ -43,6 +43,7 @@ def test_gearbox_with_unit_efficiency_and_no_inertia_reproduces_the_core_exactly
                                       np.asarray(getattr(base, c)))
 
 
+@pytest.mark.slow  # 16 s; the gear loss closes the power balance in the default run
 def test_gear_efficiency_raises_the_energy_drawn_by_the_expected_loss():
     p, v0 = df.paper_case("C")
     eta = 0.9

@@ -5,7 +5,6 @@ import json
 import re
 
 import numpy as np
-import pytest
 
 import difffun as df
 from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
@@ -46,19 +45,26 @@ def _read(path, fmt):
     return out
 
 
-@pytest.mark.parametrize("fmt", ["csv", "json", "c", "st"])
-def test_export_round_trip_replays_the_law(tmp_path, fmt):
+def test_export_round_trip_replays_the_law(tmp_path):
+    """Every format read back gives the same table; replayed through simulate it
+    follows the law to within 1e-6 m between the cycles too."""
     sc_path = tmp_path / "law.toml"
     sc_path.write_text(CAPSTAN)
-    out = tmp_path / f"sp.{fmt}"
-    assert main(["-q", "export", str(sc_path), "--cycle", "0.01", "--format", fmt,
-                 "--out", str(out)]) == 0
-    table = _read(out, fmt)
+    tables = {}
+    for fmt in ("csv", "json", "c", "st"):
+        out = tmp_path / f"sp.{fmt}"
+        assert main(["-q", "export", str(sc_path), "--cycle", "0.01", "--format", fmt,
+                     "--out", str(out)]) == 0
+        tables[fmt] = _read(out, fmt)
+    table = tables["csv"]
+    for fmt, other in tables.items():  # 17 digits everywhere: the same numbers
+        for c, v in other.items():
+            np.testing.assert_array_equal(v, table[c], err_msg=f"{fmt} {c}")
     sc = df.load_scenario(sc_path)
     R = float(sc.params.capstan_radius)
     t = table["t"]
     assert t.size == 1201 and np.allclose(np.diff(t), 0.01, atol=1e-12)
-    # the table is the law, sample by sample (17 digits)
+    # the table is the law, sample by sample
     k = sc.law.kinematics(t, sc.initial_speed)
     np.testing.assert_allclose(table["capstan_angle"] * R, np.asarray(k.position),
                                atol=1e-12)

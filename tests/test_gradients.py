@@ -42,7 +42,10 @@ def _check(f, params, law_value, names=NAMES, rel=1e-4, step=1e-3):
 
 
 @pytest.mark.parametrize(
-    "metric", ["car2_peak_acceleration", "wire2_min_tension", "motor_peak_torque"]
+    "metric",
+    # one metric in the default run; the other two (10-15 s each) under -m slow
+    ["car2_peak_acceleration", pytest.param("wire2_min_tension", marks=pytest.mark.slow),
+     pytest.param("motor_peak_torque", marks=pytest.mark.slow)],
 )
 def test_planner_metric_gradient_matches_finite_differences(metric):
     """Planner (case A, cycloidal stop on car 1), fixed steps: exact discrete gradient."""
