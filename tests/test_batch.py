@@ -31,6 +31,7 @@ def test_vmap_over_parameters_equals_a_python_loop():
             np.testing.assert_allclose(float(batched[name][i]), value, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.slow  # 12 s; vmap over speeds and law parameters is also in test_transforms and test_input_validation
 def test_vmap_over_initial_speed_and_law_parameters():
     params, _ = df.paper_case("C")
     speeds = jnp.asarray([2.0, 3.0])

@@ -73,6 +73,7 @@ def test_forward_gradient_with_tight_adaptive_tolerances():
                                                  "wire_damping"))
 
 
+@pytest.mark.slow  # 19 s; gradients through the planner stay in the default run
 def test_gradient_through_the_papers_law_and_its_stop_instant():
     """d/d(deceleration) of car 2's stop distance: the stop time moves with it."""
     params, v0 = df.paper_case("C")

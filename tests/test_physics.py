@@ -134,6 +134,7 @@ def test_fixed_step_tsit5_converges_at_fifth_order():
     assert 4.0 < order < 6.5, (errs, order)
 
 
+@pytest.mark.slow  # 17 s; secondary: the algebraic limit of the planner
 def test_algebraic_planner_matches_the_ode_planner_as_wire_damping_vanishes():
     params, v0 = df.paper_case("C")
     law = df.Cycloidal(12.0)
