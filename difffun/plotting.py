@@ -10,9 +10,11 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
+from ._engine.solution import COLUMN_UNITS
 from ._io import atomic_write
 
-__all__ = ["plot_solution", "save_figure", "plot_audit", "plot_drive"]
+__all__ = ["plot_solution", "save_figure", "plot_audit", "plot_drive",
+           "plot_before_after", "plot_convergence", "plot_identification"]
 
 # Every plot_* function returns its matplotlib Figure; with ``path`` it is also saved
 # (atomically, in the format of the path's extension: .png, .svg, .pdf, ...) and closed.
@@ -230,6 +232,40 @@ def plot_drive(sol, aud, limits, path=None, title: str = "") -> Figure:
     axes[0, 1].set_xlabel("t, s")
     fig.suptitle(title or "drive")
     fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_identification(result, index: int, path=None) -> Figure:
+    """Measured vs fitted for experiment ``index`` of an ``IdentificationResult``: one
+    panel per channel (its unit and RMS residual in the title). Saved when ``path`` is
+    given (atomically, format from the extension)."""
+    plt = _plt()
+    fitted = result.fits[index]
+    name = result.experiments[index]
+    chans = [c for c in fitted if c != "t"]
+    t = np.asarray(fitted["t"])
+    height = 1.9 * len(chans) + 1.0
+    fig, axes = plt.subplots(
+        len(chans), 1, figsize=(9, height), sharex=True, squeeze=False
+    )
+    # Fixed margins: tight_layout costs about a second per figure.
+    fig.subplots_adjust(
+        left=0.13, right=0.98, top=1 - 0.75 / height, bottom=0.5 / height, hspace=0.45
+    )
+    for ax, c in zip(axes[:, 0], chans, strict=True):
+        meas, pred = fitted[c]
+        ax.plot(t, meas, ".", ms=1.5, color="0.55", label="measured")
+        ax.plot(t, pred, "-", lw=1.2, color="C3", label="fitted")
+        rms = result.rms_residuals[name][c]
+        ax.set_ylabel(f"{c}\n[{COLUMN_UNITS[c]}]", fontsize=8)
+        ax.set_title(f"{c}: RMS residual {rms:.3g} {COLUMN_UNITS[c]}", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8, loc="best")
+    axes[-1, 0].set_xlabel("t [s]")
+    est = ", ".join(f"{k} = {v:.4g}" for k, v in result.estimates.items())
+    fig.suptitle(f"{name}: measured vs fitted\n{est}", fontsize=9)
     if path is not None:
         save_figure(fig, path)
     return fig

@@ -63,6 +63,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import difffun as df  # noqa: E402
+from _artefact import write_artefact  # noqa: E402
 from difffun._batch import batch as _batch  # noqa: E402  (compile cache, on purpose)
 from difffun import model  # noqa: E402
 from difffun import compare_tables, grid, sweep  # noqa: E402
@@ -537,10 +538,8 @@ def main(argv=None) -> int:
         "targets_met": targets,
         "peak_rss_mb": peak_rss_mb(),
     }
-    from difffun import write_json
-
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    write_json(args.out, report)
+    write_artefact(args.out, report)
     print(f"peak RSS {peak_rss_mb():.0f} MB; wrote {args.out}")
     return 0
 

@@ -36,7 +36,7 @@ sys.path.insert(0, HERE)
 
 from identify_wire import EXPERIMENTS, FIT, NOISE, _toml  # noqa: E402  (the bed)
 
-from difffun import write_json  # noqa: E402
+from _artefact import write_artefact  # noqa: E402
 
 GOALS_S = {"identify": 20.0, "sweep": 60.0}
 
@@ -149,7 +149,7 @@ def main(argv=None) -> int:
                     "python": platform.python_version()},
         "jobs": results,
     }
-    write_json(args.out, report)
+    write_artefact(args.out, report)
     print(f"wrote {args.out}")
     return 0
 

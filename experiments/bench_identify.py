@@ -48,7 +48,7 @@ import identify_wire as bed  # noqa: E402
 import jax  # noqa: E402
 
 import difffun as df  # noqa: E402
-from difffun import write_json  # noqa: E402
+from _artefact import write_artefact  # noqa: E402
 from difffun._identify.logs import correction_basis, smoothing_spline  # noqa: E402  (benchmarked internals)
 
 try:
@@ -339,7 +339,7 @@ def main(argv=None) -> int:
         "tolerance": TOL,
         "results": results,
     }
-    write_json(args.out, report)
+    write_artefact(args.out, report)
     print(f"wrote {args.out}")
     return 0
 

@@ -33,6 +33,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import difffun as df  # noqa: E402
+from _artefact import write_artefact  # noqa: E402
 
 TOL = 1e-8
 
@@ -254,9 +255,7 @@ def main(argv=None) -> int:
         print(f"  {k:36s} {v:9.1f}")
     print("targets:", json.dumps(targets))
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    from difffun import write_json
-
-    write_json(args.out, report)
+    write_artefact(args.out, report)
     print(f"wrote {args.out}")
     return 0
 

@@ -26,6 +26,7 @@ import argparse
 import json
 import math
 import os
+import sys
 import tempfile
 import time
 
@@ -35,6 +36,9 @@ import numpy as np
 
 import difffun  # noqa: F401  (float64)
 import difffun.crane as crane
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _artefact import write_artefact  # noqa: E402
 
 
 def _write_json(path, data):
@@ -314,6 +318,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=os.path.join("results", "crane_study"))
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--artefact", default=os.path.join("experiments", "results",
+                                                           "crane_study.json"),
+                        help="the committed result JSON (with provenance)")
     args = parser.parse_args(argv)
     steps = 5 if args.quick else 150
     n_grid = 5 if args.quick else 11
@@ -326,6 +333,8 @@ def main(argv=None) -> int:
     for named, path, title in fig_tune:
         crane.plot_comparison(named, path, title=title)
     _write_json(os.path.join(args.out, "study.json"), _clean(study))
+    if not args.quick:
+        write_artefact(args.artefact, _clean(study))
     print(f"\nwrote {args.out}")
     return 0
 

@@ -39,6 +39,8 @@ from difffun import write_json
 
 from difffun import stack_scenarios
 from difffun.plotting import plot_audit
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _artefact import write_artefact  # noqa: E402
 
 CASES = "ABC"
 LOADS = (0.0, 150.0)
@@ -46,7 +48,7 @@ GEARBOX = df.Gearbox(ratio=40.0, efficiency=0.95, motor_inertia=2.0)
 MESH = df.GearMesh(module=0.02, teeth=80, helix_angle=0.2)
 
 
-TUNED = os.path.join("results", "tune_study", "study.json")
+TUNED = os.path.join("experiments", "results", "tune_deceleration.json")
 
 
 def load_laws(path, tuned):
@@ -274,6 +276,9 @@ def main(argv=None) -> int:
                     "('none': a 12 s 4-5-6-7 stop instead)")
     ap.add_argument("--out", default=os.path.join("results", "drive_study"))
     ap.add_argument("--parts", default="1,2,3,4")
+    ap.add_argument("--artefact", default=os.path.join("experiments", "results",
+                                                       "drive_study.json"),
+                    help="the committed result JSON (with provenance) the README quotes")
     args = ap.parse_args(argv)
     parts = {int(x) for x in args.parts.split(",")}
     os.makedirs(args.out, exist_ok=True)
@@ -304,7 +309,9 @@ def main(argv=None) -> int:
                   f"{min(r['wire1_min_tension'], r['wire2_min_tension']) / 1e3:.1f} kN")
     study["wall_time_s"] = time.perf_counter() - t0
     write_json(os.path.join(args.out, "drive_study.json"), study)
-    print(f"wrote {args.out}/drive_study.json in {study['wall_time_s']:.0f} s")
+    write_artefact(args.artefact, study)
+    print(f"wrote {args.out}/drive_study.json and {args.artefact} in "
+          f"{study['wall_time_s']:.0f} s")
     return 0
 
 

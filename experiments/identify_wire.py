@@ -41,14 +41,12 @@ import numpy as np
 
 import difffun as df
 
-try:  # the public names, once difffun/__init__.py exports them
-    from difffun import identify, plot_identification, synthetic_log
-except ImportError:  # pragma: no cover - until then
-    from difffun import identify
-    from difffun._identify.identify import plot_identification  # not public yet
-    from difffun import synthetic_log
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _artefact import write_artefact  # noqa: E402
 
-from difffun import write_json
+from difffun import identify, synthetic_log  # noqa: E402
+from difffun.plotting import plot_identification  # noqa: E402
+
 
 FIT = ("wire_modulus", "wire_damping", "car_damping", "rolling_friction")
 PLANT = {
@@ -226,7 +224,11 @@ def run_cli(workdir, seed=0) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=os.path.join("experiments", "results"))
+    ap.add_argument("--out", default=os.path.join("results", "identify_wire"),
+                    help="folder of the figures")
+    ap.add_argument("--artefact", default=os.path.join("experiments", "results",
+                                                       "identify_wire.json"),
+                    help="the committed result JSON (with provenance) the README quotes")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument(
         "--realisations",
@@ -324,9 +326,8 @@ def main(argv=None) -> int:
             f"load average {cli['load_average'][0]:.1f}, "
             f"exit {cli['returncode']}"
         )
-    path = os.path.join(args.out, "identify_wire.json")
-    write_json(path, report)
-    print(f"wrote {path}")
+    write_artefact(args.artefact, report)
+    print(f"wrote {args.artefact}")
     return 0
 
 

@@ -71,6 +71,8 @@ from difffun import (
 )
 from difffun._tune.tune import _smoothstep  # the C2 smooth step of the designed shapes
 from difffun.plotting import plot_before_after, plot_convergence
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _artefact import write_artefact  # noqa: E402
 
 LOADS = (0.0, 75.0, 150.0)
 V0 = 3.0
@@ -359,7 +361,11 @@ def main(argv=None) -> int:
     ap.add_argument("--comfort-coefficients", type=int, default=20,
                     help="B-spline coefficients of the law of part 3")
     ap.add_argument("--learning-rate", type=float, default=0.01)
-    ap.add_argument("--out", default=os.path.join("results", "tune_study"))
+    ap.add_argument("--out", default=os.path.join("results", "tune_study"),
+                    help="folder of the figures and the full study.json")
+    ap.add_argument("--artefact", default=os.path.join("experiments", "results",
+                                                       "tune_deceleration.json"),
+                    help="the committed result JSON (with provenance) the README quotes")
     ap.add_argument("--parts", default="1,2,3")
     ap.add_argument("--stop-durations", type=float, nargs="+", default=[12.0, 13.0],
                     help="part 3: the fixed law durations T (s) the SLP is run at")
@@ -374,11 +380,12 @@ def main(argv=None) -> int:
     study = {"steps": args.steps, "coefficients": n, "learning_rate": args.learning_rate,
              "law": "free_form_stop", "per_case": {}, "one_law": None, "shortest_stop": None}
     path = os.path.join(args.out, "study.json")
-    if parts != {1, 2, 3} and os.path.exists(path):  # keep the parts not run now
+    if parts != {1, 2, 3} and os.path.exists(args.artefact):  # keep the parts not run now
         import json
 
-        with open(path) as f:
+        with open(args.artefact) as f:
             study = json.load(f)
+        study.pop("provenance", None)
     study.setdefault("runs", {})
     for p in parts:
         study["runs"][str(p)] = {"steps": args.steps, "learning_rate": args.learning_rate,
@@ -480,7 +487,8 @@ def main(argv=None) -> int:
               f"{w['peak_car_acceleration']:.4f} m/s^2, jerk {w['peak_jerk']:.4f} m/s^3, "
               f"min T {w['min_tension']:.0f} N, feasible {ok}, {wall:.0f} s", flush=True)
     write_json(path, study)
-    print(f"wrote {args.out}")
+    write_artefact(args.artefact, study)
+    print(f"wrote {args.out} and {args.artefact}")
     return 0
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._engine.solution import COLUMN_UNITS
 from .._errors import DifffunError, DifffunInputError, one_line
-from .._identify.identify import WINDOW, identify, plot_identification
+from .._identify.identify import WINDOW, identify
 from .._identify.logs import parse_noise, read_log, synthetic_log
 from .._io import OutputSet
 from .._objectives import METRIC_UNITS
@@ -27,7 +27,7 @@ from .._plant.params import CASES, PARAM_UNITS, check_names
 from .._scenario import load_scenario, paper_scenario
 from .._version import __version__
 from ..crane import _cli as crane_cli
-from ..plotting import plot_solution
+from ..plotting import plot_identification, plot_solution
 from . import drive as _drive_cli
 from . import export as _export_cli
 from . import sweep as _sweep_cli

@@ -94,7 +94,6 @@ from .result import (
     IdentifiabilityWarning,
     IdentificationResult,
     _result,
-    plot_identification,
 )
 from .statistics import CONDITION_LIMIT, SINGULAR_LIMIT, _estimates
 
@@ -105,7 +104,6 @@ __all__ = [
     "identify",
     "IdentificationResult",
     "IdentifiabilityWarning",
-    "plot_identification",
     "INPUTS",
     "CONDITION_LIMIT",
     "SINGULAR_LIMIT",

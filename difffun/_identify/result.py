@@ -7,9 +7,7 @@ import time
 
 import numpy as np
 
-from .._engine.solution import COLUMN_UNITS
 from .._plant.params import PARAM_UNITS
-from ..plotting import _plt, save_figure
 
 
 class IdentifiabilityWarning(UserWarning):
@@ -134,37 +132,6 @@ class IdentificationResult:
         )
         lines.extend(f"warning: {w}" for w in self.warnings)
         return "\n".join(lines)
-
-
-def plot_identification(result: IdentificationResult, index: int, path) -> None:
-    """One PNG for experiment ``index``: measured vs fitted, one panel per channel,
-    with the residual underneath each. Written atomically."""
-    plt = _plt()
-    fitted = result.fits[index]
-    name = result.experiments[index]
-    chans = [c for c in fitted if c != "t"]
-    t = np.asarray(fitted["t"])
-    height = 1.9 * len(chans) + 1.0
-    fig, axes = plt.subplots(
-        len(chans), 1, figsize=(9, height), sharex=True, squeeze=False
-    )
-    # Fixed margins: tight_layout costs about a second per figure.
-    fig.subplots_adjust(
-        left=0.13, right=0.98, top=1 - 0.75 / height, bottom=0.5 / height, hspace=0.45
-    )
-    for ax, c in zip(axes[:, 0], chans, strict=True):
-        meas, pred = fitted[c]
-        ax.plot(t, meas, ".", ms=1.5, color="0.55", label="measured")
-        ax.plot(t, pred, "-", lw=1.2, color="C3", label="fitted")
-        rms = result.rms_residuals[name][c]
-        ax.set_ylabel(f"{c}\n[{COLUMN_UNITS[c]}]", fontsize=8)
-        ax.set_title(f"{c}: RMS residual {rms:.3g} {COLUMN_UNITS[c]}", fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8, loc="best")
-    axes[-1, 0].set_xlabel("t [s]")
-    est = ", ".join(f"{k} = {v:.4g}" for k, v in result.estimates.items())
-    fig.suptitle(f"{name}: measured vs fitted\n{est}", fontsize=9)
-    save_figure(fig, path)
 
 
 def _per_log(logs, setup, blocks, state, sigmas, theta, mode, estimates):
