@@ -17,6 +17,8 @@ from ._batch.batch import compare_tables as compare_tables  # noqa: E402
 from ._batch.batch import fixed_step_deviation as fixed_step_deviation  # noqa: E402
 from ._batch.batch import grid as grid  # noqa: E402
 from ._batch.batch import sweep as sweep  # noqa: E402
+from ._drive import DriveRun as DriveRun  # noqa: E402
+from ._drive import run_drive as run_drive  # noqa: E402
 from ._engine.audit import Audit as Audit  # noqa: E402
 from ._engine.audit import audit as audit  # noqa: E402
 from ._engine.closed_loop import AbstractController as AbstractController  # noqa: E402
@@ -83,11 +85,13 @@ from ._plant.params import paper as paper  # noqa: E402
 from ._plant.params import paper_case as paper_case  # noqa: E402
 from ._plant.track import TrackProfile as TrackProfile  # noqa: E402
 from ._scenario import LAW_KINDS as LAW_KINDS  # noqa: E402
+from ._scenario import DriveSetup as DriveSetup  # noqa: E402
 from ._scenario import Scenario as Scenario  # noqa: E402
 from ._scenario import law_from_table as law_from_table  # noqa: E402
 from ._scenario import law_to_table as law_to_table  # noqa: E402
 from ._scenario import load_scenario as load_scenario  # noqa: E402
 from ._scenario import paper_scenario as paper_scenario  # noqa: E402
+from ._scenario import parse_drive_tables as parse_drive_tables  # noqa: E402
 from ._scenario import parse_scenario as parse_scenario  # noqa: E402
 from ._tune.gains import tune_gains as tune_gains  # noqa: E402
 from ._tune.tune import Constraint as Constraint  # noqa: E402

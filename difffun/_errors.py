@@ -164,11 +164,23 @@ def check_result(x, bad, result: RESULTS):
     return result.error_if(x, bad)
 
 
+# The banner equinox puts before the message of an ``error_if`` raised under jit.
+_EQX_MARKERS = ("EquinoxRuntimeError: ", "_EquinoxRuntimeError: ")
+
+
+def is_check_failure(exc: BaseException) -> bool:
+    """Whether ``exc`` is a check of :func:`check` / :func:`check_result` that failed
+    under a JAX transformation (an equinox runtime error), i.e. bad input, not a bug."""
+    if "EquinoxRuntimeError" in type(exc).__name__:
+        return True
+    return isinstance(exc, RuntimeError) and any(m in str(exc) for m in _EQX_MARKERS)
+
+
 def one_line(exc: BaseException) -> str:
     """The first meaningful line of an exception message, for the CLI."""
     text = str(exc)
     # equinox runtime errors carry their message after a banner; find our line.
-    for marker in ("EquinoxRuntimeError: ", "_EquinoxRuntimeError: "):
+    for marker in _EQX_MARKERS:
         if marker in text:
             text = text.split(marker, 1)[1]
             break

@@ -111,6 +111,61 @@ def residual_amplitude(t, x, end_time):
     return jnp.where(jnp.any(after, axis=-1), 0.5 * (hi - lo), 0.0)
 
 
+# Every metric is a maximum over the samples of one operand built from one signal (a
+# minimum is minus the maximum of minus the signal), except the stop distances (|x| at
+# the last sample). The one definition: metrics() reduces the operands with true_max;
+# the fast batch engine reduces the same operands in one fused pass (no derivative).
+_SIGNS = {"abs": (jnp.abs, lambda r: r), "neg": (jnp.negative, jnp.negative),
+          "id": (lambda x: x, lambda r: r)}
+_SAMPLED = {  # metric: (signal, operand kind)
+    "car1_peak_acceleration": ("car1_acceleration", "abs"),
+    "car2_peak_acceleration": ("car2_acceleration", "abs"),
+    "car1_peak_jerk": ("car1_jerk", "abs"),
+    "car2_peak_jerk": ("car2_jerk", "abs"),
+    "wire1_min_tension": ("wire1_tension", "neg"),
+    "wire2_min_tension": ("wire2_tension", "neg"),
+    "wire1_max_tension": ("wire1_tension", "id"),
+    "wire2_max_tension": ("wire2_tension", "id"),
+    "motor_peak_torque": ("motor_torque", "abs"),
+}
+
+
+def metric_operands(signals, names=METRIC_NAMES) -> dict:
+    """The arrays whose maxima over the last axis give the metrics ``names`` of
+    ``signals`` (a :class:`~difffun.Solution` or any object with its sampled fields
+    ``t``, ``car1_position``, ... and ``end_time``); see :func:`finish_metrics`."""
+    ops = {}
+    after = signals.t >= jnp.asarray(signals.end_time)[..., None]
+    for n in names:
+        if n in _SAMPLED:
+            signal, kind = _SAMPLED[n]
+            ops[n] = _SIGNS[kind][0](getattr(signals, signal))
+        elif n.endswith("_residual_amplitude"):
+            x = getattr(signals, n.replace("_residual_amplitude", "_position"))
+            ops[n + ":hi"] = jnp.where(after, x, -jnp.inf)
+            ops[n + ":lo"] = jnp.where(after, -x, -jnp.inf)
+        elif n not in ("car1_stop_distance", "car2_stop_distance"):
+            raise ValueError(f"unknown metric {n!r}; the metrics: {METRIC_NAMES}")
+    return ops
+
+
+def finish_metrics(maxima: dict, signals, names, final_speeds) -> dict:
+    """The metrics ``names`` from the maxima of :func:`metric_operands`, the last
+    sample of ``signals`` and the cars' final speeds ``(v1, v2)`` (m/s), with the stop
+    metrics of a car that has not stopped masked (:func:`mask_unstopped`)."""
+    out = {}
+    for n in names:
+        if n in _SAMPLED:
+            out[n] = _SIGNS[_SAMPLED[n][1]][1](maxima[n])
+        elif n.endswith("_stop_distance"):
+            x = getattr(signals, n.replace("_stop_distance", "_position"))
+            out[n] = jnp.abs(x[..., -1])
+        else:
+            hi, lo = maxima[n + ":hi"], -maxima[n + ":lo"]
+            out[n] = jnp.where(jnp.isfinite(hi), 0.5 * (hi - lo), 0.0)
+    return mask_unstopped(out, signals.t[..., -1], signals.end_time, *final_speeds)
+
+
 def metrics(sol) -> dict:
     """The core metrics of a run, as JAX scalars (batched under vmap).
 
@@ -123,26 +178,10 @@ def metrics(sol) -> dict:
     ``Solution.car1_stopped``): lengthen the run. Names and units:
     :data:`METRIC_UNITS`.
     """
-    end = jnp.asarray(sol.end_time)[..., None]
-    ms = {
-        "car1_peak_acceleration": true_max(jnp.abs(sol.car1_acceleration), axis=-1),
-        "car2_peak_acceleration": true_max(jnp.abs(sol.car2_acceleration), axis=-1),
-        "car1_peak_jerk": true_max(jnp.abs(sol.car1_jerk), axis=-1),
-        "car2_peak_jerk": true_max(jnp.abs(sol.car2_jerk), axis=-1),
-        "wire1_min_tension": true_min(sol.wire1_tension, axis=-1),
-        "wire2_min_tension": true_min(sol.wire2_tension, axis=-1),
-        "wire1_max_tension": true_max(sol.wire1_tension, axis=-1),
-        "wire2_max_tension": true_max(sol.wire2_tension, axis=-1),
-        "motor_peak_torque": true_max(jnp.abs(sol.motor_torque), axis=-1),
-        "car1_stop_distance": jnp.abs(sol.car1_position[..., -1]),
-        "car2_stop_distance": jnp.abs(sol.car2_position[..., -1]),
-        "car1_residual_amplitude": residual_amplitude(sol.t, sol.car1_position, end),
-        "car2_residual_amplitude": residual_amplitude(sol.t, sol.car2_position, end),
-    }
-    return mask_unstopped(
-        ms, sol.t[..., -1], sol.end_time, sol.car1_speed[..., -1],
-        sol.car2_speed[..., -1],
-    )
+    ops = metric_operands(sol)
+    maxima = {k: true_max(v, axis=-1) for k, v in ops.items()}
+    speeds = (sol.car1_speed[..., -1], sol.car2_speed[..., -1])
+    return finish_metrics(maxima, sol, METRIC_NAMES, speeds)
 
 
 def power_balance(sol) -> dict:

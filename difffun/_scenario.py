@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import inspect
 import json
@@ -13,7 +14,9 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._engine.simulate import plan, simulate
+from ._engine.closed_loop import EnergyShapingStop, SpeedPI
+from ._engine.drives import AbstractDrive, CapstanKinematics, Planner
+from ._engine.simulate import planner_algebraic, simulate
 from ._engine.solve import MAX_SAVED_SAMPLES, SolverOptions, check_saved_samples
 from ._errors import DifffunInputError, did_you_mean
 from ._laws import (
@@ -28,7 +31,7 @@ from ._laws import (
     Polynomial4567,
     SCurve,
 )
-from ._plant.drivetrain import Gearbox
+from ._plant.drivetrain import Gearbox, GearMesh
 from ._plant.params import (
     CASES,
     PARAM_UNITS,
@@ -43,6 +46,10 @@ __all__ = [
     "Scenario",
     "load_scenario",
     "parse_scenario",
+    "read_toml",
+    "DriveSetup",
+    "parse_drive_tables",
+    "DRIVE_CONTROLLERS",
     "LAW_KINDS",
     "law_from_table",
     "law_to_table",
@@ -136,19 +143,26 @@ class Scenario(eqx.Module):
                 f"law target on={self.on!r} is unknown; use one of {', '.join(_TARGETS)}"
             )
 
-    def run(self, **kwargs):
-        """Simulate (``on="capstan"``) or plan (``on="car1"``/``"car2"``) this scenario.
+    def drive(self, algebraic: bool | None = None) -> AbstractDrive:
+        """The drive this scenario runs: :class:`~difffun.CapstanKinematics` of the law
+        for ``on="capstan"``, else the :class:`~difffun.Planner` imposing it on the car
+        (``algebraic`` as for :func:`~difffun.plan`). The one place that maps ``on`` to
+        a drive (``run``, ``tune`` and ``sweep`` go through it)."""
+        if self.on == "capstan":
+            return CapstanKinematics(self.law)
+        if algebraic is None:
+            algebraic = planner_algebraic(self.params.wire_damping)
+        return Planner(self.law, car=int(self.on[-1]), algebraic=bool(algebraic))
 
-        Keyword arguments go to :func:`~difffun.simulate` / :func:`~difffun.plan`.
+    def run(self, *, algebraic: bool | None = None, **kwargs):
+        """Simulate this scenario's :meth:`drive` (``on="capstan"``: prescribed capstan
+        kinematics; ``"car1"``/``"car2"``: the paper's planner).
+
+        Keyword arguments go to :func:`~difffun.simulate`.
         """
-
         kwargs.setdefault("duration", self.duration)
         kwargs.setdefault("options", self.options)
-        if self.on == "capstan":
-            return simulate(self.params, self.initial_speed, self.law, **kwargs)
-        return plan(
-            self.params, self.initial_speed, self.law, car=int(self.on[-1]), **kwargs
-        )
+        return simulate(self.params, self.initial_speed, self.drive(algebraic), **kwargs)
 
 
 def paper_scenario(case: str) -> Scenario:
@@ -666,6 +680,38 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
     )
 
 
+def read_toml(path, what: str = "scenario") -> dict:
+    """Parse a TOML file, every failure a one-line :class:`DifffunInputError` that
+    names the file (missing, a directory, unreadable, not UTF-8 text, bad TOML)."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise DifffunInputError(f"{what} file {path!r} not found") from None
+    except IsADirectoryError:
+        raise DifffunInputError(
+            f"{what} file {path!r} is a directory; give the path of a .toml file"
+        ) from None
+    except PermissionError:
+        raise DifffunInputError(
+            f"{what} file {path!r} cannot be read (permission denied)"
+        ) from None
+    except UnicodeDecodeError as e:
+        raise DifffunInputError(
+            f"{what} file {path!r} is not UTF-8 text (byte "
+            f"{e.object[e.start]:#04x} at offset {e.start}): a {what} is a TOML "
+            "text file; is this the right file?"
+        ) from None
+    except tomllib.TOMLDecodeError as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise DifffunInputError(f"{what} file {path!r} is not valid TOML: {msg}") from None
+    except OSError as e:
+        raise DifffunInputError(
+            f"{what} file {path!r} cannot be read: {e.strerror or e}"
+        ) from None
+
+
 def load_scenario(path) -> Scenario:
     """Read a scenario TOML file (see :func:`parse_scenario`).
 
@@ -673,33 +719,94 @@ def load_scenario(path) -> Scenario:
         DifffunInputError: missing or unreadable file, not UTF-8 text, bad TOML,
             unknown names, values of the wrong type, bad values.
     """
-    path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except FileNotFoundError:
-        raise DifffunInputError(f"scenario file {path!r} not found") from None
-    except IsADirectoryError:
+    return parse_scenario(read_toml(path), source=os.path.basename(os.fspath(path)))
+
+
+# ------------------------------------------------------------------------------------
+# The drive tables of a scenario file (``difffun drive``)
+
+#: The controllers of :func:`difffun.run_drive` and their gain fields.
+DRIVE_CONTROLLERS = ("ideal", "pi", "energy")
+_SHAFTS = ("capstan", "motor")
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveSetup:
+    """The drive tables of a scenario file, checked.
+
+    Attributes:
+        mesh: the :class:`~difffun.GearMesh` whose forces to report, or None.
+        mesh_on: the shaft the mesh sits on, ``"capstan"`` or ``"motor"``.
+        breaking_load: the wire's minimum breaking force, N (None: the default).
+        max_torque: motor torque limit, N m at the motor shaft (None: the default of
+            :func:`difffun.run_drive`).
+        max_power: motor power limit, W (None: no limit).
+        gains: the controller's gains (field names of SpeedPI / EnergyShapingStop).
+    """
+
+    mesh: GearMesh | None = None
+    mesh_on: str = "capstan"
+    breaking_load: float | None = None
+    max_torque: float | None = None
+    max_power: float | None = None
+    gains: dict = dataclasses.field(default_factory=dict)
+
+
+def _drive_table(doc: dict, name: str, allowed) -> dict:
+    t = doc.pop(name, {})
+    if not isinstance(t, dict):
+        raise DifffunInputError(f"[{name}] must be a table")
+    for key in t:
+        if key not in allowed:
+            raise DifffunInputError(
+                f"unknown key {key!r} in [{name}]{did_you_mean(key, allowed)} "
+                f"(allowed: {', '.join(allowed)})"
+            )
+    return dict(t)
+
+
+def _positive(table: str, key: str, value, unit: str) -> float:
+    x = _number(table, key, value, unit)
+    if not x > 0:
+        raise DifffunInputError(f"[{table}] {key} must be > 0 {unit}; got {x:g}")
+    return x
+
+
+def parse_drive_tables(doc: dict, controller: str) -> tuple[dict, DriveSetup]:
+    """Split a parsed scenario document into (the scenario's own tables, the checked
+    drive tables): ``[motor] max_torque`` (N m), ``max_power`` (W); ``[mesh] module``
+    (m), ``teeth``, ``pressure_angle``, ``helix_angle`` (rad), ``shaft``
+    (``"capstan"``/``"motor"``); ``[wire] breaking_load`` (N); ``[controller]`` (the
+    gains of ``controller``: SpeedPI's fields for ``"pi"``, EnergyShapingStop's for
+    ``"energy"``, none for ``"ideal"``)."""
+    if controller not in DRIVE_CONTROLLERS:
         raise DifffunInputError(
-            f"scenario file {path!r} is a directory; give the path of a .toml file"
-        ) from None
-    except PermissionError:
-        raise DifffunInputError(
-            f"scenario file {path!r} cannot be read (permission denied)"
-        ) from None
-    except UnicodeDecodeError as e:
-        raise DifffunInputError(
-            f"scenario file {path!r} is not UTF-8 text (byte "
-            f"{e.object[e.start]:#04x} at offset {e.start}): a scenario is a TOML "
-            "text file; is this the right file?"
-        ) from None
-    except tomllib.TOMLDecodeError as e:
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise DifffunInputError(
-            f"scenario file {path!r} is not valid TOML: {msg}"
-        ) from None
-    except OSError as e:
-        raise DifffunInputError(
-            f"scenario file {path!r} cannot be read: {e.strerror or e}"
-        ) from None
-    return parse_scenario(doc, source=os.path.basename(path))
+            f"controller {controller!r} is unknown{did_you_mean(controller, DRIVE_CONTROLLERS)}"
+            f"; use one of {', '.join(DRIVE_CONTROLLERS)}")
+    doc = dict(doc)
+    motor = _drive_table(doc, "motor", ("max_torque", "max_power"))
+    mesh_t = _drive_table(doc, "mesh", ("module", "teeth", "pressure_angle",
+                                        "helix_angle", "shaft"))
+    wire = _drive_table(doc, "wire", ("breaking_load",))
+    fields = {
+        "pi": [f.name for f in dataclasses.fields(SpeedPI) if f.name != "reference"],
+        "energy": [f.name for f in dataclasses.fields(EnergyShapingStop)],
+        "ideal": [],
+    }[controller]
+    ctrl = _drive_table(doc, "controller", tuple(fields))
+    shaft = mesh_t.pop("shaft", "capstan")
+    if shaft not in _SHAFTS:
+        raise DifffunInputError('[mesh] shaft must be "capstan" or "motor"')
+    mesh = (GearMesh(**{k: _number("mesh", k, v, "-") for k, v in mesh_t.items()})
+            if mesh_t else None)
+    setup = DriveSetup(
+        mesh=mesh, mesh_on=shaft,
+        breaking_load=(_positive("wire", "breaking_load", wire["breaking_load"], "N")
+                       if "breaking_load" in wire else None),
+        max_torque=(_positive("motor", "max_torque", motor["max_torque"], "N m")
+                    if "max_torque" in motor else None),
+        max_power=(_positive("motor", "max_power", motor["max_power"], "W")
+                   if "max_power" in motor else None),
+        gains={k: _number("controller", k, v, "-") for k, v in ctrl.items()},
+    )
+    return doc, setup

@@ -400,6 +400,37 @@ def test_drive_cli_bad_input_is_one_line_exit_2(tmp_path, run_cli):
     assert rc == 2 and "slope_angle" in err
 
 
+@pytest.mark.parametrize("tables,controller,match", [
+    ("[motor]\nmax_torque = -1.0\n", "pi", r"\[motor\] max_torque must be > 0 N m"),
+    ("[motor]\nmax_power = \"9\"\n", "pi", r"\[motor\] max_power must be a number in W"),
+    ("[mesh]\nshaft = \"gear\"\n", "ideal", "shaft must be"),
+    ("[mesh]\nmodul = 0.02\n", "ideal", "did you mean 'module'"),
+    ("[wire]\nbreaking_load = 0\n", "ideal", r"breaking_load must be > 0 N"),
+    ("[controller]\nkp = 1.0\n", "energy", "unknown key 'kp' in \\[controller\\]"),
+    ("", "fuzzy", "controller 'fuzzy' is unknown"),
+])
+def test_drive_tables_are_checked_before_any_run(tables, controller, match):
+    """The drive tables are read and checked by difffun (not by the CLI) before
+    anything runs: each bad value names its table, key and unit."""
+    import tomllib
+
+    doc = tomllib.loads('case = "C"\n' + tables)
+    with pytest.raises(df.DifffunInputError, match=match):
+        df.parse_drive_tables(doc, controller)
+
+
+def test_run_drive_defaults_come_from_the_library():
+    """The closed loop's default motor limit is MOTOR_MARGIN x the ideal run's peak
+    torque, decided in df.run_drive (the CLI only parses and writes)."""
+    doc, setup = df.parse_drive_tables({"case": "C", "law": {
+        "kind": "polynomial_4567", "duration": 12.0}, "run": {"duration": 14.0}}, "pi")
+    run = df.run_drive(df.parse_scenario(doc), "pi", setup)
+    peak = float(run.ideal_audit.summary["motor_peak_torque"])
+    assert float(run.limits.max_torque) == pytest.approx(1.2 * peak, rel=1e-12)
+    assert run.tracking()["speed_error"] < 0.01
+    assert run.solution.ok
+
+
 def test_closed_loop_gradient_matches_finite_differences():
     p, v0 = df.paper_case("C")
     opts = df.SolverOptions(rtol=1e-10, atol=1e-10)

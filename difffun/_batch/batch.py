@@ -111,10 +111,9 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from .. import _objectives as objectives
-from .._engine.drives import AbstractDrive, CapstanKinematics, Planner
-from .._engine.simulate import _n_samples, scenario_checks, simulate
-from .._engine.simulate import plan as plan_run
-from .._engine.solve import SolverOptions
+from .._engine.drives import AbstractDrive
+from .._engine.simulate import _n_samples, planner_algebraic, scenario_checks, simulate
+from .._engine.solve import SolverOptions, step_controller
 from .._errors import RESULTS, SCENARIO_CHECKS, DifffunInputError, did_you_mean
 from .._io import write_rows
 from .._objectives import METRIC_NAMES
@@ -401,10 +400,8 @@ class _Plan(eqx.Module):
     samples_per_step: int = eqx.field(static=True)
 
 
-def _drive(plan: _Plan, law) -> AbstractDrive:
-    if plan.on == "capstan":
-        return CapstanKinematics(law)
-    return Planner(law, car=int(plan.on[-1]), algebraic=plan.algebraic)
+def _drive(plan: _Plan, p, v0, law) -> AbstractDrive:
+    return Scenario(p, v0, law, on=plan.on).drive(plan.algebraic)
 
 
 def _point(plan: _Plan, base: tuple, values: dict):
@@ -454,7 +451,7 @@ def _scenario_status(plan: _Plan, base: tuple, values: dict):
     point is reported rather than failing the whole batch.
     """
     p, v0, law = _point(plan, base, values)
-    checks, _ = scenario_checks(p, v0, _drive(plan, law), plan.duration)
+    checks, _ = scenario_checks(p, v0, _drive(plan, p, v0, law), plan.duration)
     result = RESULTS.successful
     for bad, member in reversed(checks):  # the first failing check wins
         result = RESULTS.where(bad, member, result)
@@ -490,38 +487,14 @@ class _Sampled(eqx.Module):
 
 
 def _reduce_metrics(s: _Sampled, names) -> dict:
-    """:func:`difffun.metrics` of the samples, in one pass over them.
-
-    The same definitions (peaks of |.| over the samples, min/max tensions, |x| at the
-    last sample, half the peak-to-peak of x after the law's end), written as one
-    variadic ``lax.reduce`` so that XLA computes the observed signals once for every
-    metric instead of once per metric: 2.3x less work for all 13 (measured on CPU).
-    ``tests/test_batch_sweep.py`` checks it against :func:`difffun.metrics`.
-    """
-    after = s.t >= s.end_time
-    ops: dict[str, jax.Array] = {}  # every operand is reduced with max
-    for n in names:
-        if n.endswith("_stop_distance"):
-            continue
-        car = "car1" if n.startswith("car1") else "car2"
-        if n.endswith("_peak_acceleration"):
-            ops[n] = jnp.abs(getattr(s, f"{car}_acceleration"))
-        elif n.endswith("_peak_jerk"):
-            ops[n] = jnp.abs(getattr(s, f"{car}_jerk"))
-        elif n.endswith("_min_tension"):
-            ops[n] = -getattr(s, n.replace("_min_tension", "_tension"))
-        elif n.endswith("_max_tension"):
-            ops[n] = getattr(s, n.replace("_max_tension", "_tension"))
-        elif n == "motor_peak_torque":
-            ops[n] = jnp.abs(s.motor_torque)
-        elif n.endswith("_residual_amplitude"):
-            x = getattr(s, f"{car}_position")
-            ops[n + ":hi"] = jnp.where(after, x, -jnp.inf)
-            ops[n + ":lo"] = jnp.where(after, -x, -jnp.inf)
-        else:  # pragma: no cover - METRIC_NAMES and this function must agree
-            raise AssertionError(f"no reduction for metric {n!r}")
+    """:func:`difffun.metrics` of the samples (the same operands and finish,
+    ``difffun._objectives.metric_operands`` / ``finish_metrics``), with every maximum
+    taken in one variadic ``lax.reduce`` so that XLA computes the observed signals
+    once for every metric instead of once per metric: 2.3x less work for all 13
+    (measured on CPU)."""
+    ops = objectives.metric_operands(s, names)
     keys = list(ops)
-    red = {}
+    maxima = {}
     if keys:
         vals = jax.lax.reduce(
             tuple(ops[k] for k in keys),
@@ -529,23 +502,9 @@ def _reduce_metrics(s: _Sampled, names) -> dict:
             lambda a, b: tuple(jnp.maximum(x, y) for x, y in zip(a, b, strict=True)),
             (ops[keys[0]].ndim - 1,),
         )
-        red = dict(zip(keys, vals, strict=True))
-    out = {}
-    for n in names:
-        if n == "car1_stop_distance":
-            out[n] = jnp.abs(s.car1_position[..., -1])
-        elif n == "car2_stop_distance":
-            out[n] = jnp.abs(s.car2_position[..., -1])
-        elif n.endswith("_min_tension"):
-            out[n] = -red[n]
-        elif n.endswith("_residual_amplitude"):
-            hi, lo = red[n + ":hi"], -red[n + ":lo"]
-            out[n] = jnp.where(jnp.isfinite(hi), 0.5 * (hi - lo), 0.0)
-        else:
-            out[n] = red[n]
-    return objectives.mask_unstopped(
-        out, s.t[..., -1], s.end_time, s.car1_final_speed, s.car2_final_speed
-    )
+        maxima = dict(zip(keys, vals, strict=True))
+    return objectives.finish_metrics(
+        maxima, s, names, (s.car1_final_speed, s.car2_final_speed))
 
 
 # ------------------------------------------------------------------------------------
@@ -593,10 +552,6 @@ def _axpy(y, h, d):
     return tuple(a + h * b for a, b in zip(y, d, strict=True))
 
 
-def _rms(xs):
-    return jnp.sqrt(sum(x * x for x in xs) / len(xs))
-
-
 class _Lane(eqx.Module):
     """One point's scenario inside the fast engine (recomputed where needed; cheap)."""
 
@@ -612,7 +567,7 @@ class _Lane(eqx.Module):
 
 def _lane(plan: _Plan, base: tuple, values: dict) -> _Lane:
     p, v0, law = _point(plan, base, values)
-    return _Lane(p, v0, _drive(plan, law), model.initial_statics(p, v0))
+    return _Lane(p, v0, _drive(plan, p, v0, law), model.initial_statics(p, v0))
 
 
 def _shared_time(plan: _Plan) -> bool:
@@ -704,12 +659,11 @@ class _FastLoop:
         self.shared = _shared_time(plan)
         self.adaptive = opts.fixed_dt is None
         self.a_tab, self.b_tab, self.e_tab, self.c_tab = _tableau(self.solver)
-        self.expo = (
-            1.0
-            / float(self.solver.error_order(diffrax.ODETerm(lambda t, y, args: y)))
-            if self.adaptive
-            else 0.0
-        )
+        if self.adaptive:  # diffrax's controller, as every solve's (an I-controller)
+            self.controller = step_controller(opts)
+            assert self.controller.pcoeff == 0 and self.controller.dcoeff == 0
+            self.error_order = self.solver.error_order(
+                diffrax.ODETerm(lambda t, y, args: y))
         self.fdt = None if self.adaptive else float(opts.fixed_dt)
 
     # ---- the pieces of a step
@@ -772,57 +726,39 @@ class _FastLoop:
         }
         if self.adaptive:
             S["dt"] = (
-                self._first_step(lane, y0, f0)
+                self._first_step(lane, y0)
                 if self.opts.dt0 is None
                 else jnp.asarray(self.opts.dt0, float)
             )
         return S, y0
 
-    def _first_step(self, lane, y0, f0):
-        """Initial step: Hairer, Nørsett & Wanner's algorithm, as diffrax's PID."""
-        rtol, atol = self.opts.rtol, self.opts.atol
-        scale = tuple(atol + rtol * jnp.abs(a) for a in y0)
-        d0 = _rms([a / s for a, s in zip(y0, scale, strict=True)])
-        d1 = _rms([a / s for a, s in zip(f0, scale, strict=True)])
-        small = (d0 < 1e-5) | (d1 < 1e-5)
-        h0 = jnp.where(small, 1e-6, 0.01 * d0 / jnp.where(small, 1.0, d1))
-        f1 = lane.field(h0, _axpy(y0, h0, f0))
-        d2 = _rms([(a - b) / s for a, b, s in zip(f1, f0, scale, strict=True)]) / h0
-        max_d = jnp.maximum(d1, d2)
-        tiny = max_d <= 1e-15
-        h1 = jnp.where(
-            tiny,
-            jnp.maximum(1e-6, h0 * 1e-3),
-            (0.01 / jnp.where(tiny, 1.0, max_d)) ** self.expo,
-        )
-        return jnp.minimum(100 * h0, h1)
+    def _first_step(self, lane, y0):
+        """Initial step: the controller's own choice (Hairer, Nørsett & Wanner)."""
+        term = diffrax.ODETerm(lambda t, y, args: lane.field(t, y))
+        t1, _ = self.controller.init(
+            term, 0.0, self.duration, y0, None, None,
+            lambda term, t, y, args: term.vf(t, y, args), self.error_order)
+        return jnp.asarray(t1, float)
 
     # ---- one step, per member
 
-    def _control(self, h, dt, clipped, y, y1, ks):
-        """The error norm's verdict: (accepted, finite error, next step size).
+    def _control(self, t, h, dt, clipped, y, y1, ks):
+        """The controller's verdict on a step: (accepted, finite, next step size).
 
-        The I-controller of diffrax's PIDController with its defaults: safety 0.9,
-        factor in [0.2, 10], never shrinking after an accepted step.
+        diffrax's ``PIDController.adapt_step_size`` on the step's embedded error. An
+        I-controller keeps no memory between steps, so its initial state is passed
+        each time (asserted in ``__init__``). Two rules of this loop on top: a step
+        with non-finite values shrinks by 0.2, and a step shortened to land on a
+        breakpoint or a sample does not shrink the next one.
         """
-        rtol, atol = self.opts.rtol, self.opts.atol
-        en = _rms(
-            [
-                h * e / (atol + rtol * jnp.maximum(jnp.abs(a), jnp.abs(b)))
-                for e, a, b in zip(_lincomb(self.e_tab, ks), y, y1, strict=True)
-            ]
-        )
-        finite = jnp.isfinite(en)
-        accept = finite & (en < 1)
-        inv = jnp.where(en > 0, 1.0 / jnp.where(en > 0, en, 1.0), jnp.inf)
-        factor = jnp.clip(
-            0.9 * inv**self.expo,
-            jnp.where(accept, 1.0, 0.2),
-            jnp.where(accept, 10.0, 0.9),
-        )
-        factor = jnp.where(finite, factor, 0.2)
-        # A step shortened to land on a breakpoint or a sample does not shrink the next.
-        dt_next = jnp.where(accept & clipped, jnp.maximum(factor * h, dt), factor * h)
+        y_error = tuple(h * e for e in _lincomb(self.e_tab, ks))
+        state = (jnp.asarray(1.0), jnp.asarray(1.0), False)
+        keep, t0n, t1n, _, _, _ = self.controller.adapt_step_size(
+            t, t + h, y, y1, None, y_error, self.error_order, state)
+        finite = jnp.all(jnp.isfinite(jnp.stack([*y1, *y_error])))
+        accept = finite & keep
+        dt_next = jnp.where(finite, t1n - t0n, 0.2 * h)
+        dt_next = jnp.where(accept & clipped, jnp.maximum(dt_next, dt), dt_next)
         return accept, finite, dt_next
 
     def adaptive_step(self, v, S, T):
@@ -842,7 +778,7 @@ class _FastLoop:
         h = jnp.where(clipped, lim - t, dt)
         t1 = jnp.where(clipped, lim, t + h)
         ks, y1 = self.stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
-        accept, finite, dt_next = self._control(h, dt, clipped, y, y1, ks)
+        accept, finite, dt_next = self._control(t, h, dt, clipped, y, y1, ks)
         steps = T["steps"] + 1
         status = RESULTS.where(
             ~accept & (t + dt_next <= t),
@@ -1010,22 +946,8 @@ def _observe(drive, p, st, v0, ts, ys) -> _Sampled:
     materialises a (samples, state) array of structs).
     """
 
-    def observe(t, *y):
-        ya = jnp.stack(y)
-        m = drive.motion(t, ya, p, st, v0)
-        f = drive.vector_field(t, ya, p, st, v0)
-
-        # Jerk: exact derivative of the car accelerations along the flow.
-        def acc(tt, *yy):
-            mm = drive.motion(tt, jnp.stack(yy), p, st, v0)
-            return mm.a1, mm.a2
-
-        _, jerk = jax.jvp(
-            acc, (t, *y), (jnp.ones_like(t), *(f[i] for i in range(len(y))))
-        )
-        return m, jerk
-
-    m, (j1, j2) = jax.vmap(observe)(ts, *ys)
+    m, jerk = jax.vmap(lambda t, *y: drive.observe(t, jnp.stack(y), p, st, v0))(ts, *ys)
+    j1, j2 = jerk[:, 0], jerk[:, 1]
     return _Sampled(
         t=ts,
         car1_position=m.x1,
@@ -1050,12 +972,7 @@ def _core_point(plan: _Plan, base: tuple, values: dict):
     kwargs = dict(
         duration=plan.duration, dt_save=dt_save, options=plan.options, throw=False
     )
-    if plan.on == "capstan":
-        sol = simulate(p, v0, law, **kwargs)
-    else:
-        sol = plan_run(
-            p, v0, law, car=int(plan.on[-1]), algebraic=plan.algebraic, **kwargs
-        )
+    sol = simulate(p, v0, _drive(plan, p, v0, law), **kwargs)
     ms = core_metrics(sol)
     status = _status_code(sol.result)
     ok = status == 0
@@ -1479,7 +1396,7 @@ def _make_plan(base, cols, metric_names, dt_save, options, engine, samples_per_s
     return _Plan(
         engine=engine,
         on=base.on,
-        algebraic=base.on != "capstan" and bool(np.all(np.asarray(sigma) == 0)),
+        algebraic=base.on != "capstan" and planner_algebraic(sigma),
         duration=float(base.duration),
         n_samples=_n_samples(float(base.duration), dt_save),
         options=options,
@@ -1583,7 +1500,7 @@ def _initial_lanes(plan, base, base_tree, devices, n_points, chunk_size, budget)
         return math.ceil(int(chunk_size) / n_dev)
     v0 = base_tree[1]
     n_state = int(
-        _drive(plan, base.law)
+        base.drive(plan.algebraic)
         .initial_state(base.params, model.initial_statics(base.params, v0), v0)
         .shape[0]
     )

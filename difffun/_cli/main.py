@@ -18,7 +18,7 @@ import jax
 import numpy as np
 
 from .._engine.solution import COLUMN_UNITS
-from .._errors import DifffunError, DifffunInputError, one_line
+from .._errors import DifffunError, DifffunInputError, is_check_failure, one_line
 from .._identify.identify import WINDOW, identify
 from .._identify.logs import parse_noise, read_log, synthetic_log
 from .._io import OutputSet
@@ -363,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"difffun: error: {one_line(e)}", file=sys.stderr)
         return 2
     except RuntimeError as e:  # equinox runtime errors raised under jit
-        if "EquinoxRuntimeError" not in type(e).__name__ and not _is_check(e):
+        if not is_check_failure(e):
             return _internal(e, args)
         print(f"difffun: error: {one_line(e)}", file=sys.stderr)
         return 2
@@ -372,11 +372,6 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except Exception as e:  # noqa: BLE001 - anything else: one line, exit 1
         return _internal(e, args)
-
-
-def _is_check(e: BaseException) -> bool:
-    """An equinox runtime error raised by one of difffun's checks under jit."""
-    return "EquinoxRuntimeError" in str(e) or "error_if" in str(e)
 
 
 def _internal(e: BaseException, args) -> int:

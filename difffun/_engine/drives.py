@@ -98,6 +98,19 @@ class AbstractDrive(eqx.Module):
         :func:`~difffun.model.tension_floor` (the wire would have to push)."""
         return jnp.ones(jnp.shape(t), dtype=bool)
 
+    def observe(self, t, y, p: FunicularParams, st: model.Statics, v0):
+        """Every signal at (t, y): the :class:`Motion` and the two car jerks (m/s³,
+        shape (2,)), the exact derivative of the car accelerations along the flow
+        (a JVP in the direction (1, ẏ)). The one observer of ``simulate``, ``plan``
+        and the fast batch engine."""
+        def acc(tt, yy):
+            mm = self.motion(tt, yy, p, st, v0)
+            return jnp.stack([mm.a1, mm.a2])
+
+        flow = self.vector_field(t, y, p, st, v0)
+        _, jerk = jax.jvp(acc, (t, y), (jnp.ones_like(t), flow))
+        return self.motion(t, y, p, st, v0), jerk
+
 
 def _law_travel(law: AbstractMotionLaw, v0, duration):
     ts = jnp.linspace(0.0, duration, 129)

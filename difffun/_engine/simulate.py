@@ -204,14 +204,7 @@ def _observe_samples(drive, p, st, v0, n_base: int, ts, ys):
 
     def observe(t, y):
         yb = y[:n_base]
-        m = drive.motion(t, yb, p, st, v0)
-        # Jerk: exact derivative of the car accelerations along the flow.
-        def acc(tt, yy):
-            mm = drive.motion(tt, yy, p, st, v0)
-            return jnp.stack([mm.a1, mm.a2])
-
-        flow = drive.vector_field(t, yb, p, st, v0)
-        _, jerk = jax.jvp(acc, (t, yb), (jnp.ones_like(t), flow))
+        m, jerk = drive.observe(t, yb, p, st, v0)
         return m, jerk, drive.law_followed(t, yb, p, st, v0)
 
     return jax.vmap(observe)(ts, ys)
@@ -434,6 +427,16 @@ def simulate(
     return _run(params, v0, drive, duration, n, options, audit, throw)
 
 
+def planner_algebraic(wire_damping) -> bool:
+    """Whether the planner takes its algebraic form (σw = 0, no capstan ODE): when the
+    wire damping (N s/m; one value or every value of a batch) is concretely 0. Under
+    jit, where the value is not known, False (the ODE form). The one place the choice
+    is made (``plan``, ``Scenario.drive`` and ``sweep``)."""
+    # numpy, not jnp: under an outer jit a jnp comparison of a concrete (closed over)
+    # value is staged into the trace and cannot be read as a bool.
+    return _is_concrete(wire_damping) and bool(np.all(np.asarray(wire_damping) == 0))
+
+
 def plan(
     params: FunicularParams,
     initial_speed,
@@ -477,10 +480,7 @@ def plan(
             f"plan needs a motion law (difffun.AbstractMotionLaw); got {type(law).__name__}"
         )
     if algebraic is None:
-        # numpy, not jnp: under an outer jit a jnp comparison of a concrete (closed
-        # over) value is staged into the trace and cannot be read as a bool.
-        sigma = getattr(params, "wire_damping", None)
-        algebraic = _is_concrete(sigma) and bool(np.all(np.asarray(sigma) == 0))
+        algebraic = planner_algebraic(getattr(params, "wire_damping", None))
     return simulate(
         params,
         initial_speed,

@@ -25,6 +25,7 @@ from .._errors import (
 __all__ = [
     "SolverOptions",
     "integrate",
+    "step_controller",
     "failure_message",
     "raise_if_failed",
     "MAX_SAVED_SAMPLES",
@@ -161,6 +162,14 @@ def _n_saved(ts) -> int:
     return n
 
 
+def step_controller(options: SolverOptions) -> diffrax.PIDController:
+    """The adaptive step-size controller of every solve (``options.rtol``/``atol``):
+    diffrax's PIDController with its defaults, an I-controller (no memory between
+    steps). The fast batch engine calls the same object's ``init`` and
+    ``adapt_step_size``."""
+    return diffrax.PIDController(rtol=options.rtol, atol=options.atol)
+
+
 def integrate(
     vector_field,
     y0,
@@ -210,7 +219,7 @@ def integrate(
         dt0 = options.fixed_dt
         max_steps = options.max_steps
     else:
-        controller = diffrax.PIDController(rtol=options.rtol, atol=options.atol)
+        controller = step_controller(options)
         if jump_ts is not None:
             controller = diffrax.ClipStepSizeController(
                 controller, jump_ts=jnp.atleast_1d(jnp.asarray(jump_ts, dtype=float))

@@ -21,7 +21,6 @@ import numpy as np
 import optax
 
 from .. import _objectives as obj
-from .._engine.simulate import plan, simulate
 from .._engine.solve import SolverOptions
 from .._errors import DifffunInputError
 from .._laws import AbstractMotionLaw, FreeFormStop
@@ -332,11 +331,8 @@ def run_batch(law, params, v0, *, on="car1", duration=24.0, dt_save=0.05,
     """Run ``law`` in every scenario of a stacked batch (vmap); returns a batched Solution."""
 
     def one(p, v):
-        if on == "capstan":
-            return simulate(p, v, law, duration=duration, dt_save=dt_save,
-                            options=options, throw=False)
-        return plan(p, v, law, car=int(on[-1]), duration=duration, dt_save=dt_save,
-                    options=options, throw=False, algebraic=False)
+        return Scenario(p, v, law, on=on, duration=duration, options=options).run(
+            dt_save=dt_save, throw=False, algebraic=False)
 
     return jax.vmap(one)(params, v0)
 
