@@ -89,11 +89,14 @@ from ._scenario import DriveSetup as DriveSetup  # noqa: E402
 from ._scenario import Scenario as Scenario  # noqa: E402
 from ._scenario import law_from_table as law_from_table  # noqa: E402
 from ._scenario import law_to_table as law_to_table  # noqa: E402
+from ._scenario import law_to_toml as law_to_toml  # noqa: E402
 from ._scenario import load_scenario as load_scenario  # noqa: E402
 from ._scenario import paper_scenario as paper_scenario  # noqa: E402
 from ._scenario import parse_drive_tables as parse_drive_tables  # noqa: E402
 from ._scenario import parse_scenario as parse_scenario  # noqa: E402
 from ._tune.gains import tune_gains as tune_gains  # noqa: E402
+from ._tune.stop import StopTuning as StopTuning  # noqa: E402
+from ._tune.stop import tune_stop as tune_stop  # noqa: E402
 from ._tune.tune import Constraint as Constraint  # noqa: E402
 from ._tune.tune import TuneProblem as TuneProblem  # noqa: E402
 from ._tune.tune import TuneResult as TuneResult  # noqa: E402

@@ -53,6 +53,7 @@ __all__ = [
     "LAW_KINDS",
     "law_from_table",
     "law_to_table",
+    "law_to_toml",
     "paper_scenario",
 ]
 
@@ -521,6 +522,31 @@ def law_to_table(law: AbstractMotionLaw, on: str) -> dict:
     """
     fields = _law_fields(law)
     return {"kind": fields.pop("kind"), "on": on, **fields}
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v))
+
+
+def law_to_toml(law: AbstractMotionLaw, on: str, *, case: str | None = None,
+                comment: str = "") -> str:
+    """A scenario file holding ``law`` (``[law]``, :func:`law_to_table`) and
+    optionally ``case``: ``difffun simulate`` runs it and :func:`load_scenario` reads
+    it back to the same law (floats written with all their digits)."""
+    lines = [f"# {comment}", ""] if comment else []
+    if case is not None:
+        lines += [f"case = {_toml_value(case)}", ""]
+    lines.append("[law]")
+    lines += [f"{k} = {_toml_value(v)}" for k, v in law_to_table(law, on).items()]
+    return "\n".join(lines) + "\n"
 
 
 #: The scenario file's simple tables: key -> (kind, unit or meaning). Kinds: "number",
