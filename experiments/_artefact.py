@@ -32,7 +32,10 @@ def provenance() -> dict:
             return None
 
     commit = git("rev-parse", "HEAD")
-    if commit and git("status", "--porcelain", "--untracked-files=no"):
+    # Dirty: tracked files changed, other than the artefacts themselves (a study that
+    # rewrites experiments/results/ must not mark the next one's tree dirty).
+    if commit and git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                      ":(exclude)experiments/results"):
         commit += "+dirty"
     versions = {}
     for name in PACKAGES:
