@@ -78,3 +78,134 @@ def test_tension_only_case_a_matches_its_artefact():
                                            ("**−55.0**", -55.0492, True)])
 def test_the_comparison_itself(text, value, ok):
     assert _same(text, value) is ok
+
+
+def _flat(title: str) -> str:
+    return " ".join(_section(title).split())
+
+
+_TUNE_ROW = (r"^\| (case [ABC]|one law, all nine) \| ([\d.]+) m/s² / (\d+) mm[^|]*\| "
+             r"([\d.]+) m/s² \| ([\d.]+) m/s² \| \*\*([\d.]+) m/s²\*\* / ([\d.]+) m / "
+             r"([\d.]+) kN / ([\d.]+) mm \| (\d+) s \|")
+
+
+def test_tuning_table_matches_its_artefact():
+    doc = _artefact("tune_deceleration.json")
+    rows = re.findall(_TUNE_ROW, _section("## Tuning"), flags=re.M)
+    assert [r[0] for r in rows] == ["case A", "case B", "case C", "one law, all nine"]
+    for name, base, base_res, design, adam, peak, stop, tmin, res, wall in rows:
+        r = doc["per_case"][name[-1]] if name.startswith("case") else doc["one_law"]
+        assert r["feasible"], name
+        checks = [
+            (base, r["baseline_worst"]["peak_car_acceleration"], 1.0),
+            (base_res, r["baseline_worst"]["residual"], 1e-3),
+            (design, r["design_worst"]["peak_car_acceleration"], 1.0),
+            (adam, r["before_polish_worst"]["peak_car_acceleration"], 1.0),
+            (peak, r["tuned_worst"]["peak_car_acceleration"], 1.0),
+            (stop, r["tuned_worst"]["stop_distance"], 1.0),
+            (tmin, r["tuned_worst"]["min_tension"], 1e3),
+            (res, r["tuned_worst"]["residual"], 1e-3),
+            (wall, r["wall_time_s"], 1.0),
+        ]
+        for text, value, scale in checks:
+            assert _same(text, value, scale), (name, text, value / scale)
+
+
+def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
+    doc = _artefact("tune_deceleration.json")
+    text = _flat("## Tuning")
+    m = re.search(r"the per-case peaks are ([\d.]+), ([\d.]+) and ([\d.]+) m/s² and the "
+                  r"one law's ([\d.]+) m/s²", text)
+    assert m, "the 1 ms check sentence changed: update this test"
+    fine = [doc["per_case"][c]["tuned_worst_1ms_rtol1e-9"] for c in "ABC"]
+    fine.append(doc["one_law"]["tuned_worst_1ms_rtol1e-9"])
+    for got, f in zip(m.groups(), fine, strict=True):
+        assert _same(got, f["peak_car_acceleration"]), got
+    s = doc["shortest_stop"]
+    w = s["tuned_worst"]
+    m = re.search(r"met at ([\d.]+) m\*\* \(worst stop of both cars; car 1 stops in "
+                  r"([\d.]+) m in ([\d.]+) s;.*?worst peak car acceleration ([\d.]+) m/s², "
+                  r"peak jerk ([\d.]+) m/s³ and minimum tension ([\d.]+) kN \((\d+) s for "
+                  r"two runs", text)
+    assert m, "the shortest stop sentence changed: update this test"
+    stop, car1, dur, acc, jerk, tmin, wall = m.groups()
+    an = _artefact("shortest_stop_analysis.json")
+    assert s["feasible"]
+    assert _same(stop, w["stop_distance"]) and _same(acc, w["peak_car_acceleration"])
+    assert _same(jerk, w["peak_jerk"]) and _same(tmin, w["min_tension"], 1e3)
+    assert _same(dur, s["stop_duration_s"]) and _same(wall, s["wall_time_s"])
+    assert _same(car1, an["car1_stop_distance_max"])
+    assert _same(dur, an["law_duration_s"])
+
+
+def test_shortest_stop_mechanism_matches_its_artefact():
+    an = _artefact("shortest_stop_analysis.json")
+    text = _flat("## Tuning")
+    m = re.search(r"\(binding: ([\d.]+) m/s³ at t = ([\d.]+) s\)", text)
+    assert m and _same(m[1], an["worst_jerk"]["peak_jerk"]) and _same(
+        m[2], an["worst_jerk"]["t"])
+    b = an["worst_jerk_after_5s"]["B"]
+    m = re.search(r"\(case B: ([\d.]+) m/s³ at t = ([\d.]+) s\)", text)
+    assert m and _same(m[1], b["peak_jerk"]) and _same(m[2], b["t"])
+    lo, hi = (an["friction_speed_sensitivity"][k] for k in ("0.5", "2"))
+    m = re.search(r"with v_ε = ([\d.]+) m/s the same law reaches ([\d.]+) m/s³ \(case "
+                  r"([ABC]), (\d+) passengers, car (\d) at t = ([\d.]+) s, the friction "
+                  r"release\); with ([\d.]+) m/s, ([\d.]+) m/s³", text)
+    assert m, "the regularisation sentence changed: update this test"
+    assert _same(m[1], lo["friction_speed"]) and _same(m[2], lo["peak_jerk"])
+    assert (m[3], int(m[4]), int(m[5])) == (lo["case"], lo["passengers_1"], lo["car"])
+    assert _same(m[6], lo["t"])
+    assert _same(m[7], hi["friction_speed"]) and _same(m[8], hi["peak_jerk"])
+
+
+_DRIVE_ROW = (r"^\| ([ABC]) \| (\d+) / (\d+) N m \| ([\d.]+) / ([\d.]+) kW \| ([\d.]+) / "
+              r"([\d.]+) kJ \| ([\d.]+) kJ \| ([\d.]+) kN \| ([\d.]+) kN \(([\d.]+)\) \| "
+              r"([\d.]+) \|")
+
+
+def test_drive_table_and_findings_match_their_artefact():
+    doc = _artefact("drive_study.json")
+    rows = re.findall(_DRIVE_ROW, _section("## Drive sizing"), flags=re.M)
+    assert [r[0] for r in rows] == ["A", "B", "C"]
+    keys = [("motor_peak_torque", 1.0), ("motor_rms_torque", 1.0), ("peak_power", 1e3),
+            ("peak_regenerated_power", 1e3), ("energy_drawn", 1e3),
+            ("energy_regenerated", 1e3), ("gear_loss", 1e3),
+            ("mesh_peak_tangential_force", 1e3), ("min_tension", 1e3),
+            ("min_tension_margin", 1.0), ("safety_factor", 1.0)]
+    for case, *texts in rows:
+        m = doc["sizing"][case]["polynomial_4567"]
+        for text, (key, scale) in zip(texts, keys, strict=True):
+            assert _same(text, m[key], scale), (case, key, text)
+    text = _flat("## Drive sizing")
+    m = re.search(r"relative residual is ([\d.e−-]+) with ρ = 0 and ([\d.e−-]+) with ρ = 6",
+                  text)
+    bal = doc["sizing"]["balance"]
+    assert m and float(m[1]) == float(f"{bal['rho_0']:.1e}")
+    assert float(m[2]) == float(f"{bal['rho_6']:.1e}")
+    m = re.search(r"worst speed error is ([\d.]+)% \(A\), ([\d.]+)% \(B\) and ([\d.]+)% "
+                  r"\(C\), and the car peak accelerations are within ([\d.]+)% of the "
+                  r"ideal law's \(A, car 2; B and C within ([\d.]+)%\)", text)
+    assert m, "the PI sentence changed: update this test"
+    for got, case in zip(m.groups()[:3], "ABC", strict=True):
+        assert _same(got, doc["pi"][case]["speed_error"], 1e-2), case
+
+    def spread(case):
+        return max(abs(v["ratio"] - 1) for load in doc["pi"][case]["peaks"].values()
+                   for v in load.values())
+
+    assert _same(m[4], spread("A"), 1e-2)
+    assert float(m[5]) >= 100 * max(spread("B"), spread("C")) - 0.05
+    sc = doc["energy"]["tuned"]["scenarios"]
+    m = re.search(r"car 1 stops within ([\d.]+) cm of the target \(18 m\) in all six, and "
+                  r"the lowest wire tension is ([\d.]+) kN\. The worst peak car "
+                  r"acceleration of each scenario is ([\d.]+)–([\d.]+) m/s², against "
+                  r"([\d.]+)–([\d.]+) m/s²", text)
+    assert m, "the energy-shaping sentence changed: update this test"
+    worst = [max(r["car1_peak_acceleration"], r["car2_peak_acceleration"]) for r in sc]
+    ideal = [max(r["ideal_law_car1_peak_acceleration"],
+                 r["ideal_law_car2_peak_acceleration"]) for r in sc]
+    assert _same(m[1], max(abs(r["stop_error_m"]) for r in sc), 1e-2)
+    assert _same(m[2], min(min(r["wire1_min_tension"], r["wire2_min_tension"])
+                           for r in sc), 1e3)
+    assert _same(m[3], min(worst)) and _same(m[4], max(worst))
+    assert _same(m[5], min(ideal)) and _same(m[6], max(ideal))
