@@ -209,3 +209,20 @@ def test_drive_table_and_findings_match_their_artefact():
                            for r in sc), 1e3)
     assert _same(m[3], min(worst)) and _same(m[4], max(worst))
     assert _same(m[5], min(ideal)) and _same(m[6], max(ideal))
+
+
+def test_identification_figures_match_their_artefact():
+    doc = _artefact("identify_wire.json")
+    cov = doc["coverage"]
+    text = _flat("## Identifying damping")
+    m = re.search(r"the largest error over (\d+) noise realisations was ([\d.]+)% "
+                  r"\(modulus\), ([\d.]+)% \(wire damping\), ([\d.]+)% \(car damping\) and "
+                  r"([\d.]+)% \(rolling friction\), and the 95% intervals held the truth "
+                  r"(\d+)–(\d+) times in (\d+)", text)
+    assert m, "the identification sentence changed: update this test"
+    n, *errs, lo, hi, n2 = m.groups()
+    assert int(n) == int(n2) == cov["realisations"]
+    names = ("wire_modulus", "wire_damping", "car_damping", "rolling_friction")
+    for got, name in zip(errs, names, strict=True):
+        assert _same(got, cov["max_abs_error_percent"][name]), name
+    assert (int(lo), int(hi)) == (min(cov["covered"].values()), max(cov["covered"].values()))
