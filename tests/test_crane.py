@@ -588,7 +588,11 @@ def test_tuning_smoke_gradient_matches_finite_differences_and_steps_run():
             - crane.tuning_value_and_grad(down, task, limits, **kw)[0]
         ) / (2 * eps)
         assert float(jnp.abs(grad[name])) > 0
-        np.testing.assert_allclose(grad[name], fd, rtol=2e-2)
+        # Achieved 1.8e-5 to 5.2e-5 (2026-12-16). The residue does not shrink with the
+        # solver tolerance (the same at rtol = 1e-10 and 1e-12) nor with eps (1e-3 to
+        # 1e-5): a small systematic difference between the AD gradient and the loss's
+        # slope, cause not yet found; the bound is 4x the worst achieved.
+        np.testing.assert_allclose(grad[name], fd, rtol=2e-4)
 
     result = crane.tune(start, task, limits, steps=2, **kw)
     assert result.losses.shape == (2,)

@@ -316,14 +316,13 @@ def tuning_value_and_grad(
 ):
     """(loss, gradient) of :func:`tuning_loss` in :func:`gains_to_raw` coordinates.
 
-    Jitted (one compilation per static configuration, shared with :func:`tune`);
-    non-finite gradient entries (from a failed member) are set to 0 here. :func:`tune`
-    does not zero them: it skips such a step (the shared loop's guard).
+    Jitted (one compilation per static configuration, shared with :func:`tune`). A
+    non-finite entry means a member's solve failed; it is returned as it is (never
+    replaced): :func:`tune` skips such a step (the shared loop's guard).
     """
-    loss, grad = _value_and_grad(
+    return _value_and_grad(
         raw, scenarios, limits, weights, float(t1), int(n_samples), options
     )
-    return loss, jax.tree_util.tree_map(lambda g: jnp.where(jnp.isfinite(g), g, 0.0), grad)
 
 
 def _assess(loss, aux, args, finite):
