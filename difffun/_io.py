@@ -178,9 +178,13 @@ def _render_json(tmp, data) -> None:
 
 
 def _render_csv(tmp, header, data) -> None:
+    # Every value as the shortest text that reads back to the same float64 (Python's
+    # repr): a written file round-trips exactly (sample times 1e-10 s apart stay
+    # apart), and 0.1 stays "0.1".
+    rows = np.asarray(data, dtype=float)
     with open(tmp, "w", newline="") as f:
         f.write(",".join(header) + "\n")
-        np.savetxt(f, np.asarray(data, dtype=float), delimiter=",", fmt="%.12g")
+        f.writelines(",".join(map(repr, row)) + "\n" for row in rows.tolist())
 
 
 def _render_text(tmp, text: str) -> None:

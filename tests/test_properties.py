@@ -14,9 +14,10 @@ every motion law (issue 12, part D).
   lower field against the higher one, away from the breakpoints), and the law is odd
   in v0 (``InputShaped`` with a varying span: mirrored, with the opposite direction).
 
-One library bug is shown by a strict xfail (see its reason): Log.to_csv's 12 digits
-can turn a valid log into one read_log refuses. (A TOML integer too large for a float
-used to raise OverflowError; test_huge_integer_is_refused_cleanly guards the fix.)
+Two library bugs these tests found are fixed and guarded: Log.to_csv's 12 digits could
+turn a valid log into one read_log refused (test_to_csv_keeps_every_valid_log_readable),
+and a TOML integer too large for a float raised OverflowError
+(test_huge_integer_is_refused_cleanly).
 
 Only the public API is used. Examples are derandomised (reproducible in CI) and few:
 JAX compiles once per law structure (every evaluation pads its times to one length),
@@ -852,11 +853,6 @@ def test_huge_integer_is_refused_cleanly(workdir, text):
 CHANNELS = tuple(c for c in df.COLUMNS if c != "t")
 
 
-def _round12(x):
-    """What the CSV holds: 12 significant digits (Log.to_csv's precision)."""
-    return np.array([float(f"{v:.12g}") for v in np.asarray(x, dtype=float)])
-
-
 @st.composite
 def valid_log(draw, max_rows=30, max_channels=5):
     n = draw(st.integers(10, max_rows))
@@ -890,9 +886,9 @@ def test_any_valid_log_round_trips_through_csv(workdir, case):
     log.to_csv(path)
     back = df.read_log(path)
     assert back.name == "x" and back.names == log.names
-    np.testing.assert_array_equal(back.t, _round12(log.t))
+    np.testing.assert_array_equal(back.t, log.t)  # exact: to_csv round-trips
     for c in log.names:
-        np.testing.assert_array_equal(back[c], _round12(log[c]), err_msg=c)
+        np.testing.assert_array_equal(back[c], log[c], err_msg=c)
 
 
 def _layout(draw, header, rows, *, quote=False):
@@ -1050,20 +1046,18 @@ def _refused_with(workdir, case):
         df.read_log(path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=df.DifffunInputError,
-    reason="Log.to_csv writes 12 significant digits (%.12g), so a valid Log whose "
-    "sample times differ only beyond the 12th digit (here t = 1000 + 1e-10 s after "
-    "1000 s) is written as a file that read_log refuses ('time is not strictly "
-    "increasing'): to_csv does not round-trip every Log it accepts",
-)
 def test_to_csv_keeps_every_valid_log_readable(workdir):
+    """Log.to_csv writes every value so that it reads back to the same float64: a log
+    whose sample times differ only beyond the 12th digit (t = 1000 + 1e-10 s after
+    1000 s) stays valid (with 12 digits it was written as a file read_log refused)."""
     t = np.r_[0.0, 1000.0, 1000.0 + 1e-10, 1000.0 + np.arange(1.0, 9.0)]
-    log = df.Log(t, {"car1_position": np.zeros(t.size)})
+    x = np.linspace(0.0, 1.0, t.size) / 3.0
+    log = df.Log(t, {"car1_position": x})
     log.to_csv(workdir / "fine.csv")
     back = df.read_log(workdir / "fine.csv")
     assert np.all(np.diff(back.t) > 0)
+    np.testing.assert_array_equal(back.t, t)
+    np.testing.assert_array_equal(back.channels["car1_position"], x)
 
 
 # ======================================================================================
