@@ -11,7 +11,11 @@ rtol = atol = 1e-6, Tsit5, final state only), in one process, interleaved:
 * ``sweep``: ``df.sweep`` (the batch engine: one loop per chunk, lanes stepping
   independently), stop distances only.
 
-Usage: python experiments/bench_scalar_state.py [--n 1024] [--repeat 3]
+With ``--devices N`` (N CPU devices, one per core) the two vmaps get their batch
+sharded over the devices (``jax.jit`` partitions the vmapped loop; the loop runs
+until every lane is done) and the sweep shards its chunks, so each uses every core.
+
+Usage: python experiments/bench_scalar_state.py [--n 1024] [--repeat 3] [--devices N]
        [--out experiments/results/bench_scalar_state.json]
 """
 
@@ -21,6 +25,15 @@ import argparse
 import os
 import sys
 import time
+
+if __name__ == "__main__":  # one JAX CPU device per core, before JAX starts
+    _pre = argparse.ArgumentParser(add_help=False)
+    _pre.add_argument("--devices", type=int, default=1)
+    _n = _pre.parse_known_args()[0].devices
+    if _n > 1 and "xla_force_host_platform_device_count" not in os.environ.get(
+            "XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                   + f" --xla_force_host_platform_device_count={_n}")
 
 import diffrax
 import jax
@@ -68,6 +81,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1024)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--devices", type=int, default=1,
+                    help="CPU devices to split the host into (before JAX starts)")
     ap.add_argument("--out", default=os.path.join("experiments", "results",
                                                   "bench_scalar_state.json"))
     args = ap.parse_args(argv)
@@ -75,6 +90,11 @@ def main(argv=None) -> int:
     law = df.Cycloidal(12.0)
     loads = np.linspace(0.0, 150.0, args.n)
     batch = p.replace(passengers_1=jnp.asarray(loads))
+    devices = jax.devices()
+    if len(devices) > 1:  # shard the batched field over every device
+        mesh = jax.sharding.Mesh(np.asarray(devices), ("b",))
+        spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("b"))
+        batch = batch.replace(passengers_1=jax.device_put(batch.passengers_1, spec))
     base = df.Scenario(p, v0, law, on="capstan", options=OPTS)
     fns = {"vmap_array": vmap_array(batch, v0, law),
            "vmap_scalar": vmap_scalar(batch, v0, law)}
