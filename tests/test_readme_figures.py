@@ -226,3 +226,14 @@ def test_identification_figures_match_their_artefact():
     for got, name in zip(errs, names, strict=True):
         assert _same(got, cov["max_abs_error_percent"][name]), name
     assert (int(lo), int(hi)) == (min(cov["covered"].values()), max(cov["covered"].values()))
+
+
+def test_crane_swings_match_their_artefact():
+    import math
+
+    doc = _artefact("crane_study.json")
+    m = re.search(r"runs 1, 2 and 3 swing to at most ([\d.]+)°, ([\d.]+)° and ([\d.]+)°",
+                  _flat("## The gantry crane"))
+    assert m, "the crane sentence changed: update this test"
+    for got, run in zip(m.groups(), "123", strict=True):
+        assert _same(got, math.degrees(doc["slides"][run]["metrics"]["max_swing"])), run
