@@ -376,6 +376,21 @@ def test_spmd_sweep_is_split_across_4_devices_and_agrees_to_1e_10(four_devices):
         )
 
 
+def test_planner_sweep_equals_plan_at_one_point():
+    """The default-run version of the test below (issue 12 B): the batch engine in
+    planner mode (law on car 1, a swept law parameter and load) gives plan()'s
+    metrics."""
+    params, v0 = df.paper_case("C")
+    sc = df.Scenario(params, v0, df.ConstantDeceleration(0.25), on="car1", options=TOL,
+                     duration=14.0)
+    out = sweep(sc, {"law.deceleration": [0.3], "passengers_1": [150.0]})
+    sol = df.plan(params.replace(passengers_1=150.0), v0, df.ConstantDeceleration(0.3),
+                  options=TOL, duration=14.0)
+    for name, value in sol.metrics().items():
+        np.testing.assert_allclose(out[name][0], value, rtol=2e-6, atol=1e-8,
+                                   err_msg=name)
+
+
 @pytest.mark.slow
 def test_planner_sweep_equals_plan(base):
     params, v0 = df.paper_case("C")

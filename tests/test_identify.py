@@ -568,6 +568,21 @@ def test_logs_without_input_or_outputs(truth_runs):
         identify([only_input] * 3, [scenario("B_up")] * 2, fit=["car_damping"])
 
 
+@pytest.mark.parametrize("seed", [100, 101, 102])
+def test_intervals_hold_the_truth_for_a_fixed_set_of_seeds(truth_runs, seed):
+    """The default-run version of the coverage test below (issue 12 B): for each of
+    three fixed noise realisations the fit converges, meets the error targets and
+    its 95% interval holds the truth. (Over seeds 100-119 the intervals held it 19 or
+    20 times in 20: experiments/results/identify_wire.json.)"""
+    res = identify(bed_logs(truth_runs, seed), [scenario(n) for n in EXPERIMENTS],
+                   fit=FIT, warn=False)
+    assert res.converged, res.message
+    for k in FIT:
+        lo, hi = res.ci95[k]
+        assert lo <= TRUTH[k] <= hi, (seed, k, lo, TRUTH[k], hi)
+        assert abs(res.estimates[k] / TRUTH[k] - 1) <= TARGETS[k], (seed, k)
+
+
 @pytest.mark.slow
 def test_confidence_intervals_cover_the_truth_17_of_20_times(truth_runs):
     scen = [scenario(n) for n in EXPERIMENTS]

@@ -104,12 +104,21 @@ class AbstractMotionLaw(eqx.Module):
         return self.kinematics(self.end_time(v0), v0).position
 
 
-def timed_stop_end(duration, v0):
-    """End time (s) of a stop that lasts ``duration`` whatever v0 (broadcast to v0)."""
-    return duration + 0.0 * jnp.asarray(v0, dtype=float)
+class AbstractTimedStop(AbstractMotionLaw):
+    """A stop that lasts ``duration`` seconds whatever the initial speed, with its
+    breakpoints at t = 0 and t = T; subclasses give the :meth:`profile`.
 
+    Attributes:
+        duration: T > 0, s.
+    """
 
-def timed_stop_breakpoints(duration, v0):
-    """Breakpoints [0, T] of a stop that lasts ``duration`` (s)."""
-    end = timed_stop_end(duration, v0)
-    return jnp.stack([jnp.zeros_like(end), end])
+    _shapes = {"duration": (0, "s")}
+
+    duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
+
+    def end_time(self, v0):
+        return self.duration + 0.0 * jnp.asarray(v0, dtype=float)
+
+    def breakpoints(self, v0):
+        end = self.end_time(v0)
+        return jnp.stack([jnp.zeros_like(end), end])

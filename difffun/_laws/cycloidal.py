@@ -2,19 +2,12 @@
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array
 
-from ._base import (
-    AbstractMotionLaw,
-    Kinematics,
-    timed_stop_breakpoints,
-    timed_stop_end,
-)
+from ._base import AbstractTimedStop, Kinematics
 
 
-class Cycloidal(AbstractMotionLaw):
+class Cycloidal(AbstractTimedStop):
     """Stop in ``duration`` seconds with a = −(2·v0/T)·sin²(π t/T).
 
     The speed v = v0·(1 − t/T + sin(2πt/T)/(2π)) falls smoothly from v0 to 0; the
@@ -25,16 +18,6 @@ class Cycloidal(AbstractMotionLaw):
     Attributes:
         duration: T > 0, s.
     """
-
-    _shapes = {"duration": (0, "s")}
-
-    duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
-
-    def end_time(self, v0):
-        return timed_stop_end(self.duration, v0)
-
-    def breakpoints(self, v0):
-        return timed_stop_breakpoints(self.duration, v0)
 
     def profile(self, t, v0) -> Kinematics:
         T = self.duration

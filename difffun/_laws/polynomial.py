@@ -2,16 +2,9 @@
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array
 
-from ._base import (
-    AbstractMotionLaw,
-    Kinematics,
-    timed_stop_breakpoints,
-    timed_stop_end,
-)
+from ._base import AbstractTimedStop, Kinematics
 
 
 def _polynomial_stop(powers, coeffs, t, v0, duration) -> Kinematics:
@@ -39,7 +32,7 @@ def _polynomial_stop(powers, coeffs, t, v0, duration) -> Kinematics:
     )
 
 
-class Polynomial345(AbstractMotionLaw):
+class Polynomial345(AbstractTimedStop):
     """Stop in ``duration`` seconds with the 3-4-5 polynomial speed profile.
 
     With τ = t/T the speed is v = v0·(1 − 10τ³ + 15τ⁴ − 6τ⁵): it falls from v0 to 0
@@ -55,21 +48,11 @@ class Polynomial345(AbstractMotionLaw):
         duration: T > 0, s.
     """
 
-    _shapes = {"duration": (0, "s")}
-
-    duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
-
-    def end_time(self, v0):
-        return timed_stop_end(self.duration, v0)
-
-    def breakpoints(self, v0):
-        return timed_stop_breakpoints(self.duration, v0)
-
     def profile(self, t, v0) -> Kinematics:
         return _polynomial_stop((3, 4, 5), (10.0, -15.0, 6.0), t, v0, self.duration)
 
 
-class Polynomial4567(AbstractMotionLaw):
+class Polynomial4567(AbstractTimedStop):
     """Stop in ``duration`` seconds with the 4-5-6-7 polynomial speed profile.
 
     With τ = t/T the speed is v = v0·(1 − 35τ⁴ + 84τ⁵ − 70τ⁶ + 20τ⁷): acceleration,
@@ -82,16 +65,6 @@ class Polynomial4567(AbstractMotionLaw):
     Attributes:
         duration: T > 0, s.
     """
-
-    _shapes = {"duration": (0, "s")}
-
-    duration: Array = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
-
-    def end_time(self, v0):
-        return timed_stop_end(self.duration, v0)
-
-    def breakpoints(self, v0):
-        return timed_stop_breakpoints(self.duration, v0)
 
     def profile(self, t, v0) -> Kinematics:
         return _polynomial_stop(
