@@ -216,7 +216,7 @@ def _cmd_identify(args) -> int:
             f"scenario: give one scenario for all logs or one per log "
             f"({len(args.logs)} logs, {len(args.scenario)} scenarios)"
         )
-    logs = [read_log(path) for path in args.logs]
+    logs = [read_log(path, columns=args.columns) for path in args.logs]
     scenarios = [load_scenario(path) for path in args.scenario]
 
     with warnings.catch_warnings():
@@ -276,7 +276,8 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Fit FunicularParams fields to logs; exit 0 converged, 1 not "
         "converged (result written), 2 bad input (nothing written).",
     )
-    ide.add_argument("logs", nargs="+", metavar="LOG.csv")
+    ide.add_argument("logs", nargs="+", metavar="LOG",
+                     help="log files: .csv, or .mat (MATLAB, one variable per column)")
     ide.add_argument("--scenario", nargs="+", required=True, metavar="S.toml",
                      help="known values (one for all logs, or one per log); the values "
                      "of the fitted parameters are the starting guess")
@@ -298,6 +299,9 @@ def _build_parser() -> argparse.ArgumentParser:
                      "is cut into, each fitted with its own start state and input "
                      "correction; 0 fits every log whole (default: %(default)s s, as "
                      "identify's window)")
+    ide.add_argument("--columns", default=None,
+                     help="the logger's column names: logger_name=model_name,... "
+                     "(CSV header or .mat variable names)")
     ide.add_argument("--out", default=os.path.join("results", "identify"))
     ide.set_defaults(func=_cmd_identify)
 

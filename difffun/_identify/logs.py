@@ -35,6 +35,7 @@ from .._laws import AbstractMotionLaw, Kinematics
 __all__ = [
     "Log",
     "read_log",
+    "parse_columns",
     "synthetic_log",
     "parse_noise",
     "noise_estimate",
@@ -76,8 +77,9 @@ def _check_names(names, source: str) -> None:
             hint = did_you_mean(name, COLUMNS, " (did you mean {!r}?)")
             _fail(
                 source,
-                f"unknown column {name!r}{hint}; a log's columns are model.md's: "
-                + ", ".join(COLUMNS),
+                f"unknown column {name!r}{hint}; a log's columns are the model's: "
+                + ", ".join(COLUMNS) + " (map a logger's own names with columns= or "
+                "--columns logger_name=model_name)",
             )
     if "t" not in seen:
         _fail(source, "no 't' column: a log needs the sample times t in s")
@@ -156,6 +158,13 @@ class Log:
         object.__setattr__(self, "t", t - t[0])
         object.__setattr__(self, "channels", arrays)
 
+    @classmethod
+    def from_arrays(cls, t, name: str = "log", **channels) -> Log:
+        """A log from arrays: ``Log.from_arrays(t, car1_speed=v1, wire1_tension=T1)``
+        (times in s, every channel named as a model column, SI units). The way in for
+        any format difffun does not read itself."""
+        return cls(t, channels, name=name)
+
     @property
     def names(self) -> tuple[str, ...]:
         """The logged columns besides ``t``, in file order."""
@@ -181,20 +190,25 @@ class Log:
         write_atomic_csv(path, header, data)
 
 
-def read_log(path, *, name: str | None = None) -> Log:
-    """Read a log CSV: a header of model.md's column names, then one row per sample.
+def read_log(path, *, name: str | None = None, columns=None) -> Log:
+    """Read a log file: CSV, or MATLAB ``.mat`` (chosen by the extension).
 
-    Blank lines and lines starting with ``#`` are skipped. The columns may come in any
-    order; ``t`` is required, the others are any subset of :data:`difffun.COLUMNS`.
+    CSV: a header of model.md's column names, then one row per sample. Blank lines and
+    lines starting with ``#`` are skipped. The columns may come in any order; ``t`` is
+    required, the others are any subset of :data:`difffun.COLUMNS`. Plain files
+    (numbers separated by commas, no quotes) are parsed in one vectorised call
+    (``np.loadtxt``); anything else, and every file with an error, goes through the
+    row-by-row checker, so that the accepted files, the values and the error messages
+    (file, row, line, column) are those of the row reader.
 
-    Plain files (numbers separated by commas, no quotes) are parsed in one vectorised
-    call (``np.loadtxt``); anything else, and every file with an error, goes through
-    the row-by-row checker, so that the accepted files, the values and the error
-    messages (file, row, line, column) are those of the row reader.
+    ``.mat`` (MATLAB 5 to 7.2, as ``scipy.io.savemat`` writes a dict of arrays): one
+    variable per column, named as the CSV columns, each a vector of the same length.
 
     Args:
-        path: the CSV file.
+        path: the log file.
         name: label for reports; default the file name without extension.
+        columns: the logger's names for model columns, ``{"logger_name":
+            "model_name", ...}`` (or ``"a=b,c=d"``): renamed before any check.
 
     Returns:
         A :class:`Log`.
@@ -207,6 +221,15 @@ def read_log(path, *, name: str | None = None) -> Log:
     path = os.fspath(path)
     source = f"log {path!r}"
     label = name or os.path.splitext(os.path.basename(path))[0]
+    rename = parse_columns(columns)
+    if path.lower().endswith(".mat"):
+        cols = _read_mat(path, source, rename)
+        t = cols.pop("t", None)
+        if t is None:
+            _fail(source, "has no variable 't' (the sample times, s)")
+        channels = {k: cols[k] for k in COLUMNS[1:] if k in cols}
+        _check_values(t, channels, source)
+        return Log(t, channels, name=label)
     try:
         with open(path, newline="") as f:
             text = f.read()
@@ -214,9 +237,9 @@ def read_log(path, *, name: str | None = None) -> Log:
         raise DifffunInputError(f"{source} not found") from None
     except (OSError, UnicodeDecodeError) as e:
         raise DifffunInputError(f"{source} cannot be read as CSV: {e}") from None
-    fast = _parse_fast(text)
+    fast = _parse_fast(text, rename)
     if fast is None:  # anything unusual, or an error to report: the row checker
-        header, data, line_numbers = _parse_rows(text, source)
+        header, data, line_numbers = _parse_rows(text, source, rename)
     else:
         header, data, line_numbers = fast
         _check_names(header, source)
@@ -227,7 +250,56 @@ def read_log(path, *, name: str | None = None) -> Log:
     return Log(t, channels, name=label)
 
 
-def _parse_fast(text: str):
+def parse_columns(columns) -> dict:
+    """The column mapping of :func:`read_log`: a dict, ``"a=b,c=d"`` or None; every
+    target must be a model column."""
+    if columns is None:
+        return {}
+    if isinstance(columns, str):
+        pairs = {}
+        for item in (x.strip() for x in columns.split(",") if x.strip()):
+            if item.count("=") != 1 or not all(p.strip() for p in item.split("=")):
+                raise DifffunInputError(
+                    f"--columns: give logger_name=model_name pairs like "
+                    f"speed_1=car1_speed; got {item!r}")
+            a, b = (p.strip() for p in item.split("="))
+            pairs[a] = b
+        columns = pairs
+    for target in columns.values():
+        if target not in COLUMNS:
+            raise DifffunInputError(
+                f"--columns: {target!r} is not a model column"
+                f"{did_you_mean(target, COLUMNS)}; the columns: {', '.join(COLUMNS)}")
+    return dict(columns)
+
+
+def _read_mat(path, source, rename) -> dict:
+    from scipy.io import loadmat  # SciPy arrives with jax; imported only for .mat
+
+    try:
+        raw = loadmat(path)
+    except FileNotFoundError:
+        raise DifffunInputError(f"{source} not found") from None
+    except Exception as e:  # noqa: BLE001 - scipy raises many types for a bad file
+        raise DifffunInputError(f"{source} cannot be read as a .mat file: {e}") from None
+    cols = {}
+    for key, value in raw.items():
+        if key.startswith("__"):
+            continue
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "iuf" or arr.ndim > 2 or (arr.ndim == 2 and min(
+                arr.shape) != 1):
+            _fail(source, f"variable {key!r} must be a numeric vector (one value per "
+                  f"sample); got {arr.dtype} of shape {arr.shape}")
+        cols[rename.get(key, key)] = arr.astype(float).ravel()
+    _check_names(list(cols), source)
+    lengths = {k: v.size for k, v in cols.items()}
+    if len(set(lengths.values())) > 1:
+        _fail(source, f"variables of different lengths: {lengths}")
+    return cols
+
+
+def _parse_fast(text: str, rename=None):
     """The vectorised reader: ``(header, data, line numbers)``, or ``None`` whenever
     the text is anything but plain comma-separated numbers (quotes, a ``#`` inside a
     line, a row of the wrong length, a value NumPy does not parse), so that
@@ -246,7 +318,8 @@ def _parse_fast(text: str):
     ]
     if len(keep) < 2:
         return None
-    header = [c.strip() for c in lines[keep[0]].split(",")]
+    header = [(rename or {}).get(c.strip(), c.strip())
+              for c in lines[keep[0]].split(",")]
     body = [lines[i] for i in keep[1:]]
     if any("#" in ln for ln in body):
         return None
@@ -259,7 +332,7 @@ def _parse_fast(text: str):
     return header, data, np.asarray(keep[1:]) + 1
 
 
-def _parse_rows(text: str, source: str):
+def _parse_rows(text: str, source: str, rename=None):
     """The row-by-row reader (``csv`` module): every check, with the row, line and
     column of the first problem."""
     try:
@@ -274,7 +347,7 @@ def _parse_rows(text: str, source: str):
         raise DifffunInputError(f"{source} cannot be read as CSV: {e}") from None
     if not lines:
         _fail(source, "the file is empty; a log needs a header row and data rows")
-    header = [c.strip() for c in lines[0][1]]
+    header = [(rename or {}).get(c.strip(), c.strip()) for c in lines[0][1]]
     _check_names(header, source)
     body = lines[1:]
     data = np.empty((len(body), len(header)))

@@ -1,0 +1,72 @@
+"""Log formats engineers use (issue 13, part 5): MATLAB .mat logs, the logger's own
+column names (``columns=`` / ``--columns``) and ``Log.from_arrays``."""
+
+import numpy as np
+import pytest
+from scipy.io import savemat
+
+import difffun as df
+
+
+def _log():
+    t = np.linspace(0.0, 2.0, 201)
+    return df.Log.from_arrays(t, name="bed", car1_speed=3.0 - 0.25 * t,
+                              wire1_tension=2e4 + 10.0 * np.sin(t))
+
+
+def test_mat_log_reads_back_the_same_values(tmp_path):
+    log = _log()
+    path = tmp_path / "bed.mat"
+    savemat(path, {"t": log.t, **log.channels})
+    back = df.read_log(path)
+    assert back.name == "bed" and back.names == log.names
+    np.testing.assert_array_equal(back.t, log.t)
+    for c in log.names:
+        np.testing.assert_array_equal(back[c], log[c])
+
+
+def test_logger_names_are_mapped_in_csv_and_mat(tmp_path):
+    log = _log()
+    csv = tmp_path / "plc.csv"
+    rows = np.column_stack([log.t, log["car1_speed"], log["wire1_tension"]])
+    np.savetxt(csv, rows, delimiter=",", header="time,v_car1,F_rope1", comments="")
+    mapping = "time=t,v_car1=car1_speed,F_rope1=wire1_tension"
+    back = df.read_log(csv, columns=mapping)
+    np.testing.assert_allclose(back["wire1_tension"], log["wire1_tension"], rtol=1e-15)
+    mat = tmp_path / "plc.mat"
+    savemat(mat, {"time": log.t, "v_car1": log["car1_speed"],
+                  "F_rope1": log["wire1_tension"]})
+    back = df.read_log(mat, columns={"time": "t", "v_car1": "car1_speed",
+                                     "F_rope1": "wire1_tension"})
+    np.testing.assert_array_equal(back["car1_speed"], log["car1_speed"])
+    # without the mapping, the logger's names are refused by name
+    with pytest.raises(df.DifffunInputError, match="unknown column .time.*--columns"):
+        df.read_log(mat)
+
+
+@pytest.mark.parametrize("columns, match", [
+    ("time", "logger_name=model_name"),
+    ("time=tt", "'tt' is not a model column"),
+    ({"v": "car1_sped"}, "did you mean 'car1_speed'"),
+])
+def test_bad_column_mappings_are_named(tmp_path, columns, match):
+    path = tmp_path / "x.csv"
+    path.write_text("t,car1_speed\n0,1\n1,1\n")
+    with pytest.raises(df.DifffunInputError, match=match):
+        df.read_log(path, columns=columns)
+
+
+def test_bad_mat_files_are_refused_with_the_variable(tmp_path):
+    path = tmp_path / "bad.mat"
+    savemat(path, {"t": np.arange(5.0), "car1_speed": np.ones((2, 3))})
+    with pytest.raises(df.DifffunInputError, match="'car1_speed' must be a numeric vector"):
+        df.read_log(path)
+    savemat(path, {"t": np.arange(5.0), "car1_speed": np.ones(4)})
+    with pytest.raises(df.DifffunInputError, match="different lengths"):
+        df.read_log(path)
+    savemat(path, {"car1_speed": np.ones(4)})
+    with pytest.raises(df.DifffunInputError, match="no 't' column"):
+        df.read_log(path)
+    (tmp_path / "junk.mat").write_bytes(b"not a mat file at all")
+    with pytest.raises(df.DifffunInputError, match="cannot be read as a .mat file"):
+        df.read_log(tmp_path / "junk.mat")
