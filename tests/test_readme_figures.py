@@ -237,3 +237,130 @@ def test_crane_swings_match_their_artefact():
     assert m, "the crane sentence changed: update this test"
     for got, run in zip(m.groups(), "123", strict=True):
         assert _same(got, math.degrees(doc["slides"][run]["metrics"]["max_swing"])), run
+
+
+def _num(text: str) -> float:
+    return float(text.replace(",", ""))
+
+
+def _same_int(text: str, value: float) -> bool:
+    return int(text.replace(",", "")) == round(value)
+
+
+def test_throughput_figures_match_their_artefacts():
+    doc = _artefact("bench_batch.json")
+    text = _flat("## Sweeps at scale")
+    fw = doc["batches"]["forward"]["1024"]
+    m = re.search(r"batch 1024: ([\d,]+) sims/s adaptive with the default `per_device` "
+                  r"dispatch against ([\d,]+) for `vmap\(simulate\)` in the same table row "
+                  r"\(([\d.]+)×\), and ([\d,]+) sims/s \(([\d,]+) with `spmd`\)", text)
+    assert m, "the throughput sentence changed: update this test"
+    assert _same_int(m[1], fw["sweep"]["sims_per_s"])
+    assert _same_int(m[2], fw["core"]["sims_per_s"])
+    assert _same(m[3], fw["sweep"]["sims_per_s"] / fw["core"]["sims_per_s"])
+    assert _same_int(m[4], doc["dispatch_1024"]["per_device"]["sims_per_s"])
+    assert _same_int(m[5], doc["dispatch_1024"]["spmd"]["sims_per_s"])
+    m = re.search(r"Fixed steps \(0\.1 s\): ([\d,]+) sims/s; the planner ([\d,]+) sims/s "
+                  r"\(against ([\d,]+) for `vmap\(plan\)`\); SciPy RK45's loop ([\d.]+) "
+                  r"sims/s \(so (\d+)× for the adaptive sweep\), RK45 over 2 processes "
+                  r"([\d.]+) \((\d+)×\) and CasADi's `map` over 2 threads ([\d,]+) \((\d+)×\)",
+                  text)
+    assert m, "the peers sentence changed: update this test"
+    pl = doc["batches"]["planner"]["1024"]
+    sc, ca = doc["scipy"], doc["casadi"]
+    assert _same_int(m[1], fw["sweep_fixed"]["sims_per_s"])
+    assert _same_int(m[2], pl["sweep"]["sims_per_s"])
+    assert _same_int(m[3], pl["core"]["sims_per_s"])
+    assert _same(m[4], sc["forward_RK45_loop"]["sims_per_s"])
+    assert _same_int(m[5], doc["ratios"]["forward_1024_sweep_vs_scipy_RK45_loop"])
+    assert _same(m[6], sc["forward_RK45_2_processes"]["sims_per_s"])
+    assert _same_int(m[7], doc["ratios"]["forward_1024_sweep_vs_scipy_RK45_2_processes"])
+    assert _same_int(m[8], ca["forward_map_1024_threads_2"]["sims_per_s"])
+    assert _same_int(m[9], doc["ratios"]["forward_1024_sweep_vs_casadi_map"])
+    lim = doc["machine_limit"]
+    m = re.search(r"limit estimate for this workload is ([\d.e]+) sims/s .*? over the "
+                  r"([\d.]+) GFLOP/s of a float64 matmul measured in the same run\); the "
+                  r"at batch 4096 the adaptive sweep reaches ([\d.]+)% of it and the fixed-step one "
+                  r"([\d.]+)%",
+                  text)
+    assert m, "the machine-limit sentence changed: update this test"
+    assert float(m[1]) == float(f"{lim['forward_sweep']['limit_sims_per_s']:.2e}")
+    assert _same(m[2], doc["peak_flops"]["matmul_flops"], 1e9)
+    assert _same(m[3], 100 * lim["forward_sweep"]["fraction"])
+    assert _same(m[4], 100 * lim["forward_sweep_fixed"]["fraction"])
+    acc = doc["accuracy"]
+    m = re.search(r"`SolverOptions\(fixed_dt=0\.05\)` is within ([\d.e-]+) \(relative, worst "
+                  r"metric\) of an adaptive solve at rtol = atol = 1e-9, 0\.1 s within "
+                  r"([\d.e-]+)", text)
+    assert m and float(m[1]) == float(f"{acc['fixed_0.05']['max_rel']:.1e}")
+    assert float(m[2]) == float(f"{acc['fixed_0.1']['max_rel']:.1e}")
+
+
+def test_scalar_state_figures_match_their_artefacts():
+    one = _artefact("bench_scalar_state.json")["rows"]
+    two = _artefact("bench_scalar_state_2_devices.json")["rows"]
+    text = _flat("## Sweeps at scale")
+    m = re.search(r"on one CPU device `vmap\(simulate\)` ([\d,]+) sims/s, "
+                  r"`vmap\(diffeqsolve\)` with the state a tuple of scalars ([\d,]+) "
+                  r"\(([\d.]+)×\) and the sweep ([\d,]+) \(([\d.]+)×\); with the host split "
+                  r"into 2 devices \(the vmaps' batch sharded\) ([\d,]+), ([\d,]+) and "
+                  r"([\d,]+) \(([\d.]+)×\)", text)
+    assert m, "the scalar-state sentence changed: update this test"
+    a, sc, r1, sw, r2, a2, sc2, sw2, r3 = m.groups()
+    assert _same_int(a, one["vmap_array"]["sims_per_s"])
+    assert _same_int(sc, one["vmap_scalar"]["sims_per_s"])
+    assert _same(r1, one["vmap_scalar"]["sims_per_s"] / one["vmap_array"]["sims_per_s"])
+    assert _same_int(sw, one["sweep"]["sims_per_s"])
+    assert _same(r2, one["sweep"]["sims_per_s"] / one["vmap_array"]["sims_per_s"])
+    assert _same_int(a2, two["vmap_array"]["sims_per_s"])
+    assert _same_int(sc2, two["vmap_scalar"]["sims_per_s"])
+    assert _same_int(sw2, two["sweep"]["sims_per_s"])
+    assert _same(r3, two["sweep"]["sims_per_s"] / two["vmap_array"]["sims_per_s"])
+
+
+_PERF_ROW = r"^\| {} \| ([\d.]+) ms(?: \(compile ([\d.]+) s\))? \| ([\d.]+) ms \(([\d.]+)×\) \| ([\d.]+) ms \(([\d.]+)×\) \| ([\d.]+) ms \(([\d.]+)×\) \|"
+
+
+def test_single_run_table_matches_its_artefact():
+    doc = _artefact("bench_simulate.json")
+    d, sc, ca, r = doc["difffun"], doc["scipy"], doc["casadi"], doc["ratios"]
+    sec = _section("## Performance")
+    for label, kind in (("forward, cycloidal capstan law, 24 s, all signals", "forward"),
+                        ("planner, 0.25 m/s² on car 1", "planner")):
+        m = re.search(_PERF_ROW.format(re.escape(label)), sec, flags=re.M)
+        assert m, label
+        ms, comp, rk, rkr, dop, dopr, cas, casr = m.groups()
+        assert _same(ms, d[kind]["time_per_run_s"], 1e-3)
+        if comp:
+            assert _same(comp, d[kind]["compile_s"])
+        assert _same(rk, sc[f"{kind}_RK45"]["time_per_run_s"], 1e-3)
+        assert _same(rkr, r[f"{kind}_vs_scipy_RK45"])
+        assert _same(dop, sc[f"{kind}_DOP853"]["time_per_run_s"], 1e-3)
+        assert _same(dopr, r[f"{kind}_vs_scipy_DOP853"])
+        assert _same(cas, ca[f"{kind}_single"]["time_per_run_s"], 1e-3)
+        assert _same(casr, r[f"{kind}_vs_casadi_single"])
+    g = d["gradient"]
+    m = re.search(r"\| ([\d.]+) ms forward-mode \(([\d.]+)× the final-state forward run\); "
+                  r"([\d.]+) ms reverse \(([\d.]+)×\)", sec)
+    assert m and _same(m[1], g["forward_mode_jacfwd"]["time_s"], 1e-3)
+    assert _same(m[2], g["forward_mode_jacfwd"]["ratio_to_forward"])
+    assert _same(m[3], g["reverse_default"]["time_s"], 1e-3)
+    assert _same(m[4], g["reverse_default"]["ratio_to_forward"])
+    m = re.search(r"one device\) \| ([\d,]+) sims/s \| (\d+)× its loop \| \| ([\d.]+)× its "
+                  r"`map`", sec)
+    assert m and _same_int(m[1], d["batch"]["1024"]["sims_per_s"])
+    assert _same_int(m[2], r["batch_1024_vs_scipy_RK45_loop"])
+    assert _same(m[3], r["batch_1024_vs_casadi_map"])
+
+
+def test_cli_times_match_their_artefact():
+    jobs = _artefact("bench_cli.json")["jobs"]
+    text = _flat("## Performance")
+    m = re.search(r"`difffun reproduce` ([\d.]+) s; `difffun identify` on the "
+                  r"identification test bed ([\d.]+) s \(goal ≤ 20 s\); `difffun sweep` 64 × "
+                  r"16 with the heatmap ([\d.]+) s \(goal ≤ 60 s\); `difffun drive "
+                  r"--controller energy` ([\d.]+) s", text)
+    assert m, "the CLI timing sentence changed: update this test"
+    for got, job in zip(m.groups(), ("reproduce", "identify", "sweep", "drive"),
+                        strict=True):
+        assert _same(got, jobs[job]["wall_s"]), job
