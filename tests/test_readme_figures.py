@@ -279,9 +279,9 @@ def test_throughput_figures_match_their_artefacts():
     assert _same_int(m[9], doc["ratios"]["forward_1024_sweep_vs_casadi_map"])
     lim = doc["machine_limit"]
     m = re.search(r"limit estimate for this workload is ([\d.e]+) sims/s .*? over the "
-                  r"([\d.]+) GFLOP/s of a float64 matmul measured in the same run\); the "
-                  r"at batch 4096 the adaptive sweep reaches ([\d.]+)% of it and the fixed-step one "
-                  r"([\d.]+)%",
+                  r"([\d.]+) GFLOP/s of a float64 matmul measured in the same run\); at "
+                  r"batch 4096 the adaptive sweep reaches ([\d.]+)% of it and the "
+                  r"fixed-step one ([\d.]+)%",
                   text)
     assert m, "the machine-limit sentence changed: update this test"
     assert float(m[1]) == float(f"{lim['forward_sweep']['limit_sims_per_s']:.2e}")
