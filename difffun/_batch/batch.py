@@ -116,6 +116,7 @@ from .._engine.simulate import _n_samples, planner_algebraic, scenario_checks, s
 from .._engine.solve import SolverOptions, step_controller
 from .._errors import RESULTS, SCENARIO_CHECKS, DifffunInputError, did_you_mean
 from .._io import write_rows
+from .._progress import progress_bar
 from .._objectives import METRIC_NAMES
 from .._objectives import metrics as core_metrics
 from .._plant import model
@@ -1134,26 +1135,17 @@ def _from_mesh(tree) -> dict:
 
 
 class _Progress:
-    """A text progress bar over the chunks, on stderr."""
+    """The sweep's progress (difffun's one bar, tqdm) over the points, chunk by chunk."""
 
-    def __init__(self, total: int, points: int, stream=None):
-        self.total, self.points = total, points
-        self.stream = stream or sys.stderr
-        self.t0 = time.perf_counter()
+    def __init__(self, total: int, points: int, show: bool | None):
+        self.total = total
+        self.bar = progress_bar(points, "sweep", "sim", show)
 
     def __call__(self, done: int, points_done: int):
-        width = 30
-        filled = int(width * done / max(self.total, 1))
-        dt = time.perf_counter() - self.t0
-        rate = points_done / dt if dt > 0 else 0.0
-        self.stream.write(
-            f"\rsweep [{'#' * filled}{'.' * (width - filled)}] chunk "
-            f"{done}/{self.total}, {points_done}/{self.points} points, "
-            f"{rate:,.0f} sims/s"
-        )
+        self.bar.update(points_done - self.bar.n)
+        self.bar.set_postfix_str(f"chunk {done}/{self.total}", refresh=False)
         if done >= self.total:
-            self.stream.write("\n")
-        self.stream.flush()
+            self.bar.close()
 
 
 # ------------------------------------------------------------------------------------
@@ -1173,7 +1165,7 @@ def sweep(
     devices: Sequence | None = None,
     dispatch: str = "per_device",
     samples_per_step: int = SAMPLES_PER_STEP,
-    progress: bool | Callable[[int, int], None] = False,
+    progress: bool | None | Callable[[int, int], None] = False,
 ) -> SweepTable:
     """Run ``base`` at every point and tabulate the metrics.
 
@@ -1212,8 +1204,8 @@ def sweep(
             once by XLA's SPMD partitioner for all devices); results agree with a
             one-device sweep to ~1e-11 relative, not bit for bit.
         samples_per_step: sample slots per adaptive step (:data:`SAMPLES_PER_STEP`).
-        progress: ``True`` for a progress bar on stderr, or ``f(chunks_done,
-            points_done)``.
+        progress: a progress bar on stderr (tqdm): ``True`` always, ``None`` when
+            stderr is a terminal, ``False`` never; or ``f(chunks_done, points_done)``.
 
     Returns:
         A :class:`SweepTable`. A point whose solve fails (diverges, runs out of steps)
@@ -1466,7 +1458,7 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress, dispa
     if callable(progress):
         report = progress
     else:
-        report = _Progress(n_chunks, n_points) if progress else None
+        report = _Progress(n_chunks, n_points, progress) if progress is not False else None
     t_run = time.perf_counter()
     outs, shards = _run_chunks(runner, pad, n_chunks, chunk, n_points, report)
     run_s = time.perf_counter() - t_run

@@ -234,7 +234,7 @@ def main(args) -> int:
         chunk_size=args.chunk_size,
         devices=devices,
         dispatch=args.dispatch,
-        progress=args.progress,
+        progress=None if args.progress and not args.quiet else False,
     )
     figures = _figures(table) if table.shape is not None else []
     wall = time.perf_counter() - t0

@@ -92,7 +92,8 @@ def main(args) -> int:
         run = tune_stop(scen, law=args.law, max_distance=args.max_distance,
                         min_tension=args.min_tension, max_residual=args.max_residual,
                         design=args.design, coefficients=args.coefficients,
-                        steps=args.steps, learning_rate=args.learning_rate)
+                        steps=args.steps, learning_rate=args.learning_rate,
+                        progress=False if args.quiet else None)
         params, v0 = stack_scenarios(scen)
         base = run_batch(ConstantDeceleration(0.25), params, v0, dt_save=0.01)
         tuned = run_batch(run.law, params, v0, dt_save=0.01)

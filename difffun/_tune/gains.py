@@ -46,7 +46,7 @@ def tune_gains(
     duration: float = 24.0,
     dt_save: float = 0.02,
     options: SolverOptions | None = None,
-    progress: bool = False,
+    progress: bool | None = False,
     callback: Callable | None = None,
 ):
     """Tune positive gains by optax through the vmapped closed-loop simulation.
@@ -62,7 +62,8 @@ def tune_gains(
         steps: optimiser steps; optimizer: an optax transformation of the log gains
             (Adam 0.05 by default).
         duration, dt_save, options: of each simulation (s, s, solver settings).
-        progress: a progress bar on stderr.
+        progress: a progress bar on stderr (tqdm): True, False, or None for when
+            stderr is a terminal.
         callback: called as ``callback(k, gains, row)`` after every step's evaluation
             (``row`` has ``step``, ``loss`` and ``finite_gradient``).
 

@@ -22,7 +22,6 @@ positive.
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -35,6 +34,7 @@ import numpy as np
 import optax
 
 from .._errors import DifffunInputError, DifffunWarning, NonFiniteGradientWarning
+from .._progress import progress_bar
 
 __all__ = ["Descent", "descend", "log_split"]
 
@@ -76,15 +76,6 @@ def _guarded_update(optimizer, grad, state, u):
         lambda a, b: jnp.where(finite, a, b), (new_u, new_state), (u, state)
     )
     return new_u, new_state, finite
-
-
-def _progress(done, steps, text, width=28):
-    filled = int(width * done / max(steps, 1))
-    bar = "#" * filled + "-" * (width - filled)
-    sys.stderr.write(f"\r[{bar}] {done}/{steps} {text}")
-    if done >= steps:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
 
 
 @dataclasses.dataclass
@@ -138,7 +129,7 @@ def descend(
     evaluate_last: bool = False,
     on_nonfinite: str = "skip",
     name: str = "tuning",
-    progress: bool = False,
+    progress: bool | None = False,
     describe: Callable | None = None,
     callback: Callable | None = None,
 ) -> Descent:
@@ -161,7 +152,8 @@ def descend(
         evaluate_last: evaluate once more after the last step (``steps + 1`` rows).
         on_nonfinite: ``"skip"`` (go on) or ``"stop"`` after a non-finite gradient.
         name: what the warnings call the loop ("tuning", "gain tuning").
-        progress: a progress bar on stderr, with ``describe(row)`` as its text.
+        progress: a progress bar on stderr (tqdm), with ``describe(row)`` as its
+            text: True always, False never, None when stderr is a terminal.
         callback: called as ``callback(k, u, row)`` after every evaluation.
     """
     if on_nonfinite not in ("skip", "stop"):
@@ -171,41 +163,42 @@ def descend(
     history, best, skipped, stopped, stopped_at = {}, None, 0, None, None
     cache = None  # after a skipped step with the same args, the next one is the same
     n = steps + 1 if evaluate_last else steps
-    for k in range(n):
-        if cache is None or cache[0] is not args:
-            (value, aux), grad = value_and_grad(u, *args)
-            u_new, state_new, finite = _guarded_update(optimizer, grad, state, u)
-            cache = (args, value, aux, u_new, state_new, bool(finite))
-        _, value, aux, u_new, state_new, finite = cache
-        row, key, reason = assess(value, aux, args, finite)
-        row = {"step": k, **row, "finite_gradient": finite}
-        _append(history, row)
-        if reason is None and key is not None and (best is None or key > best[0]):
-            best = (key, k, u)
-        if callback is not None:
-            callback(k, u, row)
-        if progress:
+    with progress_bar(steps, name, "step", progress) as bar:
+        for k in range(n):
+            if cache is None or cache[0] is not args:
+                (value, aux), grad = value_and_grad(u, *args)
+                u_new, state_new, finite = _guarded_update(optimizer, grad, state, u)
+                cache = (args, value, aux, u_new, state_new, bool(finite))
+            _, value, aux, u_new, state_new, finite = cache
+            row, key, reason = assess(value, aux, args, finite)
+            row = {"step": k, **row, "finite_gradient": finite}
+            _append(history, row)
+            if reason is None and key is not None and (best is None or key > best[0]):
+                best = (key, k, u)
+            if callback is not None:
+                callback(k, u, row)
             done = k if evaluate_last else k + 1
-            _progress(done, steps, describe(row) if describe else "")
-        if reason is not None:
-            stopped, stopped_at = reason, k
-            warnings.warn(f"{name} stopped at step {k}: {reason}", DifffunWarning,
-                          stacklevel=3)
-            break
-        if k == steps:
-            break
-        if not finite:
-            skipped += 1
-            if on_nonfinite == "stop":
-                stopped, stopped_at = "non-finite gradient", k
+            if done > bar.n:
+                bar.update(done - bar.n)
+            if describe is not None:
+                bar.set_postfix_str(describe(row), refresh=False)
+            if reason is not None:
+                stopped, stopped_at = reason, k
+                warnings.warn(f"{name} stopped at step {k}: {reason}", DifffunWarning,
+                              stacklevel=3)
                 break
-        else:
-            cache = None
-        u, state = u_new, state_new
-        if update_args is not None:
-            args = tuple(update_args(k, args, row, aux))
-    if progress and stopped is not None:
-        sys.stderr.write("\n")
+            if k == steps:
+                break
+            if not finite:
+                skipped += 1
+                if on_nonfinite == "stop":
+                    stopped, stopped_at = "non-finite gradient", k
+                    break
+            else:
+                cache = None
+            u, state = u_new, state_new
+            if update_args is not None:
+                args = tuple(update_args(k, args, row, aux))
     if skipped:
         _warn_nonfinite(name, skipped, steps,
                         stopped_at if stopped == "non-finite gradient" else None)

@@ -81,6 +81,7 @@ def tune_stop(
     coefficients: int = 30,
     steps: int = 60,
     learning_rate: float = 0.01,
+    progress: bool | None = None,
 ) -> StopTuning:
     """Lowest worst-case peak car acceleration over ``scenarios`` (law on car 1) with
     both cars stopping within ``max_distance`` (m), tensions ≥ ``min_tension`` (N) and
@@ -91,6 +92,7 @@ def tune_stop(
     otherwise :func:`starting_law`. Then :func:`~difffun.tune` with Adam (``steps``,
     cosine decay from ``learning_rate`` to a tenth). A feasible designed start that
     tuning did not improve on (measured at a 10 ms grid) is kept: ``chosen`` says which.
+    ``progress`` as for :func:`~difffun.tune`.
     """
     if not max_distance > 0:
         raise DifffunInputError(f"max_distance must be > 0 m; got {max_distance}")
@@ -111,7 +113,8 @@ def tune_stop(
         law0, m0 = starting_law(law, 3.0, max_distance, coefficients), None
     problem = min_peak_acceleration_problem(max_distance, min_tension, max_residual)
     schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), 0.1)
-    res = tune(law0, scenarios, problem, steps=steps, optimizer=optax.adam(schedule))
+    res = tune(law0, scenarios, problem, steps=steps, optimizer=optax.adam(schedule),
+               progress=progress)
     if designed:
         params, v0 = stack_scenarios(scenarios)
         mt = [float(x) for x in worst_of_batch(_run_batch(res.law, params, v0,

@@ -506,7 +506,7 @@ def tune(
     options: SolverOptions | None = None,
     mu: float = 10.0,
     outer_every: int = 20,
-    progress: bool = True,
+    progress: bool | None = None,
     callback: Callable | None = None,
 ) -> TuneResult:
     """Tune a law's parameters by gradient descent through the simulation.
@@ -527,7 +527,8 @@ def tune(
         duration, dt_save, options: of each simulation.
         mu: initial penalty of the augmented Lagrangian; multipliers are updated every
             ``outer_every`` steps.
-        progress: show a progress bar on stderr.
+        progress: a progress bar on stderr (tqdm): True always, False never, None
+            (default) when stderr is a terminal.
         callback: called as ``callback(step, law, record)`` after each step.
 
     Returns:

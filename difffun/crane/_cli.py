@@ -51,7 +51,7 @@ def _tuning(steps: int):
     task = transport_task()
     nominal = jax.tree_util.tree_map(lambda a: a[1], task)  # the 1 kg member
     start = default_gains(nominal.params, nominal.target)
-    result = tune(start, task, TRANSPORT_LIMITS, steps=steps)
+    result = tune(start, task, TRANSPORT_LIMITS, steps=steps, progress=None)
     defaults = jax.vmap(lambda s: default_gains(s.params, s.target))(task)
     before = evaluate_gains(defaults, task, TRANSPORT_LIMITS).raise_if_failed()
     after = evaluate_gains(result.gains, task, TRANSPORT_LIMITS).raise_if_failed()

@@ -341,7 +341,7 @@ def tune(
     t1: float = 20.0,
     n_samples: int = 401,
     options: SolverOptions = TUNING_OPTIONS,
-    progress: bool = False,
+    progress: bool | None = False,
     callback: Callable | None = None,
     optimiser: optax.GradientTransformation | None = None,
 ) -> TuneResult:
@@ -358,7 +358,8 @@ def tune(
             from 0.1 to 0.01 over ``steps``.
         weights: the objective (:func:`tuning_loss`).
         t1, n_samples, options: the simulation used inside the loss.
-        progress: a progress bar on stderr.
+        progress: a progress bar on stderr (tqdm): True, False, or None for when
+            stderr is a terminal.
         callback: called as ``callback(k, gains, row)`` after every step's evaluation
             (``row`` has ``step``, ``loss`` and ``finite_gradient``).
         optimiser: deprecated spelling of ``optimizer`` (a DeprecationWarning).
