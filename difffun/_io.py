@@ -202,6 +202,26 @@ def write_csv(path, header, data) -> None:
     atomic_write(path, lambda tmp: _render_csv(tmp, header, data))
 
 
+def _render_mat(tmp, columns: dict, units: dict) -> None:
+    from scipy.io import savemat  # SciPy arrives with jax; imported only for .mat
+
+    text = ";".join(f"{k}={units[k]}" for k in columns)
+    with open(tmp, "wb") as f:
+        savemat(f, {**{k: np.asarray(v, dtype=float) for k, v in columns.items()},
+                    "units": text}, oned_as="column")
+
+
+def write_table(path, header, data, units: dict) -> None:
+    """Write named columns atomically, in the format of the path's extension: ``.mat``
+    (MATLAB, one variable per column and a ``units`` text ``name=unit;...``), else
+    CSV (with a header row)."""
+    if os.fspath(path).lower().endswith(".mat"):
+        cols = {h: np.asarray(data)[:, i] for i, h in enumerate(header)}
+        atomic_write(path, lambda tmp: _render_mat(tmp, cols, units))
+    else:
+        write_csv(path, header, data)
+
+
 def write_text(path, text: str) -> None:
     """Write a text file atomically."""
     atomic_write(path, lambda tmp: _render_text(tmp, text))

@@ -70,3 +70,34 @@ def test_bad_mat_files_are_refused_with_the_variable(tmp_path):
     (tmp_path / "junk.mat").write_bytes(b"not a mat file at all")
     with pytest.raises(df.DifffunInputError, match="cannot be read as a .mat file"):
         df.read_log(tmp_path / "junk.mat")
+
+
+def test_trajectories_and_logs_write_mat_with_units(tmp_path):
+    """Solution.to_csv / Log.to_csv write .mat by extension, with a units entry that
+    read_log checks; `difffun simulate --format mat --log X.mat` writes both."""
+    import json
+
+    from difffun._cli import main
+
+    scen = tmp_path / "c.toml"
+    scen.write_text('case = "C"\n[law]\nkind = "cycloidal"\nduration = 6.0\non = "capstan"\n'
+                    '[run]\nduration = 8.0\n')
+    out = tmp_path / "o"
+    rc = main(["simulate", str(scen), "--out", str(out), "--format", "mat",
+               "--log", str(tmp_path / "log.mat"), "--noise", "car1_speed=0.01"])
+    assert rc == 0
+    back = df.read_log(out / "c.mat")
+    summary = json.loads((out / "summary.json").read_text())
+    assert back.names == tuple(c for c in df.COLUMNS if c != "t")
+    assert back.duration == pytest.approx(8.0)
+    assert summary["cases"]["c"]["car1_stop_distance"] == pytest.approx(
+        abs(float(back["car1_position"][-1])), rel=1e-12)
+    log = df.read_log(tmp_path / "log.mat")
+    assert log.names == ("car1_speed",)
+    # a units entry that disagrees with the model's is refused, naming the column
+    from scipy.io import loadmat
+    raw = loadmat(tmp_path / "log.mat")
+    savemat(tmp_path / "kmh.mat", {"t": raw["t"], "car1_speed": raw["car1_speed"],
+                                   "units": "t=s;car1_speed=km/h"})
+    with pytest.raises(df.DifffunInputError, match="'car1_speed' is in 'km/h'"):
+        df.read_log(tmp_path / "kmh.mat")

@@ -113,7 +113,7 @@ def _warn_unstopped(solutions: dict) -> None:
 
 
 def _run_and_write(
-    named_scenarios: dict, out: str, *, csv_prefix: str, extra=None
+    named_scenarios: dict, out: str, *, csv_prefix: str, extra=None, fmt: str = "csv"
 ) -> dict:
     """Run every scenario, then write summary.json, CSVs and figures together.
 
@@ -136,7 +136,7 @@ def _run_and_write(
     }
     outputs = OutputSet()
     for name, sol in solutions.items():
-        outputs.add(os.path.join(out, f"{csv_prefix}{name}.csv"), sol.to_csv, "--out")
+        outputs.add(os.path.join(out, f"{csv_prefix}{name}.{fmt}"), sol.to_csv, "--out")
         outputs.add(
             os.path.join(out, f"{csv_prefix}{name}.png"),
             lambda tmp, sol=sol, name=name: plot_solution(sol, tmp, title=f"{name}"),
@@ -191,7 +191,8 @@ def _cmd_simulate(args) -> int:
 
         OutputSet().add(args.log, None, "--log").check()
     extra = add_log if args.log is not None else None
-    summary = _run_and_write({name: sc}, args.out, csv_prefix="", extra=extra)
+    summary = _run_and_write({name: sc}, args.out, csv_prefix="", extra=extra,
+                             fmt=args.format)
     m = summary["cases"][name]
     print(
         f"{name}: car1 peak {m['car1_peak_acceleration']:.3f} m/s^2, car2 peak "
@@ -263,6 +264,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run a scenario TOML file")
     sim.add_argument("scenario")
     sim.add_argument("--out", default=os.path.join("results", "simulate"))
+    sim.add_argument("--format", choices=("csv", "mat"), default="csv",
+                     help="the trajectory file: CSV, or MATLAB .mat (one variable per "
+                     "column, plus units); a --log path's extension picks its format")
     sim.add_argument("--log", default=None, metavar="PATH",
                      help="also write a synthetic log CSV of the run (model.md "
                      "columns)")

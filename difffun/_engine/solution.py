@@ -9,7 +9,7 @@ import numpy as np
 from jaxtyping import Array
 
 from .._errors import RESULTS
-from .._io import write_csv
+from .._io import write_csv, write_table
 from .._laws import TabulatedLaw
 from .._objectives import has_stopped, metrics
 from .._plant.model import capstan_inertia
@@ -177,12 +177,14 @@ class Solution(eqx.Module):
         return {k: float(v) for k, v in metrics(self).items()}
 
     def to_csv(self, path) -> None:
-        """Write the columns to ``path`` (CSV with a header, SI units), atomically."""
+        """Write the columns to ``path`` atomically, SI units: CSV with a header, or a
+        MATLAB ``.mat`` file (one variable per column, plus ``units``) when the path
+        ends in ``.mat``; :func:`difffun.read_log` reads both."""
         cols = self.columns()
         if cols["t"].ndim != 1:
             raise ValueError("to_csv needs a single run, not a batch; index it first")
         data = np.column_stack([cols[c] for c in COLUMNS])
-        write_atomic_csv(path, COLUMNS, data)
+        write_table(path, COLUMNS, data, COLUMN_UNITS)
 
 
 def write_atomic_csv(path, header, data) -> None:

@@ -28,8 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from .._engine.solution import COLUMN_UNITS, COLUMNS, write_atomic_csv
+from .._engine.solution import COLUMN_UNITS, COLUMNS
 from .._errors import DifffunInputError, did_you_mean
+from .._io import write_table
 from .._laws import AbstractMotionLaw, Kinematics
 
 __all__ = [
@@ -184,10 +185,11 @@ class Log:
         return float(self.t[-1])
 
     def to_csv(self, path) -> None:
-        """Write the log as CSV (header ``t,<columns>``), atomically."""
+        """Write the log atomically: CSV (header ``t,<columns>``), or MATLAB ``.mat``
+        (one variable per column, plus ``units``) when the path ends in ``.mat``."""
         header = ("t", *self.channels)
         data = np.column_stack([self.t, *self.channels.values()])
-        write_atomic_csv(path, header, data)
+        write_table(path, header, data, COLUMN_UNITS)
 
 
 def read_log(path, *, name: str | None = None, columns=None) -> Log:
@@ -273,6 +275,23 @@ def parse_columns(columns) -> dict:
     return dict(columns)
 
 
+def _mat_units(value, source) -> dict:
+    """The ``units`` text of a .mat log (``"name=unit;..."``, as difffun writes it)."""
+    if value is None:
+        return {}
+    arr = np.asarray(value)
+    if arr.dtype.kind != "U":
+        _fail(source, "variable 'units' must be text like 't=s;car1_speed=m/s'")
+    text = "".join(str(x) for x in arr.ravel())
+    units = {}
+    for item in (x.strip() for x in text.split(";") if x.strip()):
+        if "=" not in item:
+            _fail(source, f"units entry {item!r} is not name=unit")
+        k, u = item.split("=", 1)
+        units[k.strip()] = u.strip()
+    return units
+
+
 def _read_mat(path, source, rename) -> dict:
     from scipy.io import loadmat  # SciPy arrives with jax; imported only for .mat
 
@@ -283,6 +302,7 @@ def _read_mat(path, source, rename) -> dict:
     except Exception as e:  # noqa: BLE001 - scipy raises many types for a bad file
         raise DifffunInputError(f"{source} cannot be read as a .mat file: {e}") from None
     cols = {}
+    units = _mat_units(raw.pop("units", None), source)
     for key, value in raw.items():
         if key.startswith("__"):
             continue
@@ -293,6 +313,11 @@ def _read_mat(path, source, rename) -> dict:
                   f"sample); got {arr.dtype} of shape {arr.shape}")
         cols[rename.get(key, key)] = arr.astype(float).ravel()
     _check_names(list(cols), source)
+    for key, unit in units.items():
+        name = rename.get(key, key)
+        if name in cols and unit != COLUMN_UNITS[name]:
+            _fail(source, f"variable {key!r} is in {unit!r} (its units entry); difffun "
+                  f"reads {name} in {COLUMN_UNITS[name]!r}: convert it first")
     lengths = {k: v.size for k, v in cols.items()}
     if len(set(lengths.values())) > 1:
         _fail(source, f"variables of different lengths: {lengths}")
