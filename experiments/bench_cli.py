@@ -3,6 +3,7 @@ and compilation included), against the issues' time goals.
 
 Jobs:
 
+* ``simulate``: one scenario file (the identification bed's first plant);
 * ``reproduce``: the paper's cases A, B, C on the built-in preset;
 * ``identify``: the identification test bed of experiments/identify_wire.py (two 20 s
   logs at 100 Hz written by ``difffun simulate --log --noise --seed`` from a plant with
@@ -14,7 +15,9 @@ Jobs:
 
 Each job is timed by wall clock and by the CPU time of the child (user + sys); on a
 shared 2-core machine the wall clock also counts other jobs' load, so the load average
-is recorded with each job. The figures are printed and written as JSON.
+is recorded with each job. Each job also runs twice with the CLI's persistent
+compilation cache in a fresh folder (cold, then warm), and ``import difffun`` is timed
+alone. The figures are printed and written as JSON.
 
 Usage: python experiments/bench_cli.py [--out experiments/results/bench_cli.json]
        [--only reproduce,identify,sweep,drive] [--repeat N]
@@ -65,15 +68,24 @@ duration = 12.0
 """
 
 
-def cli(args: list[str]) -> dict:
-    """Run ``python -m difffun ARGS`` in a fresh process; time it."""
+def cli(args: list[str], cache: str | None = None, command=None) -> dict:
+    """Run ``python -m difffun ARGS`` in a fresh process; time it. ``cache``: the
+    persistent compilation cache folder (None: the cache off)."""
+    env = dict(os.environ)
+    env.pop("DIFFFUN_CACHE_DIR", None)
+    if cache is None:
+        env["DIFFFUN_NO_CACHE"] = "1"
+    else:
+        env.pop("DIFFFUN_NO_CACHE", None)
+        env["DIFFFUN_CACHE_DIR"] = cache
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-m", "difffun", *args],
+        command or [sys.executable, "-m", "difffun", *args],
         capture_output=True,
         text=True,
+        env=env,
     )
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -106,6 +118,7 @@ def prepare(root: str) -> dict[str, list[str]]:
     with open(drive_toml, "w") as f:
         f.write(DRIVE)
     return {
+        "simulate": ["simulate", t_toml, "--out", os.path.join(root, "simulate")],
         "reproduce": ["reproduce", "--out", os.path.join(root, "reproduce")],
         "identify": ["identify", *logs, "--scenario", *scen, "--fit", ",".join(FIT),
                      "--out", os.path.join(root, "fit")],
@@ -121,7 +134,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join("experiments", "results",
                                                   "bench_cli.json"))
-    ap.add_argument("--only", default="reproduce,identify,sweep,drive")
+    ap.add_argument("--only", default="simulate,reproduce,identify,sweep,drive")
     ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args(argv)
     jobs = [j.strip() for j in args.only.split(",") if j.strip()]
@@ -131,16 +144,26 @@ def main(argv=None) -> int:
         unknown = sorted(set(jobs) - set(commands))
         if unknown:
             ap.error(f"unknown job(s) {unknown}; choose from {sorted(commands)}")
+        imports = [cli([], command=[sys.executable, "-c", "import difffun"])
+                   for _ in range(3)]
+        results["import difffun"] = min(imports, key=lambda r: r["wall_s"])
+        print(f"import     wall {results['import difffun']['wall_s']:6.1f} s", flush=True)
         for job in jobs:
             runs = [cli(commands[job]) for _ in range(args.repeat)]
             fastest = min(runs, key=lambda r: r["wall_s"])
-            results[job] = {"runs": runs, **fastest}
+            # With the CLI's persistent compilation cache: a first run into an empty
+            # cache folder (cold), then the same command again (warm).
+            cache = os.path.join(root, f"cache_{job}")
+            cold, warm = cli(commands[job], cache), cli(commands[job], cache)
+            results[job] = {"runs": runs, **fastest, "cache_cold": cold,
+                            "cache_warm": warm}
             goal = GOALS_S.get(job)
             if goal is not None:
                 results[job]["goal_s"] = goal
                 results[job]["goal_met"] = min(fastest["wall_s"], fastest["cpu_s"]) <= goal
             line = (f"{job:10s} wall {fastest['wall_s']:6.1f} s  CPU "
-                    f"{fastest['cpu_s']:6.1f} s  (load {fastest['load_average_at_start']:.1f})")
+                    f"{fastest['cpu_s']:6.1f} s  (load {fastest['load_average_at_start']:.1f})"
+                    f"  cache cold {cold['wall_s']:5.1f} s, warm {warm['wall_s']:5.1f} s")
             if goal is not None:
                 line += f"  goal ≤ {goal:.0f} s: {'met' if results[job]['goal_met'] else 'MISSED'}"
             print(line, flush=True)
