@@ -359,8 +359,14 @@ def test_cli_times_match_their_artefact():
     m = re.search(r"`difffun reproduce` ([\d.]+) s; `difffun identify` on the "
                   r"identification test bed ([\d.]+) s \(goal ≤ 20 s\); `difffun sweep` 64 × "
                   r"16 with the heatmap ([\d.]+) s \(goal ≤ 60 s\); `difffun drive "
-                  r"--controller energy` ([\d.]+) s", text)
+                  r"--controller energy` ([\d.]+) s; `import difffun` alone ([\d.]+) s", text)
     assert m, "the CLI timing sentence changed: update this test"
-    for got, job in zip(m.groups(), ("reproduce", "identify", "sweep", "drive"),
-                        strict=True):
+    for got, job in zip(m.groups(), ("reproduce", "identify", "sweep", "drive",
+                                     "import difffun"), strict=True):
         assert _same(got, jobs[job]["wall_s"]), job
+    rows = re.findall(r"^\| (\w+) \| ([\d.]+) s \| ([\d.]+) s \|$",
+                      _section("## Performance"), flags=re.M)
+    assert [r[0] for r in rows] == ["simulate", "reproduce", "identify", "sweep", "drive"]
+    for job, cold, warm in rows:
+        assert _same(cold, jobs[job]["cache_cold"]["wall_s"]), job
+        assert _same(warm, jobs[job]["cache_warm"]["wall_s"]), job
