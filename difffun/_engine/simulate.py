@@ -12,6 +12,7 @@ import numpy as np
 
 from .._errors import (
     RESULTS,
+    SCENARIO_CHECKS,
     DifffunInputError,
     LawNotFollowedWarning,
     _is_concrete,
@@ -99,8 +100,24 @@ def check_scenario(params: FunicularParams, initial_speed, drive, duration):
             f"{v0.shape}. For several speeds, map the run: jax.vmap(lambda v: "
             "df.simulate(params, v, law))(speeds)"
         )
-    _, v0 = scenario_checks(p, v0, drive, duration, guard=check_result)
+    if _is_concrete((p, v0, drive)):
+        # Eagerly: every check's flag from one compiled program (one compilation,
+        # kept by the persistent cache, instead of one per operation), then raised in
+        # order, so the first failing check names the scenario's problem.
+        flags = np.asarray(_scenario_flags(p, v0, drive, float(duration)))
+        for bad, name in zip(flags, SCENARIO_CHECKS, strict=True):
+            check_result(v0, bad, getattr(RESULTS, name))
+    else:
+        _, v0 = scenario_checks(p, v0, drive, duration, guard=check_result)
     return p, v0, model.initial_statics(p, v0)
+
+
+@eqx.filter_jit
+def _scenario_flags(p, v0, drive, duration):
+    checks, _ = scenario_checks(p, v0, drive, duration)
+    members = tuple(getattr(RESULTS, name) for name in SCENARIO_CHECKS)
+    assert all(m == n for (_, m), n in zip(checks, members, strict=True))
+    return jnp.stack([jnp.asarray(bad) for bad, _ in checks])
 
 
 def _n_samples(duration: float, dt_save: float) -> int:
