@@ -81,10 +81,9 @@ only its own shards (``jax.make_array_from_callback``), its devices run only tho
     jax.distributed.initialize()  # coordinator address, process count and id: env
     import numpy as np
     import difffun as df
-    from difffun._batch import grid, sweep
     base = df.load_scenario("scenario.toml")
-    table = sweep(base, grid({"wire_length_1": np.linspace(39, 1283, 512),
-                              "passengers_1": np.linspace(0, 150, 64)}))
+    table = df.sweep(base, df.grid({"wire_length_1": np.linspace(39, 1283, 512),
+                                    "passengers_1": np.linspace(0, 150, 64)}))
     if jax.process_index() == 0:
         table.to_csv("sweep.csv")
 """
