@@ -101,3 +101,20 @@ def test_trajectories_and_logs_write_mat_with_units(tmp_path):
                                    "units": "t=s;car1_speed=km/h"})
     with pytest.raises(df.DifffunInputError, match="'car1_speed' is in 'km/h'"):
         df.read_log(tmp_path / "kmh.mat")
+
+
+def test_cli_columns_mapping_errors_are_one_line_exit_2(tmp_path, capsys):
+    from difffun._cli import main
+
+    log = tmp_path / "plc.csv"
+    log.write_text("time,v1\n0,3\n1,2.9\n")
+    scen = tmp_path / "s.toml"
+    scen.write_text('case = "C"\n')
+    out = tmp_path / "fit"
+    for columns, match in (("time=t,v1=car1_sped", "did you mean 'car1_speed'"),
+                           ("time", "logger_name=model_name")):
+        rc = main(["identify", str(log), "--scenario", str(scen), "--fit",
+                   "car_damping", "--columns", columns, "--out", str(out)])
+        err = capsys.readouterr().err
+        assert rc == 2 and len(err.strip().splitlines()) == 1 and match in err, err
+        assert not out.exists()
