@@ -34,6 +34,7 @@ from ._engine.simulate import check_scenario as check_scenario  # noqa: E402
 from ._engine.simulate import plan as plan  # noqa: E402
 from ._engine.simulate import simulate as simulate  # noqa: E402
 from ._engine.slack import SlackIntervals as SlackIntervals  # noqa: E402
+from ._engine.solution import COLUMN_UNITS as COLUMN_UNITS  # noqa: E402
 from ._engine.solution import COLUMNS as COLUMNS  # noqa: E402
 from ._engine.solution import Solution as Solution  # noqa: E402
 from ._engine.solve import SolverOptions as SolverOptions  # noqa: E402

@@ -118,3 +118,27 @@ def test_cli_columns_mapping_errors_are_one_line_exit_2(tmp_path, capsys):
         err = capsys.readouterr().err
         assert rc == 2 and len(err.strip().splitlines()) == 1 and match in err, err
         assert not out.exists()
+
+
+def test_csv_outputs_carry_a_units_file_that_read_log_checks(tmp_path):
+    from difffun._cli import main
+
+    scen = tmp_path / "c.toml"
+    scen.write_text('case = "C"\n[law]\nkind = "cycloidal"\nduration = 6.0\non = "capstan"\n'
+                    '[run]\nduration = 8.0\n')
+    out = tmp_path / "o"
+    assert main(["simulate", str(scen), "--out", str(out),
+                 "--log", str(tmp_path / "log.csv"), "--noise", "car1_speed=0.01"]) == 0
+    import json
+
+    units = json.loads((out / "c.units.json").read_text())
+    assert units == df.COLUMN_UNITS
+    assert json.loads((tmp_path / "log.units.json").read_text()) == {
+        "t": "s", "car1_speed": "m/s"}
+    assert df.read_log(out / "c.csv").names[0] == "capstan_angle"
+    (tmp_path / "log.units.json").write_text('{"t": "s", "car1_speed": "km/h"}')
+    with pytest.raises(df.DifffunInputError, match="'car1_speed' is in 'km/h'"):
+        df.read_log(tmp_path / "log.csv")
+    (tmp_path / "log.units.json").write_text("[1, 2]")
+    with pytest.raises(df.DifffunInputError, match="must map column names"):
+        df.read_log(tmp_path / "log.csv")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import json
 import math
 import os
 
@@ -37,6 +38,7 @@ __all__ = [
     "Log",
     "read_log",
     "parse_columns",
+    "units_sidecar",
     "synthetic_log",
     "parse_noise",
     "noise_estimate",
@@ -239,6 +241,7 @@ def read_log(path, *, name: str | None = None, columns=None) -> Log:
         raise DifffunInputError(f"{source} not found") from None
     except (OSError, UnicodeDecodeError) as e:
         raise DifffunInputError(f"{source} cannot be read as CSV: {e}") from None
+    units = _csv_units(path, source)
     fast = _parse_fast(text, rename)
     if fast is None:  # anything unusual, or an error to report: the row checker
         header, data, line_numbers = _parse_rows(text, source, rename)
@@ -246,10 +249,42 @@ def read_log(path, *, name: str | None = None, columns=None) -> Log:
         header, data, line_numbers = fast
         _check_names(header, source)
     cols = {h: data[:, i] for i, h in enumerate(header)}
+    _check_units(units, cols, rename, source)
     t = cols.pop("t")
     channels = {k: cols[k] for k in COLUMNS[1:] if k in cols}
     _check_values(t, channels, source, line_of=lambda i: int(line_numbers[i]))
     return Log(t, channels, name=label)
+
+
+def units_sidecar(path) -> str:
+    """The units file that travels with a CSV trajectory or log: ``X.units.json``
+    beside ``X.csv`` (``{"t": "s", "car1_position": "m", ...}``)."""
+    return os.path.splitext(os.fspath(path))[0] + ".units.json"
+
+
+def _check_units(units: dict, present, rename: dict, source: str) -> None:
+    for key, unit in units.items():
+        name = rename.get(key, key)
+        if name in present and unit != COLUMN_UNITS[name]:
+            _fail(source, f"column {key!r} is in {unit!r} (its units entry); difffun "
+                  f"reads {name} in {COLUMN_UNITS[name]!r}: convert it first")
+
+
+def _csv_units(path, source) -> dict:
+    side = units_sidecar(path)
+    if not os.path.exists(side):
+        return {}
+    try:
+        with open(side) as f:
+            units = json.load(f)
+    except (OSError, ValueError) as e:
+        raise DifffunInputError(f"{source}: its units file {side!r} cannot be read: "
+                                f"{e}") from None
+    if not isinstance(units, dict) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in units.items()):
+        raise DifffunInputError(f"{source}: its units file {side!r} must map column "
+                                "names to unit strings")
+    return units
 
 
 def parse_columns(columns) -> dict:
@@ -313,11 +348,7 @@ def _read_mat(path, source, rename) -> dict:
                   f"sample); got {arr.dtype} of shape {arr.shape}")
         cols[rename.get(key, key)] = arr.astype(float).ravel()
     _check_names(list(cols), source)
-    for key, unit in units.items():
-        name = rename.get(key, key)
-        if name in cols and unit != COLUMN_UNITS[name]:
-            _fail(source, f"variable {key!r} is in {unit!r} (its units entry); difffun "
-                  f"reads {name} in {COLUMN_UNITS[name]!r}: convert it first")
+    _check_units(units, cols, rename, source)
     lengths = {k: v.size for k, v in cols.items()}
     if len(set(lengths.values())) > 1:
         _fail(source, f"variables of different lengths: {lengths}")
