@@ -778,24 +778,17 @@ class DriveSetup:
     gains: dict = dataclasses.field(default_factory=dict)
 
 
+_DRIVE_EXAMPLES = {"motor": "[motor] max_torque = 2000.0", "mesh": "[mesh] module = 0.02",
+                   "wire": "[wire] breaking_load = 1.1e6",
+                   "controller": "[controller] kp = 2e5"}
+
+
 def _drive_table(doc: dict, name: str, allowed) -> dict:
-    t = doc.pop(name, {})
-    if not isinstance(t, dict):
-        raise DifffunInputError(f"[{name}] must be a table")
-    for key in t:
-        if key not in allowed:
-            raise DifffunInputError(
-                f"unknown key {key!r} in [{name}]{did_you_mean(key, allowed)} "
-                f"(allowed: {', '.join(allowed)})"
-            )
-    return dict(t)
-
-
-def _positive(table: str, key: str, value, unit: str) -> float:
-    x = _number(table, key, value, unit)
-    if not x > 0:
-        raise DifffunInputError(f"[{table}] {key} must be > 0 {unit}; got {x:g}")
-    return x
+    """Take table ``name`` out of ``doc``, checked as every scenario table is."""
+    table = _section(doc, name, _DRIVE_EXAMPLES[name])
+    _unknown(name, table, tuple(allowed))
+    doc.pop(name, None)
+    return dict(table)
 
 
 def parse_drive_tables(doc: dict, controller: str) -> tuple[dict, DriveSetup]:
