@@ -103,12 +103,17 @@ def true_min(x, axis=-1):
     return -true_max(-jnp.asarray(x), axis=axis)
 
 
+def _half_range(hi, neg_lo):
+    """Half the peak-to-peak from max(x) and max(−x) over the samples after the law's
+    end: 0 when there is none (both −inf), NaN when x has NaN."""
+    return jnp.where(hi == -jnp.inf, 0.0, 0.5 * (hi + neg_lo))
+
+
 def residual_amplitude(t, x, end_time):
     """Half the peak-to-peak of ``x`` over the samples with t ≥ ``end_time``, m."""
     after = t >= end_time
-    hi = true_max(jnp.where(after, x, -jnp.inf), axis=-1)
-    lo = true_min(jnp.where(after, x, jnp.inf), axis=-1)
-    return jnp.where(jnp.any(after, axis=-1), 0.5 * (hi - lo), 0.0)
+    return _half_range(true_max(jnp.where(after, x, -jnp.inf), axis=-1),
+                       true_max(jnp.where(after, -x, -jnp.inf), axis=-1))
 
 
 # Every metric is a maximum over the samples of one operand built from one signal (a
@@ -161,8 +166,7 @@ def finish_metrics(maxima: dict, signals, names, final_speeds) -> dict:
             x = getattr(signals, n.replace("_stop_distance", "_position"))
             out[n] = jnp.abs(x[..., -1])
         else:
-            hi, lo = maxima[n + ":hi"], -maxima[n + ":lo"]
-            out[n] = jnp.where(jnp.isfinite(hi), 0.5 * (hi - lo), 0.0)
+            out[n] = _half_range(maxima[n + ":hi"], maxima[n + ":lo"])
     return mask_unstopped(out, signals.t[..., -1], signals.end_time, *final_speeds)
 
 
