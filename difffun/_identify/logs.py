@@ -227,13 +227,19 @@ def read_log(path, *, name: str | None = None, columns=None) -> Log:
     label = name or os.path.splitext(os.path.basename(path))[0]
     rename = parse_columns(columns)
     if path.lower().endswith(".mat"):
-        cols = _read_mat(path, source, rename)
-        t = cols.pop("t", None)
-        if t is None:
-            _fail(source, "has no variable 't' (the sample times, s)")
-        channels = {k: cols[k] for k in COLUMNS[1:] if k in cols}
-        _check_values(t, channels, source)
-        return Log(t, channels, name=label)
+        cols, line_of = _read_mat(path, source, rename), None
+    else:
+        cols, line_numbers = _read_csv(path, source, rename)
+        line_of = lambda i: int(line_numbers[i])  # noqa: E731
+    t = cols.pop("t")  # present: _check_names requires it
+    channels = {k: cols[k] for k in COLUMNS[1:] if k in cols}
+    _check_values(t, channels, source, line_of=line_of)
+    return Log(t, channels, name=label)
+
+
+def _read_csv(path, source, rename) -> tuple[dict, np.ndarray]:
+    """The columns of a CSV log (names checked, units checked against its units file
+    when there is one) and each data row's line number."""
     try:
         with open(path, newline="") as f:
             text = f.read()
@@ -250,10 +256,7 @@ def read_log(path, *, name: str | None = None, columns=None) -> Log:
         _check_names(header, source)
     cols = {h: data[:, i] for i, h in enumerate(header)}
     _check_units(units, cols, rename, source)
-    t = cols.pop("t")
-    channels = {k: cols[k] for k in COLUMNS[1:] if k in cols}
-    _check_values(t, channels, source, line_of=lambda i: int(line_numbers[i]))
-    return Log(t, channels, name=label)
+    return cols, line_numbers
 
 
 def units_sidecar(path) -> str:
