@@ -102,6 +102,15 @@ class OutputSet:
         """Register a JSON file (arrays to lists, NaN/inf to null)."""
         return self.add(path, lambda tmp: _render_json(tmp, data), label)
 
+    def table(self, path, render, units: dict, label: str = "") -> OutputSet:
+        """Register a trajectory or log file (``render(tmp)`` writes it) and, unless
+        it is a ``.mat`` file (which holds its units itself), its units file
+        :func:`units_sidecar` (``units``: column -> unit)."""
+        self.add(path, render, label)
+        if not is_mat(path):
+            self.json(units_sidecar(path), dict(units), label)
+        return self
+
     def csv(self, path, header, data, label: str = "") -> OutputSet:
         """Register a CSV of a 2-D numeric array with a header row."""
         return self.add(path, lambda tmp: _render_csv(tmp, header, data), label)
@@ -166,6 +175,18 @@ def _makedirs(directory: str) -> list[str]:
     return list(reversed(missing))
 
 
+def is_mat(path) -> bool:
+    """Whether ``path`` names a MATLAB file (by its extension): the one rule every
+    table writer and the log reader follow."""
+    return os.fspath(path).lower().endswith(".mat")
+
+
+def units_sidecar(path) -> str:
+    """The units file that travels with a CSV trajectory or log: ``X.units.json``
+    beside ``X.csv`` (``{"t": "s", "car1_position": "m", ...}``)."""
+    return os.path.splitext(os.fspath(path))[0] + ".units.json"
+
+
 def atomic_write(path, render: Callable[[str], object], label: str = "") -> None:
     """Write one file atomically: ``render(tmp_path)``, then rename onto ``path``."""
     OutputSet().add(path, render, label).write()
@@ -215,7 +236,7 @@ def write_table(path, header, data, units: dict) -> None:
     """Write named columns atomically, in the format of the path's extension: ``.mat``
     (MATLAB, one variable per column and a ``units`` text ``name=unit;...``), else
     CSV (with a header row)."""
-    if os.fspath(path).lower().endswith(".mat"):
+    if is_mat(path):
         cols = {h: np.asarray(data)[:, i] for i, h in enumerate(header)}
         atomic_write(path, lambda tmp: _render_mat(tmp, cols, units))
     else:

@@ -30,7 +30,6 @@ import numpy as np
 
 from .._drive import run_drive
 from .._engine.solution import COLUMN_UNITS
-from .._identify.logs import units_sidecar
 from .._io import OutputSet
 from .._scenario import DRIVE_CONTROLLERS, parse_drive_tables, parse_scenario, read_toml
 from ..plotting import plot_audit, plot_drive
@@ -84,8 +83,7 @@ def _cmd_drive(args) -> int:
     title = f"{name}: {args.controller}"
     out = args.out
     outputs = OutputSet()
-    outputs.add(os.path.join(out, "drive.csv"), sol.to_csv, "--out")
-    outputs.json(units_sidecar(os.path.join(out, "drive.csv")), dict(COLUMN_UNITS), "--out")
+    outputs.table(os.path.join(out, "drive.csv"), sol.to_csv, COLUMN_UNITS, "--out")
     outputs.add(os.path.join(out, "audit.png"),
                 lambda tmp: plot_audit(aud, tmp, title=title), "--out")
     outputs.add(os.path.join(out, "drive.png"),

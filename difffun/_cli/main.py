@@ -20,7 +20,7 @@ import numpy as np
 from .._engine.solution import COLUMN_UNITS
 from .._errors import DifffunError, DifffunInputError, is_check_failure, one_line
 from .._identify.identify import WINDOW, identify
-from .._identify.logs import parse_noise, read_log, synthetic_log, units_sidecar
+from .._identify.logs import parse_noise, read_log, synthetic_log
 from .._io import OutputSet
 from .._objectives import METRIC_UNITS
 from .._plant.params import CASES, PARAM_UNITS, check_names
@@ -137,9 +137,7 @@ def _run_and_write(
     outputs = OutputSet()
     for name, sol in solutions.items():
         path = os.path.join(out, f"{csv_prefix}{name}.{fmt}")
-        outputs.add(path, sol.to_csv, "--out")
-        if fmt == "csv":
-            outputs.json(units_sidecar(path), dict(COLUMN_UNITS), "--out")
+        outputs.table(path, sol.to_csv, COLUMN_UNITS, "--out")
         outputs.add(
             os.path.join(out, f"{csv_prefix}{name}.png"),
             lambda tmp, sol=sol, name=name: plot_solution(sol, tmp, title=f"{name}"),
@@ -188,10 +186,7 @@ def _cmd_simulate(args) -> int:
 
         label = os.path.splitext(os.path.basename(args.log))[0]
         log = synthetic_log(solutions[name], noise, seed=args.seed or 0, name=label)
-        outputs.add(args.log, log.to_csv, "--log")
-        if not args.log.lower().endswith(".mat"):
-            outputs.json(units_sidecar(args.log),
-                         {k: COLUMN_UNITS[k] for k in ("t", *log.names)}, "--log")
+        outputs.table(args.log, log.to_csv, log.units, "--log")
 
     if args.log is not None:  # refuse an unwritable log path before the run
 

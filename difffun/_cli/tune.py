@@ -10,7 +10,6 @@ import numpy as np
 
 from .._engine.solution import COLUMN_UNITS
 from .._errors import DifffunInputError, did_you_mean
-from .._identify.logs import units_sidecar
 from .._io import OutputSet
 from .._laws import ConstantDeceleration
 from .._plant.params import CASES, paper_case
@@ -115,9 +114,8 @@ def main(args) -> int:
             all_tuned.append(mt)
             scenarios_out.append({"case": case, "passengers_1": load, "group": name,
                                   "baseline": mb, "tuned": mt})
-            csv = os.path.join(args.out, f"tuned_{case}_{load:g}.csv")
-            outputs.add(csv, t.to_csv, "--out")
-            outputs.json(units_sidecar(csv), dict(COLUMN_UNITS), "--out")
+            outputs.table(os.path.join(args.out, f"tuned_{case}_{load:g}.csv"),
+                          t.to_csv, COLUMN_UNITS, "--out")
             outputs.add(os.path.join(args.out, f"before_after_{case}_{load:g}.png"),
                         lambda tmp, b=b, t=t, c=case, n=load: plot_before_after(
                             b, t, tmp, title=f"case {c}, {n:g} passengers"), "--out")

@@ -31,14 +31,13 @@ from jaxtyping import Array
 
 from .._engine.solution import COLUMN_UNITS, COLUMNS
 from .._errors import DifffunInputError, did_you_mean
-from .._io import write_table
+from .._io import is_mat, units_sidecar, write_table
 from .._laws import AbstractMotionLaw, Kinematics
 
 __all__ = [
     "Log",
     "read_log",
     "parse_columns",
-    "units_sidecar",
     "synthetic_log",
     "parse_noise",
     "noise_estimate",
@@ -169,6 +168,11 @@ class Log:
         return cls(t, channels, name=name)
 
     @property
+    def units(self) -> dict[str, str]:
+        """Column -> unit of ``t`` and every logged column (SI)."""
+        return {k: COLUMN_UNITS[k] for k in ("t", *self.channels)}
+
+    @property
     def names(self) -> tuple[str, ...]:
         """The logged columns besides ``t``, in file order."""
         return tuple(self.channels)
@@ -226,7 +230,7 @@ def read_log(path, *, name: str | None = None, columns=None) -> Log:
     source = f"log {path!r}"
     label = name or os.path.splitext(os.path.basename(path))[0]
     rename = parse_columns(columns)
-    if path.lower().endswith(".mat"):
+    if is_mat(path):
         cols, line_of = _read_mat(path, source, rename), None
     else:
         cols, line_numbers = _read_csv(path, source, rename)
@@ -257,12 +261,6 @@ def _read_csv(path, source, rename) -> tuple[dict, np.ndarray]:
     cols = {h: data[:, i] for i, h in enumerate(header)}
     _check_units(units, cols, rename, source)
     return cols, line_numbers
-
-
-def units_sidecar(path) -> str:
-    """The units file that travels with a CSV trajectory or log: ``X.units.json``
-    beside ``X.csv`` (``{"t": "s", "car1_position": "m", ...}``)."""
-    return os.path.splitext(os.fspath(path))[0] + ".units.json"
 
 
 def _check_units(units: dict, present, rename: dict, source: str) -> None:
