@@ -12,7 +12,7 @@ from ._engine.closed_loop import ClosedLoop, EnergyShapingStop, SpeedPI
 from ._engine.simulate import simulate
 from ._engine.solution import Solution
 from ._plant.drivetrain import MotorLimits
-from ._scenario import DRIVE_CONTROLLERS, DriveSetup, Scenario
+from ._scenario import DriveSetup, Scenario, check_controller
 
 __all__ = ["DriveRun", "run_drive", "MOTOR_MARGIN", "ENERGY_MIN_DURATION"]
 
@@ -71,8 +71,7 @@ def run_drive(scenario: Scenario, controller: str = "ideal",
     ``setup.max_torque`` (default :data:`MOTOR_MARGIN` × the ideal run's peak motor
     torque, N m) and ``setup.max_power`` (default none, W).
     """
-    if controller not in DRIVE_CONTROLLERS:
-        raise ValueError(f"controller must be one of {DRIVE_CONTROLLERS}")
+    check_controller(controller)
     ideal = scenario.run(audit=True)
     kw = dict(mesh=setup.mesh, mesh_on=setup.mesh_on, breaking_load=setup.breaking_load)
     ideal_audit = audit(ideal, **kw)

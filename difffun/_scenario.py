@@ -783,6 +783,15 @@ _DRIVE_EXAMPLES = {"motor": "[motor] max_torque = 2000.0", "mesh": "[mesh] modul
                    "controller": "[controller] kp = 2e5"}
 
 
+def check_controller(controller: str) -> None:
+    """Refuse a controller name that is not one of :data:`DRIVE_CONTROLLERS`."""
+    if controller not in DRIVE_CONTROLLERS:
+        raise DifffunInputError(
+            f"controller {controller!r} is unknown"
+            f"{did_you_mean(controller, DRIVE_CONTROLLERS)}; use one of "
+            f"{', '.join(DRIVE_CONTROLLERS)}")
+
+
 def _drive_table(doc: dict, name: str, allowed) -> dict:
     """Take table ``name`` out of ``doc``, checked as every scenario table is."""
     table = _section(doc, name, _DRIVE_EXAMPLES[name])
@@ -798,10 +807,7 @@ def parse_drive_tables(doc: dict, controller: str) -> tuple[dict, DriveSetup]:
     (``"capstan"``/``"motor"``); ``[wire] breaking_load`` (N); ``[controller]`` (the
     gains of ``controller``: SpeedPI's fields for ``"pi"``, EnergyShapingStop's for
     ``"energy"``, none for ``"ideal"``)."""
-    if controller not in DRIVE_CONTROLLERS:
-        raise DifffunInputError(
-            f"controller {controller!r} is unknown{did_you_mean(controller, DRIVE_CONTROLLERS)}"
-            f"; use one of {', '.join(DRIVE_CONTROLLERS)}")
+    check_controller(controller)
     doc = dict(doc)
     motor = _drive_table(doc, "motor", ("max_torque", "max_power"))
     mesh_t = _drive_table(doc, "mesh", ("module", "teeth", "pressure_angle",

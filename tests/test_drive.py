@@ -419,6 +419,11 @@ def test_drive_tables_are_checked_before_any_run(tables, controller, match):
         df.parse_drive_tables(doc, controller)
 
 
+def test_run_drive_refuses_an_unknown_controller_before_running():
+    with pytest.raises(df.DifffunInputError, match="controller 'fuzzy' is unknown"):
+        df.run_drive(df.paper_scenario("C"), "fuzzy")
+
+
 def test_run_drive_defaults_come_from_the_library():
     """The closed loop's default motor limit is MOTOR_MARGIN x the ideal run's peak
     torque, decided in df.run_drive (the CLI only parses and writes)."""
