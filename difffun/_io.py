@@ -102,13 +102,17 @@ class OutputSet:
         """Register a JSON file (arrays to lists, NaN/inf to null)."""
         return self.add(path, lambda tmp: _render_json(tmp, data), label)
 
-    def table(self, path, render, units: dict, label: str = "") -> OutputSet:
-        """Register a trajectory or log file (``render(tmp)`` writes it) and, unless
-        it is a ``.mat`` file (which holds its units itself), its units file
-        :func:`units_sidecar` (``units``: column -> unit)."""
-        self.add(path, render, label)
-        if not is_mat(path):
-            self.json(units_sidecar(path), dict(units), label)
+    def table(self, path, columns: dict, units: dict, label: str = "") -> OutputSet:
+        """Register a trajectory or log file of named columns (``columns``: name ->
+        1-D array; ``units``: name -> unit), in the format of the path's extension
+        (:func:`table_format`). A CSV gets its units file :func:`units_sidecar`
+        beside it; ``.mat`` and ``.parquet`` files hold their units themselves."""
+        fmt = table_format(path)
+        cols = {k: np.asarray(v, dtype=float) for k, v in columns.items()}
+        used = {k: units[k] for k in cols}
+        self.add(path, lambda tmp: _TABLE_WRITERS[fmt](tmp, cols, used), label)
+        if fmt == "csv":
+            self.json(units_sidecar(path), used, label)
         return self
 
     def csv(self, path, header, data, label: str = "") -> OutputSet:
@@ -175,10 +179,27 @@ def _makedirs(directory: str) -> list[str]:
     return list(reversed(missing))
 
 
-def is_mat(path) -> bool:
-    """Whether ``path`` names a MATLAB file (by its extension): the one rule every
-    table writer and the log reader follow."""
-    return os.fspath(path).lower().endswith(".mat")
+#: The table formats by file extension; any other extension is CSV.
+TABLE_EXTENSIONS = {".mat": "mat", ".parquet": "parquet", ".pq": "parquet"}
+
+
+def table_format(path) -> str:
+    """``"mat"``, ``"parquet"`` or ``"csv"``: the format of a trajectory or log file,
+    from its extension (the one rule every table writer and the log reader follow)."""
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    return TABLE_EXTENSIONS.get(ext, "csv")
+
+
+def pyarrow_parquet():
+    """``pyarrow.parquet``, or a :class:`DifffunInputError` saying how to get it
+    (Parquet is an optional extra)."""
+    try:
+        import pyarrow.parquet as pq  # optional dependency: the parquet extra
+    except ImportError:
+        raise DifffunInputError(
+            "Parquet files need pyarrow: pip install 'difffun[parquet]' (or use a "
+            ".csv or .mat path)") from None
+    return pq
 
 
 def units_sidecar(path) -> str:
@@ -223,24 +244,38 @@ def write_csv(path, header, data) -> None:
     atomic_write(path, lambda tmp: _render_csv(tmp, header, data))
 
 
+def _render_columns_csv(tmp, columns: dict, units: dict) -> None:
+    _render_csv(tmp, list(columns), np.column_stack(list(columns.values())))
+
+
 def _render_mat(tmp, columns: dict, units: dict) -> None:
     from scipy.io import savemat  # SciPy arrives with jax; imported only for .mat
 
     text = ";".join(f"{k}={units[k]}" for k in columns)
     with open(tmp, "wb") as f:
-        savemat(f, {**{k: np.asarray(v, dtype=float) for k, v in columns.items()},
-                    "units": text}, oned_as="column")
+        savemat(f, {**columns, "units": text}, oned_as="column")
 
 
-def write_table(path, header, data, units: dict) -> None:
-    """Write named columns atomically, in the format of the path's extension: ``.mat``
-    (MATLAB, one variable per column and a ``units`` text ``name=unit;...``), else
-    CSV (with a header row)."""
-    if is_mat(path):
-        cols = {h: np.asarray(data)[:, i] for i, h in enumerate(header)}
-        atomic_write(path, lambda tmp: _render_mat(tmp, cols, units))
-    else:
-        write_csv(path, header, data)
+def _render_parquet(tmp, columns: dict, units: dict) -> None:
+    pq = pyarrow_parquet()
+    import pyarrow as pa  # present: pyarrow_parquet() imported it
+
+    fields = [pa.field(k, pa.float64(), metadata={"unit": units[k]}) for k in columns]
+    schema = pa.schema(fields, metadata={"difffun.units": json.dumps(units)})
+    table = pa.table(list(columns.values()), schema=schema)
+    pq.write_table(table, tmp)
+
+
+_TABLE_WRITERS = {"csv": _render_columns_csv, "mat": _render_mat,
+                  "parquet": _render_parquet}
+
+
+def write_table(path, columns: dict, units: dict) -> None:
+    """Write named columns atomically in the format of the path's extension
+    (:func:`table_format`): CSV with a header row and its units file beside it,
+    MATLAB ``.mat`` (one variable per column and a ``units`` text ``name=unit;...``),
+    or Parquet (one float64 column each, its unit in the field's metadata)."""
+    OutputSet().table(path, columns, units).write()
 
 
 def write_text(path, text: str) -> None:

@@ -142,3 +142,83 @@ def test_csv_outputs_carry_a_units_file_that_read_log_checks(tmp_path):
     (tmp_path / "log.units.json").write_text("[1, 2]")
     with pytest.raises(df.DifffunInputError, match="must map column names"):
         df.read_log(tmp_path / "log.csv")
+
+
+def test_parquet_logs_and_trajectories_round_trip_with_units(tmp_path):
+    """Parquet by extension: Log.to_csv / Solution.to_csv write it (units in each
+    field's metadata), read_log reads it back exactly and checks those units;
+    `difffun simulate --format parquet --log X.parquet` writes both."""
+    pa = pytest.importorskip("pyarrow")  # in the test extra; optional for users
+    import pyarrow.parquet as pq
+
+    from difffun._cli import main
+
+    log = _log()
+    path = tmp_path / "bed.parquet"
+    log.to_csv(path)
+    assert not (tmp_path / "bed.units.json").exists()  # the file holds its units
+    back = df.read_log(path)
+    assert back.names == log.names
+    np.testing.assert_array_equal(back.t, log.t)
+    np.testing.assert_array_equal(back["wire1_tension"], log["wire1_tension"])
+    field = pq.read_schema(path).field("wire1_tension")
+    assert field.metadata[b"unit"] == b"N"
+    # the logger's own names and units, as a plant historian would export them
+    tbl = pa.table({"time": log.t, "v1": log["car1_speed"]},
+                   schema=pa.schema([pa.field("time", pa.float64()),
+                                     pa.field("v1", pa.float64(),
+                                              metadata={"unit": "km/h"})]))
+    pq.write_table(tbl, tmp_path / "plc.parquet")
+    with pytest.raises(df.DifffunInputError, match="'v1' is in 'km/h'"):
+        df.read_log(tmp_path / "plc.parquet", columns="time=t,v1=car1_speed")
+    pq.write_table(pa.table({"t": [0.0, 1.0, None], "car1_speed": [1.0, 2.0, 3.0]}),
+                   tmp_path / "gap.parquet")
+    with pytest.raises(df.DifffunInputError, match="'t' has 1 missing values"):
+        df.read_log(tmp_path / "gap.parquet")
+    pq.write_table(pa.table({"t": [0.0, 1.0], "car1_speed": ["a", "b"]}),
+                   tmp_path / "text.parquet")
+    with pytest.raises(df.DifffunInputError, match="'car1_speed' must be a numeric"):
+        df.read_log(tmp_path / "text.parquet")
+    (tmp_path / "junk.parquet").write_bytes(b"not parquet")
+    with pytest.raises(df.DifffunInputError, match="cannot be read as Parquet"):
+        df.read_log(tmp_path / "junk.parquet")
+
+    scen = tmp_path / "c.toml"
+    scen.write_text('case = "C"\n[law]\nkind = "cycloidal"\nduration = 6.0\non = "capstan"\n'
+                    '[run]\nduration = 8.0\n')
+    out = tmp_path / "o"
+    assert main(["simulate", str(scen), "--out", str(out), "--format", "parquet",
+                 "--log", str(tmp_path / "log.parquet")]) == 0
+    traj = df.read_log(out / "c.parquet")
+    assert traj.names == tuple(c for c in df.COLUMNS if c != "t")
+    assert traj.duration == pytest.approx(8.0)
+    assert df.read_log(tmp_path / "log.parquet").names == traj.names
+
+
+def test_python_writers_put_the_units_file_beside_a_csv(tmp_path):
+    """Solution.to_csv and Log.to_csv write X.units.json with a CSV, as the CLI does."""
+    import json
+
+    sol = df.paper_scenario("C").run()
+    sol.to_csv(tmp_path / "run.csv")
+    assert json.loads((tmp_path / "run.units.json").read_text()) == df.COLUMN_UNITS
+    _log().to_csv(tmp_path / "log.csv")
+    assert json.loads((tmp_path / "log.units.json").read_text()) == {
+        "t": "s", "car1_speed": "m/s", "wire1_tension": "N"}
+    assert df.read_log(tmp_path / "run.csv").duration == pytest.approx(float(sol.t[-1]))
+
+
+def test_parquet_without_pyarrow_names_the_extra(tmp_path, monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_pyarrow(name, *a, **k):
+        if name.startswith("pyarrow"):
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_pyarrow)
+    with pytest.raises(df.DifffunInputError, match=r"difffun\[parquet\]"):
+        _log().to_csv(tmp_path / "x.parquet")
+    assert list(tmp_path.iterdir()) == []

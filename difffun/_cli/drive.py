@@ -83,7 +83,7 @@ def _cmd_drive(args) -> int:
     title = f"{name}: {args.controller}"
     out = args.out
     outputs = OutputSet()
-    outputs.table(os.path.join(out, "drive.csv"), sol.to_csv, COLUMN_UNITS, "--out")
+    outputs.table(os.path.join(out, "drive.csv"), sol.columns(), COLUMN_UNITS, "--out")
     outputs.add(os.path.join(out, "audit.png"),
                 lambda tmp: plot_audit(aud, tmp, title=title), "--out")
     outputs.add(os.path.join(out, "drive.png"),

@@ -137,7 +137,7 @@ def _run_and_write(
     outputs = OutputSet()
     for name, sol in solutions.items():
         path = os.path.join(out, f"{csv_prefix}{name}.{fmt}")
-        outputs.table(path, sol.to_csv, COLUMN_UNITS, "--out")
+        outputs.table(path, sol.columns(), COLUMN_UNITS, "--out")
         outputs.add(
             os.path.join(out, f"{csv_prefix}{name}.png"),
             lambda tmp, sol=sol, name=name: plot_solution(sol, tmp, title=f"{name}"),
@@ -186,7 +186,7 @@ def _cmd_simulate(args) -> int:
 
         label = os.path.splitext(os.path.basename(args.log))[0]
         log = synthetic_log(solutions[name], noise, seed=args.seed or 0, name=label)
-        outputs.table(args.log, log.to_csv, log.units, "--log")
+        outputs.table(args.log, log.columns(), log.units, "--log")
 
     if args.log is not None:  # refuse an unwritable log path before the run
 
@@ -265,12 +265,14 @@ def _build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run a scenario TOML file")
     sim.add_argument("scenario")
     sim.add_argument("--out", default=os.path.join("results", "simulate"))
-    sim.add_argument("--format", choices=("csv", "mat"), default="csv",
-                     help="the trajectory file: CSV, or MATLAB .mat (one variable per "
-                     "column, plus units); a --log path's extension picks its format")
+    sim.add_argument("--format", choices=("csv", "mat", "parquet"), default="csv",
+                     help="the trajectory file: CSV (units file beside it), MATLAB .mat "
+                     "(one variable per column, plus units) or Parquet (needs pyarrow; "
+                     "units in the column metadata); a --log path's extension "
+                     "(.csv, .mat, .parquet) picks its format")
     sim.add_argument("--log", default=None, metavar="PATH",
-                     help="also write a synthetic log CSV of the run (model.md "
-                     "columns)")
+                     help="also write a synthetic log of the run (model.md columns; "
+                     "format by extension)")
     sim.add_argument("--noise", default=None, metavar="CH=SIGMA,...",
                      help="the log's channels and their white-noise std (SI units); "
                      "default every column, noise-free")
@@ -282,7 +284,8 @@ def _build_parser() -> argparse.ArgumentParser:
         "converged (result written), 2 bad input (nothing written).",
     )
     ide.add_argument("logs", nargs="+", metavar="LOG",
-                     help="log files: .csv, or .mat (MATLAB, one variable per column)")
+                     help="log files: .csv, .mat (MATLAB, one variable per column) or "
+                     ".parquet (needs pyarrow)")
     ide.add_argument("--scenario", nargs="+", required=True, metavar="S.toml",
                      help="known values (one for all logs, or one per log); the values "
                      "of the fitted parameters are the starting guess")
@@ -306,7 +309,7 @@ def _build_parser() -> argparse.ArgumentParser:
                      "identify's window)")
     ide.add_argument("--columns", default=None,
                      help="the logger's column names: logger_name=model_name,... "
-                     "(CSV header or .mat variable names)")
+                     "(CSV header, .mat variable or Parquet column names)")
     ide.add_argument("--out", default=os.path.join("results", "identify"))
     ide.set_defaults(func=_cmd_identify)
 

@@ -115,7 +115,7 @@ def main(args) -> int:
             scenarios_out.append({"case": case, "passengers_1": load, "group": name,
                                   "baseline": mb, "tuned": mt})
             outputs.table(os.path.join(args.out, f"tuned_{case}_{load:g}.csv"),
-                          t.to_csv, COLUMN_UNITS, "--out")
+                          t.columns(), COLUMN_UNITS, "--out")
             outputs.add(os.path.join(args.out, f"before_after_{case}_{load:g}.png"),
                         lambda tmp, b=b, t=t, c=case, n=load: plot_before_after(
                             b, t, tmp, title=f"case {c}, {n:g} passengers"), "--out")

@@ -177,14 +177,15 @@ class Solution(eqx.Module):
         return {k: float(v) for k, v in metrics(self).items()}
 
     def to_csv(self, path) -> None:
-        """Write the columns to ``path`` atomically, SI units: CSV with a header, or a
-        MATLAB ``.mat`` file (one variable per column, plus ``units``) when the path
-        ends in ``.mat``; :func:`difffun.read_log` reads both."""
+        """Write the columns to ``path`` atomically, SI units, in the format of the
+        extension: CSV with a header (and its units file ``X.units.json`` beside it),
+        MATLAB ``.mat`` (one variable per column, plus ``units``) or ``.parquet``
+        (optional ``pyarrow``; units in the column metadata). :func:`difffun.read_log`
+        reads all three."""
         cols = self.columns()
         if cols["t"].ndim != 1:
             raise ValueError("to_csv needs a single run, not a batch; index it first")
-        data = np.column_stack([cols[c] for c in COLUMNS])
-        write_table(path, COLUMNS, data, COLUMN_UNITS)
+        write_table(path, cols, COLUMN_UNITS)
 
 
 def write_atomic_csv(path, header, data) -> None:

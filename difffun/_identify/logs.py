@@ -31,7 +31,7 @@ from jaxtyping import Array
 
 from .._engine.solution import COLUMN_UNITS, COLUMNS
 from .._errors import DifffunInputError, did_you_mean
-from .._io import is_mat, units_sidecar, write_table
+from .._io import pyarrow_parquet, table_format, units_sidecar, write_table
 from .._laws import AbstractMotionLaw, Kinematics
 
 __all__ = [
@@ -190,16 +190,20 @@ class Log:
         """Time of the last sample, s."""
         return float(self.t[-1])
 
+    def columns(self) -> dict[str, np.ndarray]:
+        """``t`` and every logged column, in file order."""
+        return {"t": self.t, **self.channels}
+
     def to_csv(self, path) -> None:
-        """Write the log atomically: CSV (header ``t,<columns>``), or MATLAB ``.mat``
-        (one variable per column, plus ``units``) when the path ends in ``.mat``."""
-        header = ("t", *self.channels)
-        data = np.column_stack([self.t, *self.channels.values()])
-        write_table(path, header, data, COLUMN_UNITS)
+        """Write the log atomically in the format of the extension: CSV (header
+        ``t,<columns>``, and its units file ``X.units.json`` beside it), MATLAB
+        ``.mat`` (one variable per column, plus ``units``) or ``.parquet`` (optional
+        ``pyarrow``)."""
+        write_table(path, self.columns(), COLUMN_UNITS)
 
 
 def read_log(path, *, name: str | None = None, columns=None) -> Log:
-    """Read a log file: CSV, or MATLAB ``.mat`` (chosen by the extension).
+    """Read a log file: CSV, MATLAB ``.mat`` or Parquet (chosen by the extension).
 
     CSV: a header of model.md's column names, then one row per sample. Blank lines and
     lines starting with ``#`` are skipped. The columns may come in any order; ``t`` is
@@ -211,6 +215,10 @@ def read_log(path, *, name: str | None = None, columns=None) -> Log:
 
     ``.mat`` (MATLAB 5 to 7.2, as ``scipy.io.savemat`` writes a dict of arrays): one
     variable per column, named as the CSV columns, each a vector of the same length.
+
+    ``.parquet`` / ``.pq`` (needs the optional ``pyarrow``): one numeric column per
+    model column, named as the CSV columns; a unit in a field's metadata (``unit``,
+    as difffun writes it) is checked like the CSV's units file.
 
     Args:
         path: the log file.
@@ -230,8 +238,11 @@ def read_log(path, *, name: str | None = None, columns=None) -> Log:
     source = f"log {path!r}"
     label = name or os.path.splitext(os.path.basename(path))[0]
     rename = parse_columns(columns)
-    if is_mat(path):
+    fmt = table_format(path)
+    if fmt == "mat":
         cols, line_of = _read_mat(path, source, rename), None
+    elif fmt == "parquet":
+        cols, line_of = _read_parquet(path, source, rename), None
     else:
         cols, line_numbers = _read_csv(path, source, rename)
         line_of = lambda i: int(line_numbers[i])  # noqa: E731
@@ -337,22 +348,53 @@ def _read_mat(path, source, rename) -> dict:
         raise DifffunInputError(f"{source} not found") from None
     except Exception as e:  # noqa: BLE001 - scipy raises many types for a bad file
         raise DifffunInputError(f"{source} cannot be read as a .mat file: {e}") from None
-    cols = {}
     units = _mat_units(raw.pop("units", None), source)
+    return _named_vectors({k: v for k, v in raw.items() if not k.startswith("__")},
+                          units, source, rename, "variable")
+
+
+def _read_parquet(path, source, rename) -> dict:
+    pq = pyarrow_parquet()
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise DifffunInputError(f"{source} not found") from None
+    except Exception as e:  # noqa: BLE001 - pyarrow raises many types for a bad file
+        raise DifffunInputError(f"{source} cannot be read as Parquet: {e}") from None
+    units = {}
+    for field in table.schema:
+        meta = field.metadata or {}
+        if b"unit" in meta:
+            units[field.name] = meta[b"unit"].decode()
+    raw = {}
+    for name in table.column_names:
+        col = table.column(name)
+        if col.null_count:
+            _fail(source, f"column {name!r} has {col.null_count} missing values; "
+                  "every sample needs a number")
+        try:
+            raw[name] = col.to_numpy()
+        except Exception:  # noqa: BLE001 - nested or other non-vector types
+            raw[name] = np.asarray(col.to_pylist(), dtype=object)
+    return _named_vectors(raw, units, source, rename, "column")
+
+
+def _named_vectors(raw: dict, units: dict, source, rename, kind: str) -> dict:
+    """The shared tail of the .mat and Parquet readers: every entry a numeric vector
+    of one length, model names after ``rename``, units checked."""
+    cols = {}
     for key, value in raw.items():
-        if key.startswith("__"):
-            continue
         arr = np.asarray(value)
         if arr.dtype.kind not in "iuf" or arr.ndim > 2 or (arr.ndim == 2 and min(
                 arr.shape) != 1):
-            _fail(source, f"variable {key!r} must be a numeric vector (one value per "
+            _fail(source, f"{kind} {key!r} must be a numeric vector (one value per "
                   f"sample); got {arr.dtype} of shape {arr.shape}")
         cols[rename.get(key, key)] = arr.astype(float).ravel()
     _check_names(list(cols), source)
     _check_units(units, cols, rename, source)
     lengths = {k: v.size for k, v in cols.items()}
     if len(set(lengths.values())) > 1:
-        _fail(source, f"variables of different lengths: {lengths}")
+        _fail(source, f"{kind}s of different lengths: {lengths}")
     return cols
 
 
