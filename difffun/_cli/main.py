@@ -266,8 +266,8 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("scenario")
     sim.add_argument("--out", default=os.path.join("results", "simulate"))
     sim.add_argument("--format", choices=("csv", "mat", "parquet"), default="csv",
-                     help="the trajectory file: CSV (units file beside it), MATLAB .mat "
-                     "(one variable per column, plus units) or Parquet (needs pyarrow; "
+                     help="the trajectory file: CSV (units file beside it), MATLAB .mat"
+                     " (one variable per column, plus units) or Parquet (needs pyarrow; "
                      "units in the column metadata); a --log path's extension "
                      "(.csv, .mat, .parquet) picks its format")
     sim.add_argument("--log", default=None, metavar="PATH",
