@@ -10,6 +10,7 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from . import _objectives as objectives  # noqa: E402,F401  (df.objectives)
+from . import export as export  # noqa: E402  (df.export: set points, CasADi)
 from ._plant import model as model  # noqa: E402  (df.model)
 from ._batch.batch import Grid as Grid  # noqa: E402
 from ._batch.batch import SweepTable as SweepTable  # noqa: E402
