@@ -27,7 +27,8 @@ __all__ = ["casadi_dynamics", "CASADI_INPUTS"]
 #: The control inputs of :func:`casadi_dynamics` when ``drive`` is a name: what ``u``
 #: is, and the state ``y`` that goes with it.
 CASADI_INPUTS = {
-    "torque": "u = motor torque M (N m); y = (Θ rad, Θ̇ rad/s, x1 m, v1 m/s, x2 m, v2 m/s)",
+    "torque": "u = motor torque M (N m); "
+    "y = (Θ rad, Θ̇ rad/s, x1 m, v1 m/s, x2 m, v2 m/s)",
     "capstan": "u = (RΘ m, RΘ̇ m/s), the capstan rim's position and speed; "
     "y = (x1 m, v1 m/s, x2 m, v2 m/s)",
 }

@@ -17,7 +17,8 @@ ca = pytest.importorskip("casadi")  # in the test extra; optional for users
 def _scenario(kind, on, extra=""):
     txt = f'case = "B"\n[law]\nkind = "{kind}"\non = "{on}"\n'
     if kind == "input_shaped":
-        txt += 'span = 1\nbase = {kind = "constant_deceleration", deceleration = 0.25}\n'
+        txt += ('span = 1\nbase = {kind = "constant_deceleration", '
+                'deceleration = 0.25}\n')
     return df.parse_scenario(tomllib.loads(txt + extra))
 
 
@@ -47,7 +48,8 @@ def test_casadi_rhs_equals_the_simulated_vector_field(kind, on):
 
 def test_casadi_rhs_with_the_plant_options():
     extra = ('[wires]\ntension_only = true\n'
-             '[track]\nchainage = [0.0, 600.0, 1400.0]\nslope_angle = [0.10, 0.16, 0.12]\n')
+             '[track]\nchainage = [0.0, 600.0, 1400.0]\n'
+             'slope_angle = [0.10, 0.16, 0.12]\n')
     sc = _scenario("cycloidal", "car1", extra)
     drive = sc.drive()
     f = df.export.casadi_dynamics(sc.params, drive, initial_speed=sc.initial_speed)
@@ -106,6 +108,7 @@ def test_casadi_refusals_are_named():
         df.export.casadi_dynamics(p, 3.0, initial_speed=2.0)
     import jax.numpy as jnp
 
-    sorted_torque = df.MotorTorque(lambda t, s, pp: jnp.sort(jnp.stack([s.x1, s.x2]))[0])
+    sorted_torque = df.MotorTorque(
+        lambda t, s, pp: jnp.sort(jnp.stack([s.x1, s.x2]))[0])
     with pytest.raises(df.DifffunInputError, match="JAX primitive 'sort'"):
         df.export.casadi_dynamics(p, sorted_torque, initial_speed=2.0)
