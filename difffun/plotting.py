@@ -12,12 +12,15 @@ if TYPE_CHECKING:  # pragma: no cover
 
 from ._engine.solution import COLUMN_UNITS
 from ._io import atomic_write
+from ._objectives import METRIC_UNITS
 
 __all__ = ["plot_solution", "save_figure", "plot_audit", "plot_drive",
-           "plot_before_after", "plot_convergence", "plot_identification"]
+           "plot_before_after", "plot_convergence", "plot_identification",
+           "plot_sweep", "plot_sweep_metric"]
 
 # Every plot_* function returns its matplotlib Figure; with ``path`` it is also saved
 # (atomically, in the format of the path's extension: .png, .svg, .pdf, ...) and closed.
+# A function that draws one panel takes ``ax=`` (a matplotlib Axes) to draw into.
 
 
 def _plt():
@@ -266,6 +269,80 @@ def plot_identification(result, index: int, path=None) -> Figure:
     axes[-1, 0].set_xlabel("t [s]")
     est = ", ".join(f"{k} = {v:.4g}" for k, v in result.estimates.items())
     fig.suptitle(f"{name}: measured vs fitted\n{est}", fontsize=9)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_sweep_metric(table, metric: str, ax=None, path=None) -> Figure:
+    """One metric of a 1-D or 2-D :class:`~difffun.SweepTable` in one panel: a curve
+    over the axis, or a heatmap over the two axes (points that are not ok in grey,
+    the worst point marked with a red x).
+
+    Args:
+        table: the sweep's table (``df.sweep``), on a grid of one or two axes.
+        metric: one of ``table.metrics``.
+        ax: a matplotlib Axes to draw into; default a new figure.
+        path: save the figure there (format from the extension) and close it.
+
+    Returns:
+        The Figure the panel is in.
+    """
+    plt = _plt()
+    names = list(table.axes)
+    if metric not in table.metrics:
+        raise ValueError(f"plot_sweep_metric: {metric!r} is not a metric of this "
+                         f"table ({', '.join(table.metrics)})")
+    if len(names) not in (1, 2):
+        raise ValueError("plot_sweep_metric draws a sweep over one or two axes; this "
+                         f"one has {len(names)}: {', '.join(names)}")
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5.2, 3.8))
+    fig = ax.figure
+    unit = METRIC_UNITS[metric]
+    if len(names) == 1:
+        ax.plot(table.axes[names[0]], table[metric], ".-")
+        ax.set_title(f"{metric} [{unit}]", fontsize=9)
+        ax.set_xlabel(names[0], fontsize=8)
+    else:
+        x, y = table.axes[names[0]], table.axes[names[1]]
+        z = np.asarray(table.as_grid(metric), dtype=float).T  # rows: the second axis
+        cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
+        mesh = ax.pcolormesh(x, y, np.ma.masked_invalid(z), cmap=cmap,
+                             shading="nearest")
+        fig.colorbar(mesh, ax=ax, label=unit)
+        worst = table.worst()[metric]
+        if worst is not None:
+            ax.plot(worst[names[0]], worst[names[1]], "rx", ms=8, mew=2)
+        bad = int(np.sum(~np.isfinite(z)))
+        ax.set_title(metric + (f" ({bad} not ok: grey)" if bad else ""), fontsize=9)
+        ax.set_xlabel(names[0], fontsize=8)
+        ax.set_ylabel(names[1], fontsize=8)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_sweep(table, path=None) -> Figure:
+    """Every metric of a 1-D or 2-D sweep, one :func:`plot_sweep_metric` panel each
+    (curves, or heatmaps with each metric's worst point marked): the figure
+    ``difffun sweep`` writes."""
+    plt = _plt()
+    n = len(table.metrics)
+    two = len(table.axes) == 2
+    cols = min(n, 3) if two else 3
+    rows = -(-n // cols)
+    size = (5.2 * cols, 3.8 * rows) if two else (4 * cols, 2.6 * rows)
+    fig, axes = plt.subplots(rows, cols, figsize=size, squeeze=False)
+    for a, m in zip(axes.flat, table.metrics, strict=False):
+        plot_sweep_metric(table, m, ax=a)
+    for a in list(axes.flat)[n:]:
+        a.axis("off")
+    if two:
+        fig.suptitle("worst point of each metric: red x", fontsize=9)
+        fig.tight_layout(rect=(0, 0, 1, 0.985))
+    else:
+        fig.tight_layout()
     if path is not None:
         save_figure(fig, path)
     return fig

@@ -524,3 +524,29 @@ def test_two_process_sweep_with_jax_distributed(tmp_path):
     assert all(list(r["spmd_local"].values()) == [4, 4] for r in res)
     assert res[0]["spmd_a"] == res[1]["spmd_a"]
     np.testing.assert_allclose(res[0]["spmd_a"], res[0]["a"], rtol=1e-10)
+
+
+def test_sweep_figures_draw_one_metric_into_a_given_axes(tmp_path, base, table):
+    """plotting.plot_sweep_metric draws one panel (ax= honoured; 2-D: a heatmap with
+    the worst point marked); plot_sweep is the CLI's figure; formats by extension."""
+    import matplotlib.pyplot as plt
+
+    from difffun import plotting
+
+    sub = sweep(base, grid({"passengers_1": [0.0, 50.0, 100.0, 150.0]}),
+                chunk_size=CHUNK)
+    fig, axes = plt.subplots(1, 2)
+    assert plotting.plot_sweep_metric(sub, "car1_stop_distance", ax=axes[1]) is fig
+    assert len(axes[1].lines) == 1 and len(axes[0].lines) == 0
+    np.testing.assert_array_equal(axes[1].lines[0].get_ydata(),
+                                  sub["car1_stop_distance"])
+    plt.close(fig)
+    assert len(table.axes) == 2
+    f2 = plotting.plot_sweep_metric(table, table.metrics[0], path=tmp_path / "m.svg")
+    assert (tmp_path / "m.svg").read_bytes().startswith(b"<?xml")
+    assert len(f2.axes) == 2  # the panel and its colour bar
+    f3 = plotting.plot_sweep(sub, path=tmp_path / "all.pdf")
+    assert (tmp_path / "all.pdf").read_bytes().startswith(b"%PDF")
+    assert sum(a.axison for a in f3.axes) == len(sub.metrics)
+    with pytest.raises(ValueError, match="'car1_stop' is not a metric"):
+        plotting.plot_sweep_metric(sub, "car1_stop")

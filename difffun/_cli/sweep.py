@@ -45,10 +45,9 @@ import numpy as np
 
 from .._batch.batch import grid, sweep, sweep_names
 from .._errors import DifffunInputError, did_you_mean
-from .._io import write_json
-from .._objectives import METRIC_UNITS
+from .._io import OutputSet
 from .._scenario import load_scenario
-from ..plotting import _plt, save_figure
+from ..plotting import plot_sweep, save_figure
 
 __all__ = ["add_parser", "main", "parse_grid"]
 
@@ -236,18 +235,22 @@ def main(args) -> int:
         dispatch=args.dispatch,
         progress=None if args.progress and not args.quiet else False,
     )
-    figures = _figures(table) if table.shape is not None else []
+    figure = (plot_sweep(table) if table.shape is not None and len(table.axes) in (1, 2)
+              else None)
     wall = time.perf_counter() - t0
     summary = _summary(table, args, wall, note)
 
     # Everything computed: now write.
 
     if jax.process_index() == 0:
-        os.makedirs(args.out, exist_ok=True)
-        table.to_csv(os.path.join(args.out, "sweep.csv"))
-        for filename, fig in figures:
-            save_figure(fig, os.path.join(args.out, filename))
-        write_json(os.path.join(args.out, "summary.json"), summary)
+        outputs = OutputSet().add(os.path.join(args.out, "sweep.csv"), table.to_csv,
+                                  "--out")
+        if figure is not None:
+            name = "sweep.png" if len(table.axes) == 1 else "heatmap.png"
+            outputs.add(os.path.join(args.out, name),
+                        lambda tmp: save_figure(figure, tmp), "--out")
+        outputs.json(os.path.join(args.out, "summary.json"), summary, "--out")
+        outputs.write()
     info = table.info
     bad = len(table) - info["ok"]
     print(
@@ -316,52 +319,3 @@ def _summary(table, args, wall: float, note: str | None) -> dict:
     if note:
         summary["note"] = note
     return summary
-
-
-def _figures(table) -> list:
-    """[(filename, figure)]: heatmaps (one panel per metric) for a 2-D sweep, curves
-    for a 1-D sweep, nothing for more dimensions."""
-
-    plt = _plt()
-    names = list(table.axes)
-    if len(names) == 1:
-        x = table.axes[names[0]]
-        n = len(table.metrics)
-        cols = 3
-        rows = math.ceil(n / cols)
-        fig, ax = plt.subplots(
-            rows, cols, figsize=(4 * cols, 2.6 * rows), squeeze=False
-        )
-        for a, m in zip(ax.flat, table.metrics, strict=False):
-            a.plot(x, table[m], ".-")
-            a.set_title(f"{m} [{METRIC_UNITS[m]}]", fontsize=9)
-            a.set_xlabel(names[0], fontsize=8)
-        for a in list(ax.flat)[n:]:
-            a.axis("off")
-        fig.tight_layout()
-        return [("sweep.png", fig)]
-    if len(names) != 2:
-        return []
-    x, y = table.axes[names[0]], table.axes[names[1]]
-    worst_points = table.worst()
-    n = len(table.metrics)
-    cols = min(n, 3)
-    rows = math.ceil(n / cols)
-    fig, ax = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.8 * rows), squeeze=False)
-    cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
-    for a, m in zip(ax.flat, table.metrics, strict=False):
-        z = np.asarray(table.as_grid(m), dtype=float).T  # rows: the second axis
-        mesh = a.pcolormesh(x, y, np.ma.masked_invalid(z), cmap=cmap, shading="nearest")
-        fig.colorbar(mesh, ax=a, label=METRIC_UNITS[m])
-        worst = worst_points[m]
-        if worst is not None:
-            a.plot(worst[names[0]], worst[names[1]], "rx", ms=8, mew=2)
-        bad = int(np.sum(~np.isfinite(z)))
-        a.set_title(m + (f" ({bad} not ok: grey)" if bad else ""), fontsize=9)
-        a.set_xlabel(names[0], fontsize=8)
-        a.set_ylabel(names[1], fontsize=8)
-    for a in list(ax.flat)[n:]:
-        a.axis("off")
-    fig.suptitle("worst point of each metric: red x", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 0.985))
-    return [("heatmap.png", fig)]
