@@ -135,10 +135,22 @@ def _run(
     options: SolverOptions,
     audit: bool,
     throw: bool,
+    checked: bool = False,
 ) -> Solution:
-    """One run: check, integrate, observe at the samples, assemble the Solution."""
-    p, v0, st = check_scenario(params, v0, drive, duration)
-    ts = jnp.linspace(0.0, duration, n_samples)
+    """One run: check, integrate, observe at the samples, assemble the Solution.
+
+    ``checked``: the scenario was already checked eagerly (by ``simulate``), so the
+    compiled program carries no runtime checks. A program without them has no host
+    callbacks, which is what lets JAX's persistent cache keep it between processes.
+    """
+    if checked:
+        p, v0, st = params, v0, model.initial_statics(params, v0)
+    else:
+        p, v0, st = check_scenario(params, v0, drive, duration)
+    # Sample times as constants (duration and n_samples are static): diffrax checks
+    # a traced save grid at run time with a host callback, and a program with one is
+    # never kept by JAX's persistent compilation cache.
+    ts = np.linspace(0.0, duration, n_samples)
     breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
     n_base = drive.initial_state(p, st, v0).shape[0]
     sol, ys, ys_breaks = _integrate_run(
@@ -426,8 +438,8 @@ def simulate(
     if _is_concrete((params, v0, drive)):
         # Eager: raise the documented DifffunInputError before compiling anything, and
         # a SimulationError (not an equinox runtime error) if the solve fails.
-        check_scenario(params, v0, drive, duration)
-        sol = _run(params, v0, drive, duration, n, options, audit, False)
+        p, v0c, _ = check_scenario(params, v0, drive, duration)
+        sol = _run(p, v0c, drive, duration, n, options, audit, False, True)
         if throw:
             raise_if_failed(None, sol.result)
         if not bool(np.all(np.asarray(sol.law_followed))):
