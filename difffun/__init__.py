@@ -97,6 +97,10 @@ from ._scenario import paper_scenario as paper_scenario  # noqa: E402
 from ._scenario import parse_drive_tables as parse_drive_tables  # noqa: E402
 from ._scenario import parse_scenario as parse_scenario  # noqa: E402
 from ._tune.gains import tune_gains as tune_gains  # noqa: E402
+from ._tune.polish import PolishResult as PolishResult  # noqa: E402
+from ._tune.polish import polish_min_peak as polish_min_peak  # noqa: E402
+from ._tune.polish import shortest_stop as shortest_stop  # noqa: E402
+from ._tune.polish import tail_shape as tail_shape  # noqa: E402
 from ._tune.stop import StopTuning as StopTuning  # noqa: E402
 from ._tune.stop import tune_stop as tune_stop  # noqa: E402
 from ._tune.tune import Constraint as Constraint  # noqa: E402

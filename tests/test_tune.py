@@ -91,7 +91,7 @@ def designed_start_C():
     def feasible(m):
         return m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3
 
-    law0, m0, _ = df.design_free_form_stop(scen, 30, distances=(0.995 * 18.0,),
+    law0, m0, _ = df.design_free_form_stop(scen, 30, distances=(18.0 - 0.1,),
                                            feasible=feasible)
     assert bool(m0[5]) and feasible(m0)
     return law0, [float(x) for x in m0]
@@ -109,7 +109,7 @@ def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(
 
     out = tmp_path / "tune"
     rc, stdout, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "3",
-                            "--out", str(out)], capsys)
+                            "--polish", "0", "--out", str(out)], capsys)
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["law"] == "free_form_stop" and summary["start"] == "designed"
@@ -130,8 +130,8 @@ def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(
     w = summary["worst"]
     assert peak(w["tuned"]) < 0.35 < peak(w["baseline"])  # the paper's law: 0.438 m/s²
     # The optimiser improved on its start: the CLI keeps the design if tuning did not
-    # (then chosen = "design"), and the design alone gives 0.3069 m/s², so "< 0.35"
-    # passed with a broken optimiser. Three Adam steps reach 0.3028; a broken (no-op)
+    # (then chosen = "design"), and the design alone gives 0.3072 m/s², so "< 0.35"
+    # passed with a broken optimiser. Three Adam steps reach 0.3030; a broken (no-op)
     # optimiser would give 0 improvement and chosen "tuned" with equal metrics.
     _, m0 = designed_start_C
     assert summary["chosen"] == {"C": "tuned"}
@@ -169,7 +169,8 @@ def test_tune_cli_falls_back_to_the_design_when_tuning_makes_it_worse(
     law0, m0 = designed_start_C
     out = tmp_path / "tune"
     rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "1",
-                       "--learning-rate", "0.5", "--out", str(out)], capsys)
+                       "--learning-rate", "0.5", "--polish", "0", "--out", str(out)],
+                      capsys)
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["chosen"] == {"C": "design"} and summary["feasible"] == {"C": True}
@@ -187,6 +188,11 @@ def test_tune_cli_falls_back_to_the_design_when_tuning_makes_it_worse(
     (["--max-distance", "0"], "--max-distance"),
     (["--coefficients", "0"], "--coefficients"),
     (["--law", "bogus"], "--law"),
+    (["--polish", "-1"], "--polish"),
+    (["--problem", "shortest-stop", "--stop-durations", "12,x"], "--stop-durations"),
+    (["--problem", "shortest-stop", "--stop-durations", "0"], "--stop-durations"),
+    (["--problem", "shortest-stop", "--max-jerk", "0"], "--max-jerk"),
+    (["--problem", "shortest-stop", "--law", "cycloidal"], "--law"),
 ])
 def test_tune_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, field):
     out = tmp_path / "tune"
@@ -272,3 +278,87 @@ def test_the_engine_does_not_import_the_tuner():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):
                 assert "_tune" not in (node.module or ""), (path.name, node.module)
+
+
+# ------------------------------------------------------------------ the SLP routines
+
+
+def test_min_peak_polish_never_returns_a_worse_law(tmp_path, capsys, designed_start_C):
+    """`difffun tune --polish 2` from the designed start with no Adam step: the minimax
+    SLP keeps a step only if it is measured feasible and lower, so the written worst
+    peak is at most the design's, and lower when the polish took a step."""
+    import json
+
+    _, m0 = designed_start_C
+    out = tmp_path / "tune"
+    rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "0",
+                       "--polish", "2", "--out", str(out)], capsys)
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    w = summary["worst"]["tuned"]
+    peak = max(w["car1_peak_acceleration"], w["car2_peak_acceleration"])
+    assert summary["feasible"] == {"C": True}
+    assert peak <= m0[0] * (1 + 1e-9)
+    if "SLP" in summary["chosen"]["C"]:
+        assert peak < m0[0] - 1e-4
+    assert max(w["car1_stop_distance"], w["car2_stop_distance"]) <= 18.0
+    assert min(w["wire1_min_tension"], w["wire2_min_tension"]) >= 5e3
+
+
+def test_shortest_stop_meets_its_limits_and_shortens_the_start():
+    """df.shortest_stop on one scenario (case C, 150 passengers), few weights and SLP
+    steps: its feasibility is what re-simulating says (here, at the same grid), and
+    each kept step is better: shorter from a feasible start, less violating from an
+    infeasible one (this start, with 8 weights, is infeasible and becomes feasible)."""
+    scen = [df.Scenario(*df.paper_case("C", passengers_1=150.0))]
+    res = df.shortest_stop(scen, coefficients=8, durations=(12.0,), iterations=3)
+    assert isinstance(res.law, df.FreeFormStop) and res.duration == 12.0
+    sol = df.run_batch(res.law, *df.stack_scenarios(scen), dt_save=0.01)
+    m = df.metrics(sol)
+    peak = float(jnp.max(jnp.maximum(m["car1_peak_acceleration"],
+                                     m["car2_peak_acceleration"])))
+    jerk = float(jnp.max(jnp.maximum(m["car1_peak_jerk"], m["car2_peak_jerk"])))
+    tension = float(jnp.min(jnp.minimum(m["wire1_min_tension"],
+                                        m["wire2_min_tension"])))
+    start, last = res.history[0], [h for h in res.history if h["accepted"]][-1]
+    assert res.feasible == (peak <= 0.5 and jerk <= 1.0 and tension >= 5e3)
+    if start["violation"] <= 1.0:  # a feasible start: only shorter steps are kept
+        assert res.value <= start["distance"] + 1e-12
+    else:  # an infeasible start: only less violating steps are kept
+        assert res.feasible or last["violation"] < start["violation"]
+    assert len(res.history) == 4
+    stop = float(jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])))
+    assert abs(stop - res.value) < 0.05  # the law's distance is the cars' (±creep)
+
+
+def test_slp_routines_refuse_bad_input():
+    scen = [df.Scenario(*df.paper_case("C")),
+            df.Scenario(df.paper_case("C")[0], 2.0)]
+    with pytest.raises(df.DifffunInputError, match="one initial speed"):
+        df.shortest_stop(scen, iterations=0)
+    with pytest.raises(df.DifffunInputError, match="polishes a FreeFormStop"):
+        df.polish_min_peak(df.Cycloidal(12.0), scen[:1])
+    with pytest.raises(df.DifffunInputError, match="durations must be > 0"):
+        df.shortest_stop(scen[:1], durations=(0.0,))
+
+
+def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
+    """`difffun tune --problem shortest-stop`: the summary schema of min-peak (with
+    the problem named and the worst case under `worst`) and a law TOML that runs."""
+    import json
+
+    out = tmp_path / "short"
+    rc, stdout, err = _cli(["tune", "--problem", "shortest-stop", "--cases", "C",
+                            "--loads", "150", "--coefficients", "8", "--polish", "3",
+                            "--stop-durations", "12", "--out", str(out)], capsys)
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["problem"] == "shortest-stop" and summary["start"] == "tail shape"
+    assert summary["chosen"] == {"C": "SLP at T = 12 s"}
+    w = summary["worst"]["tuned"]
+    if summary["feasible"]["C"]:
+        assert max(w["car1_peak_acceleration"], w["car2_peak_acceleration"]) <= 0.5
+        assert max(w["car1_peak_jerk"], w["car2_peak_jerk"]) <= 1.0
+    assert "worst stop distance" in stdout
+    assert df.load_scenario(str(out / "law_C.toml")).on == "car1"
+    assert (out / "convergence_C.png").stat().st_size > 10_000

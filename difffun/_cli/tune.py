@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -14,6 +15,7 @@ from .._io import OutputSet
 from .._laws import ConstantDeceleration
 from .._plant.params import CASES, paper_case
 from .._scenario import LAW_KINDS, Scenario, law_to_table, law_to_toml
+from .._tune.polish import shortest_stop
 from .._tune.stop import tune_stop
 from .._tune.tune import run_batch, stack_scenarios
 from ..plotting import plot_before_after, plot_convergence
@@ -30,8 +32,26 @@ def add_parser(sub) -> None:
     p.add_argument("--steps", type=int, default=60, help="Adam steps")
     p.add_argument("--learning-rate", type=float, default=0.01,
                    help="initial Adam step; cosine decay to a tenth over --steps")
-    p.add_argument("--coefficients", type=int, default=30,
-                   help="B-spline coefficients of free_form_stop / free_form laws")
+    p.add_argument("--problem", choices=("min-peak", "shortest-stop"),
+                   default="min-peak",
+                   help="min-peak: the lowest worst peak car acceleration within "
+                   "--max-distance, --min-tension, --max-residual (design, Adam, SLP "
+                   "polish); shortest-stop: the shortest stop with peak car "
+                   "acceleration <= --max-acceleration, jerk <= --max-jerk and "
+                   "tensions >= --min-tension (designed start + SLP at each of "
+                   "--stop-durations)")
+    p.add_argument("--coefficients", type=int, default=None,
+                   help="B-spline coefficients of free_form_stop / free_form laws "
+                   "(default 30 for min-peak, 20 for shortest-stop)")
+    p.add_argument("--polish", type=int, default=None, metavar="N",
+                   help="SLP iterations: the minimax polish after Adam (min-peak, "
+                   "default 15; 0 for none) or the shortest-stop search (default 40)")
+    p.add_argument("--max-acceleration", type=float, default=0.5,
+                   help="shortest-stop: peak car acceleration limit, m/s^2")
+    p.add_argument("--max-jerk", type=float, default=1.0,
+                   help="shortest-stop: peak car jerk limit, m/s^3")
+    p.add_argument("--stop-durations", default="12,13", metavar="T,...",
+                   help="shortest-stop: the law durations tried, s")
     p.add_argument("--no-design", dest="design", action="store_false", default=True,
                    help="free_form_stop: start from a flat shape instead of the best "
                         "designed stop (difffun.design_free_form_stop)")
@@ -68,7 +88,33 @@ def _worst(metric_dicts: list[dict]) -> dict:
 
 
 def _check_options(args) -> None:
-    """The numeric options, named as on the command line (before any run)."""
+    """The numeric options, named as on the command line (before any run); fills in
+    the problem's defaults."""
+    shortest = args.problem == "shortest-stop"
+    if args.coefficients is None:
+        args.coefficients = 20 if shortest else 30
+    if args.polish is None:
+        args.polish = 40 if shortest else 15
+    if args.polish < 0:
+        raise DifffunInputError("--polish must be >= 0 SLP iterations")
+    try:
+        args.stop_durations = [float(x) for x in str(args.stop_durations).split(",")
+                               if x.strip()]
+    except ValueError:
+        raise DifffunInputError("--stop-durations: give law durations in s like "
+                                f"12,13; got {args.stop_durations!r}") from None
+    if shortest:
+        if not args.stop_durations or not all(
+                T > 0 and np.isfinite(T) for T in args.stop_durations):
+            raise DifffunInputError("--stop-durations must be finite and > 0 s")
+        if not args.max_acceleration > 0 or not args.max_jerk > 0:
+            raise DifffunInputError("--max-acceleration (m/s^2) and --max-jerk "
+                                    "(m/s^3) must be > 0")
+        if args.law != "free_form_stop":
+            raise DifffunInputError("--problem shortest-stop tunes a free_form_stop "
+                                    f"law; got --law {args.law}")
+        if args.coefficients < 4:
+            raise DifffunInputError("--coefficients must be >= 4 for shortest-stop")
     if not args.max_distance > 0:
         raise DifffunInputError("--max-distance must be > 0 m")
     if args.coefficients < 1:
@@ -89,12 +135,8 @@ def main(args) -> int:
     results = {}
     for name, group in groups.items():
         scen = [Scenario(*paper_case(c, passengers_1=n)) for c in group for n in loads]
-        print(f"tuning {args.law} for {name}: {len(scen)} scenarios")
-        run = tune_stop(scen, law=args.law, max_distance=args.max_distance,
-                        min_tension=args.min_tension, max_residual=args.max_residual,
-                        design=args.design, coefficients=args.coefficients,
-                        steps=args.steps, learning_rate=args.learning_rate,
-                        progress=False if args.quiet else None)
+        print(f"tuning {args.law} for {name} ({args.problem}): {len(scen)} scenarios")
+        run = _run_problem(args, scen)
         params, v0 = stack_scenarios(scen)
         base = run_batch(ConstantDeceleration(0.25), params, v0, dt_save=0.01)
         tuned = run_batch(run.law, params, v0, dt_save=0.01)
@@ -120,8 +162,8 @@ def main(args) -> int:
                         lambda tmp, b=b, t=t, c=case, n=load: plot_before_after(
                             b, t, tmp, title=f"case {c}, {n:g} passengers"), "--out")
         outputs.add(os.path.join(args.out, f"convergence_{name}.png"),
-                    lambda tmp, h=run.result.history, n=name: plot_convergence(
-                        h, tmp, title=f"{args.law}, {n}"), "--out")
+                    lambda tmp, h=run.history, n=name: plot_convergence(
+                        h, tmp, title=f"{args.law}, {args.problem}, {n}"), "--out")
         outputs.text(os.path.join(args.out, f"law_{name}.toml"), law_to_toml(
             run.law, "car1", case=group[0] if len(group) == 1 else None,
             comment="tuned by `difffun tune`; run with `difffun simulate` this file"),
@@ -131,9 +173,11 @@ def main(args) -> int:
         "parameters": parameters if args.per_case else parameters["all"],
         "scenarios": scenarios_out,
         "worst": {"baseline": _worst(all_base), "tuned": _worst(all_tuned)},
-        "feasible": {name: r[1].result.feasible for name, r in results.items()},
+        "problem": args.problem,
+        "feasible": {name: r[1].feasible for name, r in results.items()},
         "chosen": {name: r[1].chosen for name, r in results.items()},
-        "start": "designed" if args.law == "free_form_stop" and args.design else "default",
+        "start": ("tail shape" if args.problem == "shortest-stop" else "designed"
+                  if args.law == "free_form_stop" and args.design else "default"),
         "wall_time_s": wall,
     }
     outputs.json(os.path.join(args.out, "summary.json"), summary, "--out")
@@ -143,6 +187,43 @@ def main(args) -> int:
     def peak(m):
         return max(m["car1_peak_acceleration"], m["car2_peak_acceleration"])
 
-    print(f"worst peak car acceleration: baseline {peak(w['baseline']):.3f} -> tuned "
-          f"{peak(w['tuned']):.3f} m/s^2 ({wall:.0f} s); wrote {args.out}")
+    def stop(m):
+        return max(m["car1_stop_distance"], m["car2_stop_distance"])
+
+    if args.problem == "shortest-stop":
+        jerk = max(w["tuned"]["car1_peak_jerk"], w["tuned"]["car2_peak_jerk"])
+        print(f"worst stop distance: {stop(w['tuned']):.3f} m (peak car acceleration "
+              f"{peak(w['tuned']):.3f} m/s^2, jerk {jerk:.3f} m/s^3; feasible "
+              f"{all(summary['feasible'].values())}; {wall:.0f} s); wrote {args.out}")
+    else:
+        print(f"worst peak car acceleration: baseline {peak(w['baseline']):.3f} -> "
+              f"tuned {peak(w['tuned']):.4f} m/s^2 ({wall:.0f} s); wrote {args.out}")
     return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class _Run:
+    law: object
+    feasible: bool
+    chosen: str
+    history: dict  # for plot_convergence: step, objective, max_violation
+
+
+def _run_problem(args, scen) -> _Run:
+    """Call the library for the chosen problem (no decisions of its own)."""
+    if args.problem == "shortest-stop":
+        res = shortest_stop(scen, coefficients=args.coefficients,
+                            durations=args.stop_durations, iterations=args.polish,
+                            max_acceleration=args.max_acceleration,
+                            max_jerk=args.max_jerk, min_tension=args.min_tension)
+        h = res.history
+        return _Run(res.law, res.feasible, f"SLP at T = {res.duration:g} s", {
+            "step": [r["iteration"] for r in h],
+            "objective": [r["distance"] for r in h],
+            "max_violation": [r["violation"] - 1.0 for r in h]})
+    run = tune_stop(scen, law=args.law, max_distance=args.max_distance,
+                    min_tension=args.min_tension, max_residual=args.max_residual,
+                    design=args.design, coefficients=args.coefficients,
+                    steps=args.steps, learning_rate=args.learning_rate,
+                    polish=args.polish, progress=False if args.quiet else None)
+    return _Run(run.law, run.feasible, run.chosen, run.result.history)

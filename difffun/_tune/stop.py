@@ -4,6 +4,7 @@ best designed stop (or a plain start), tune with Adam, keep whichever is better.
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Sequence
 
 import jax.numpy as jnp
@@ -12,6 +13,7 @@ import optax
 from .. import _laws
 from .._errors import DifffunInputError, did_you_mean
 from .._scenario import LAW_KINDS, Scenario, law_from_table
+from .polish import PolishResult, polish_min_peak
 from .tune import (
     TuneResult,
     design_free_form_stop,
@@ -57,10 +59,17 @@ class StopTuning:
     Attributes:
         law: the chosen law (the tuned one, or the start where tuning did not improve
             on a feasible start).
-        chosen: ``"tuned"`` or ``"design"``.
+        chosen: ``"tuned"`` or ``"design"``, with ``" + SLP"`` where the minimax
+            polish improved it.
         start: the starting law; ``start_worst``: its worst metrics (as
             ``worst_of_batch``), None for a plain start.
         result: the :class:`~difffun.TuneResult` of the Adam run.
+        polish: the :class:`~difffun.PolishResult` of the SLP polish (None without).
+        before_polish: the law before the polish, and ``before_polish_worst`` its
+            worst metrics (as ``worst_of_batch``).
+        design_table: the design search's table (None for a plain start).
+        times: wall times, s: ``design``, ``tuned`` (design + Adam), ``total``.
+        feasible: whether ``law`` meets every limit (as measured for the choice).
     """
 
     law: object
@@ -68,6 +77,12 @@ class StopTuning:
     start: object
     start_worst: list | None
     result: TuneResult
+    polish: PolishResult | None = None
+    before_polish: object = None
+    before_polish_worst: list | None = None
+    design_table: list | None = None
+    times: dict = dataclasses.field(default_factory=dict)
+    feasible: bool = False
 
 
 def tune_stop(
@@ -81,6 +96,8 @@ def tune_stop(
     coefficients: int = 30,
     steps: int = 60,
     learning_rate: float = 0.01,
+    polish: int = 15,
+    dt_save: float = 0.02,
     progress: bool | None = None,
 ) -> StopTuning:
     """Lowest worst-case peak car acceleration over ``scenarios`` (law on car 1) with
@@ -88,11 +105,14 @@ def tune_stop(
     residual oscillation ≤ ``max_residual`` (m).
 
     For ``law="free_form_stop"`` with ``design`` the start is the best designed stop
-    (:func:`~difffun.design_free_form_stop`, ``coefficients`` B-spline weights),
-    otherwise :func:`starting_law`. Then :func:`~difffun.tune` with Adam (``steps``,
-    cosine decay from ``learning_rate`` to a tenth). A feasible designed start that
-    tuning did not improve on (measured at a 10 ms grid) is kept: ``chosen`` says which.
-    ``progress`` as for :func:`~difffun.tune`.
+    (:func:`~difffun.design_free_form_stop`, ``coefficients`` B-spline weights, at a
+    distance 0.1 m inside the limit), otherwise :func:`starting_law`. Then
+    :func:`~difffun.tune` with Adam (``steps``, cosine decay from ``learning_rate`` to
+    a tenth, samples every ``dt_save`` s). A feasible designed start that tuning did
+    not improve on is kept. Then, for a ``free_form_stop``, ``polish`` iterations of
+    the minimax SLP (:func:`~difffun.polish_min_peak`; 0 for none), kept where it is
+    measured feasible and lower. Every comparison is measured at a 10 ms grid;
+    ``chosen`` says which law won. ``progress`` as for :func:`~difffun.tune`.
     """
     if not max_distance > 0:
         raise DifffunInputError(f"max_distance must be > 0 m; got {max_distance}")
@@ -100,27 +120,49 @@ def tune_stop(
         raise DifffunInputError("coefficients must be >= 1 (B-spline weights)")
     if steps < 0 or not learning_rate > 0:
         raise DifffunInputError("steps must be >= 0 and learning_rate > 0")
+    if polish < 0:
+        raise DifffunInputError(f"polish must be >= 0 SLP iterations; got {polish}")
 
     def feasible(m):  # on worst_of_batch's metrics
         return m[1] <= max_distance and m[2] >= min_tension and m[3] <= max_residual
 
+    t0 = time.perf_counter()
+    params, v0 = stack_scenarios(scenarios)
+
+    def worst(lw):
+        return [float(x) for x in worst_of_batch(_run_batch(lw, params, v0,
+                                                            dt_save=0.01))]
+
     designed = law == "free_form_stop" and design
+    table = None
     if designed:
-        law0, m0, _ = design_free_form_stop(
-            scenarios, coefficients, distances=(0.995 * max_distance,),
-            feasible=feasible)
+        target = max_distance - 0.1 if max_distance > 1.0 else 0.995 * max_distance
+        law0, m0, table = design_free_form_stop(
+            scenarios, coefficients, distances=(target,), feasible=feasible)
     else:
         law0, m0 = starting_law(law, 3.0, max_distance, coefficients), None
+    t_design = time.perf_counter() - t0
     problem = min_peak_acceleration_problem(max_distance, min_tension, max_residual)
     schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), 0.1)
     res = tune(law0, scenarios, problem, steps=steps, optimizer=optax.adam(schedule),
-               progress=progress)
+               dt_save=dt_save, progress=progress)
+    best, chosen = res.law, "tuned"
     if designed:
-        params, v0 = stack_scenarios(scenarios)
-        mt = [float(x) for x in worst_of_batch(_run_batch(res.law, params, v0,
-                                                          dt_save=0.01))]
+        mt = worst(res.law)
         ok_t, ok_0 = bool(mt[5]) and feasible(mt), bool(m0[5]) and feasible(m0)
         if ok_0 and (not ok_t or m0[0] < mt[0]):
-            return StopTuning(law0, "design", law0, m0,
-                              dataclasses.replace(res, law=law0, feasible=True))
-    return StopTuning(res.law, "tuned", law0, m0, res)
+            best, chosen = law0, "design"
+            res = dataclasses.replace(res, law=law0, feasible=True)
+    t_tuned = time.perf_counter() - t0
+    before, pol, ok = best, None, bool(res.feasible)
+    m_before = worst(best) if polish > 0 or designed else None
+    if polish > 0 and isinstance(best, _laws.FreeFormStop):
+        pol = polish_min_peak(best, scenarios, iterations=polish,
+                              max_distance=max_distance, min_tension=min_tension,
+                              max_residual=max_residual)
+        mp = worst(pol.law)
+        if feasible(mp) and mp[0] < m_before[0]:
+            best, chosen, ok = pol.law, chosen + " + SLP", True
+    times = {"design": t_design, "tuned": t_tuned, "total": time.perf_counter() - t0}
+    return StopTuning(best, chosen, law0, m0, res, pol, before, m_before, table, times,
+                      ok)

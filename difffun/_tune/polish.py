@@ -1,0 +1,304 @@
+"""Minimax polish and the shortest comfortable stop, by sequential linear programming.
+
+Gradient descent (:func:`~difffun.tune`) lowers a *smooth* maximum of the peaks; the
+figures that count are the *true* maxima over the samples, set by a few samples. The
+two routines here work on those samples directly. The law is a B-spline deceleration
+whose N weights w = softplus(c) are the variables, with Σw fixed, so the deceleration
+is linear in w and so is the stop distance D = v0·Σwᵢtᵢ/Σw (tᵢ the centre of basis
+i). Each iteration linearises every sample of every scenario through the solve
+(forward mode: ``jax.jacfwd`` with ``diffrax.ForwardMode``, one tangent per weight),
+solves a linear programme inside a trust region |Δw| ≤ r·max w (SciPy's HiGHS, with
+one heavily penalised elastic slack in case the linearised constraints cannot all
+hold), re-simulates, and keeps the step only if it is *measured* better; the trust
+radius halves on a rejection and grows by 1.5 on an acceptance.
+
+* :func:`polish_min_peak`: "min the worst peak car acceleration s.t. stop distances,
+  tensions and residuals within their limits" for a tuned ``FreeFormStop``.
+* :func:`shortest_stop`: "min the stop distance s.t. peak car acceleration, peak car
+  jerk and tensions within their limits", from a designed start shape with a slow
+  ramp-in and a long ramp-down (:func:`tail_shape`), at each of a few fixed law
+  durations; the shortest feasible result is kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import _laws
+from .._engine.solve import SolverOptions
+from .._errors import DifffunInputError
+from .._objectives import metrics
+from .._scenario import Scenario
+from .tune import _smoothstep, fit_free_form_stop, run_batch, stack_scenarios
+
+__all__ = ["PolishResult", "polish_min_peak", "shortest_stop", "tail_shape"]
+
+
+@dataclasses.dataclass(frozen=True)
+class PolishResult:
+    """What an SLP run reached.
+
+    Attributes:
+        law: a :class:`~difffun.FreeFormStop` with the reached weights.
+        value: the objective measured at the end: the worst peak car acceleration
+            (m/s², :func:`polish_min_peak`) or the stop distance (m,
+            :func:`shortest_stop`).
+        feasible: whether the measured limits hold.
+        duration: the law's duration T, s (fixed during the run).
+        start: the law the run started from.
+        history: one dict per iteration (value, feasible / violation, accepted, the
+            trust radius).
+    """
+
+    law: object
+    value: float
+    feasible: bool
+    duration: float
+    start: object
+    history: list
+
+
+def _common_speed(scenarios) -> tuple:
+    params, v0 = stack_scenarios(list(scenarios))
+    speeds = np.unique(np.asarray(v0))
+    if speeds.size != 1:
+        raise DifffunInputError(
+            "the SLP polish needs one initial speed for every scenario (the stop "
+            f"distance is linear in the weights only then); got {speeds.tolist()} m/s")
+    return params, v0, float(speeds[0])
+
+
+def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
+    """One trust-region LP in (Δw, extra variables ≥ 0) with ΣΔw = 0: (Δw or None,
+    HiGHS's status)."""
+    from scipy.optimize import linprog  # SciPy (with jax); lazily: a slow import
+
+    n = w.size
+    lo = np.maximum(-r * w.max(), 1e-3 * w.max() - w)
+    bounds = [*zip(lo, np.full(n, r * w.max()), strict=True)] + [(0.0, None)] * n_extra
+    lp = linprog(cost, A_ub=a_ub, b_ub=b_ub,
+                 A_eq=np.concatenate([np.ones(n), np.zeros(n_extra)])[None], b_eq=[0.0],
+                 bounds=bounds, method="highs")
+    return (None if lp.status != 0 else lp.x[:n]), int(lp.status)
+
+
+def _weights_law(w):
+    return jnp.log(jnp.expm1(jnp.asarray(w)))
+
+
+def polish_min_peak(
+    law, scenarios: Sequence[Scenario], *, iterations: int = 15, radius: float = 0.05,
+    dt_save: float = 0.01, max_distance: float = 18.0, min_tension: float = 5e3,
+    max_residual: float = 5e-3, margins=(0.005, 500.0, 3e-4),
+) -> PolishResult:
+    """Lower the worst peak car acceleration of a ``FreeFormStop`` over ``scenarios``
+    (law on car 1) by SLP, keeping its duration: every ``dt_save`` sample of both cars'
+    acceleration is a row, the stop distances (≤ ``max_distance`` − margins[0], m),
+    tensions (≥ ``min_tension`` + margins[1], N) and residual amplitudes
+    (≤ ``max_residual`` − margins[2], m) are linearised constraints; a step is kept
+    only if measured feasible on the true limits and lower. Stops early when the trust
+    radius falls below 1e-3."""
+    if not isinstance(law, _laws.FreeFormStop):
+        raise DifffunInputError("polish_min_peak polishes a FreeFormStop law; got "
+                                f"{type(law).__name__}")
+    params, v0, speed = _common_speed(scenarios)
+    opts = SolverOptions(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
+    duration = float(law.end_time(speed))
+    n = law.coefficients.shape[0]
+
+    def outputs(w):
+        s = run_batch(_laws.FreeFormDeceleration(_weights_law(w), duration), params,
+                      v0, dt_save=dt_save, options=opts)
+        m = metrics(s)
+        acc = jnp.stack([s.car1_acceleration, s.car2_acceleration]).reshape(-1)
+        ten = jnp.minimum(s.wire1_tension, s.wire2_tension).reshape(-1)
+        dist = jnp.stack([m["car1_stop_distance"], m["car2_stop_distance"]]).reshape(-1)
+        res = jnp.stack([m["car1_residual_amplitude"],
+                         m["car2_residual_amplitude"]]).reshape(-1)
+        return (acc, ten, dist, res), jnp.all(s.ok)
+
+    fwd = jax.jit(outputs)
+    jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
+
+    def measure(w):
+        (acc, ten, dist, res), ok = fwd(jnp.asarray(w))
+        y = tuple(np.asarray(q) for q in (acc, ten, dist, res))
+        feas = bool(ok) and (y[1].min() >= min_tension and y[2].max() <= max_distance
+                             and y[3].max() <= max_residual)
+        return y, feas, float(np.abs(y[0]).max())
+
+    w = np.asarray(jax.nn.softplus(law.coefficients))
+    y, feas, peak = measure(w)
+    history = [{"iteration": 0, "peak_acceleration": peak, "feasible": feas,
+                "accepted": True, "radius": radius}]
+    r = radius
+    for it in range(1, iterations + 1):
+        G = [np.asarray(g) for g in jac(jnp.asarray(w))]
+        acc, ten, dist, res = y
+        sel = np.abs(acc) > 0.6 * peak  # the rows that can become the peak
+        rows = [np.hstack([G[0][sel], -np.ones((sel.sum(), 1))]),
+                np.hstack([-G[0][sel], -np.ones((sel.sum(), 1))])]
+        rhs = [-acc[sel], acc[sel]]
+        limited = [(-G[1], ten - (min_tension + margins[1]), ten < 3 * min_tension),
+                   (G[2], (max_distance - margins[0]) - dist, np.ones(dist.size, bool)),
+                   (G[3], (max_residual - margins[2]) - res, np.ones(res.size, bool))]
+        elastic = []
+        for g, b, keep in limited:
+            rows.append(np.hstack([g[keep], np.zeros((keep.sum(), 1))]))
+            rhs.append(b[keep])
+            elastic.append(np.full(keep.sum(), -1.0))
+        e_col = np.concatenate([np.zeros(2 * sel.sum()), *elastic])[:, None]
+        a_ub = np.hstack([np.concatenate(rows), e_col])
+        step, status = _trust_lp(np.concatenate([np.zeros(n), [1.0, 1e3]]), a_ub,
+                                 np.concatenate(rhs), w, r, 2)
+        if step is None:
+            r *= 0.5
+            history.append({"iteration": it, "accepted": False, "radius": r,
+                            "lp_status": status})
+            continue
+        y_new, feas_new, peak_new = measure(w + step)
+        better = feas_new and (not feas or peak_new < peak)
+        history.append({"iteration": it, "peak_acceleration": peak_new,
+                        "feasible": feas_new, "accepted": better, "radius": r})
+        if better:
+            w, y, feas, peak = w + step, y_new, feas_new, peak_new
+            r = min(1.5 * r, 0.3)
+        else:
+            r *= 0.5
+        if r < 1e-3:  # converged: steps this small no longer change the peak
+            break
+    c = _weights_law(w)
+    distance = float(_laws.FreeFormDeceleration(c, duration).travel(speed))
+    return PolishResult(_laws.FreeFormStop(c, distance), peak, feas, duration, law,
+                        history)
+
+
+def tail_shape(eps: float, plateau: float, tau: float, k: float, v0: float,
+               n: int = 6001):
+    """Samples (t s, deceleration m/s²) and the stop distance (m) of the start shape of
+    :func:`shortest_stop`: a C2 smooth step over ``eps`` s, a plateau of ``plateau``
+    s, and a ramp-down over ``tau`` s as (1 − x)^k (1 + kx), x ∈ [0, 1] (C1 at its
+    start, ∝ (T − t)^k at the end), normalised to ∫a dt = v0. The deceleration tapers
+    to nearly zero while the car still creeps, so the friction release at the stop is
+    slow."""
+    t_end = eps + plateau + tau
+    t = np.linspace(0.0, t_end, n)
+    x = np.clip((t - eps - plateau) / tau, 0.0, 1.0)
+    a = np.asarray(_smoothstep(t / eps)) * (1 - x) ** k * (1 + k * x)
+    a = a * v0 / np.trapezoid(a, t)
+    return t, a, float(np.trapezoid(t * a, t))
+
+
+def _stop_slp(params, v0, speed, n, duration, *, iterations, limits, margins, radius,
+              dt_save, start):
+    """One :func:`shortest_stop` run at a fixed law duration T."""
+    max_acc, max_jerk, min_tension = limits
+    opts = SolverOptions(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
+
+    def outputs(w):
+        s = run_batch(_laws.FreeFormDeceleration(_weights_law(w), duration), params,
+                      v0, dt_save=dt_save, options=opts)
+        y = jnp.stack([s.car1_acceleration, s.car2_acceleration, s.car1_jerk,
+                       s.car2_jerk, jnp.minimum(s.wire1_tension, s.wire2_tension)])
+        return y, jnp.all(s.ok)
+
+    fwd = jax.jit(outputs)
+    jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
+    centres = (np.arange(n) + 2) * duration / (n + 3)
+
+    def distance(w):
+        return speed * float(np.sum(w * centres) / np.sum(w))
+
+    def measure(w):
+        y, ok = fwd(jnp.asarray(w))
+        y = np.asarray(y)
+        acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
+        viol = max(acc / max_acc, jerk / max_jerk, min_tension / max(ten, 1.0))
+        return y, bool(ok), viol, (float(acc), float(jerk), float(ten))
+
+    t, a, d = tail_shape(*start, v0=speed)
+    stretch = duration / t[-1]
+    start_law = fit_free_form_stop(t * stretch, a, n, d * stretch)
+    w = np.asarray(jax.nn.softplus(start_law.coefficients))
+    total = w.sum()  # fixed: every step keeps Σw
+    y, ok, viol, vals = measure(w)
+    cur = (ok and viol <= 1.0, distance(w), viol)
+    history = [{"iteration": 0, "distance": cur[1], "violation": viol,
+                "peak_acceleration": vals[0], "peak_jerk": vals[1],
+                "min_tension": vals[2], "accepted": True, "radius": radius}]
+    targets = (max_acc - margins[0], max_jerk - margins[1], min_tension + margins[2])
+    r = radius
+    for it in range(1, iterations + 1):
+        G = np.asarray(jac(jnp.asarray(w)))
+        rows, rhs = [], []
+        for q, lim in ((slice(0, 2), targets[0]), (slice(2, 4), targets[1])):
+            yy, gg = y[q].reshape(-1), G[q].reshape(-1, n)
+            sel = np.abs(yy) > 0.5 * lim  # the rows that can become active
+            rows += [gg[sel], -gg[sel]]
+            rhs += [lim - yy[sel], lim + yy[sel]]
+        yy, gg = y[4].reshape(-1), G[4].reshape(-1, n)
+        sel = yy < 3 * targets[2]
+        rows.append(-gg[sel])
+        rhs.append(yy[sel] - targets[2])
+        a_ub = np.concatenate(rows)
+        a_ub = np.hstack([a_ub, -np.ones((a_ub.shape[0], 1))])
+        step, _ = _trust_lp(np.concatenate([speed * centres / total, [1e3]]), a_ub,
+                            np.concatenate(rhs), w, r, 1)
+        if step is None:
+            r *= 0.5
+            continue
+        y_new, ok_new, viol_new, vals = measure(w + step)
+        d_new = distance(w + step)
+        feas_new = ok_new and viol_new <= 1.0
+        better = ok_new and ((feas_new and (not cur[0] or d_new < cur[1]))
+                             or (not cur[0] and not feas_new and viol_new < cur[2]))
+        history.append({"iteration": it, "distance": d_new, "violation": viol_new,
+                        "peak_acceleration": vals[0], "peak_jerk": vals[1],
+                        "min_tension": vals[2], "accepted": better, "radius": r})
+        if better:
+            w, y, cur = w + step, y_new, (feas_new, d_new, viol_new)
+            if feas_new:
+                r = min(1.5 * r, 0.3)
+        else:
+            r *= 0.5
+    law = _laws.FreeFormStop(_weights_law(w), cur[1])
+    return PolishResult(law, cur[1], cur[0], duration, start_law, history), cur[2]
+
+
+def shortest_stop(
+    scenarios: Sequence[Scenario], *, coefficients: int = 20,
+    durations: Sequence[float] = (12.0, 13.0), iterations: int = 40,
+    max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3,
+    margins=(0.01, 0.03, 500.0), radius: float = 0.1, dt_save: float = 0.01,
+    start=(2.5, 0.5, 8.0, 3),
+) -> PolishResult:
+    """The shortest comfortable stop over ``scenarios`` (law on car 1): the least stop
+    distance (m) with every car's peak acceleration ≤ ``max_acceleration`` (m/s²),
+    peak jerk ≤ ``max_jerk`` (m/s³) and both tensions ≥ ``min_tension`` (N).
+
+    For each law duration T in ``durations`` (s): start from :func:`tail_shape`
+    (``start`` = ramp-in s, plateau s, ramp-down s, exponent) stretched to T and fitted
+    by ``coefficients`` B-spline weights, then ``iterations`` SLP steps on every
+    ``dt_save`` sample of both cars' acceleration and jerk and both tensions, with the
+    limits tightened by ``margins`` (m/s², m/s³, N) for the LP; each step re-simulated
+    and kept only if measured better (feasible and shorter, or less violating). The
+    shortest feasible result is returned (the least violating if none is feasible).
+    """
+    if not durations or any(not T > 0 for T in durations):
+        raise DifffunInputError("shortest_stop: durations must be > 0 s")
+    if coefficients < 4 or iterations < 0:
+        raise DifffunInputError("shortest_stop: coefficients >= 4 and iterations >= 0")
+    params, v0, speed = _common_speed(scenarios)
+    runs = [_stop_slp(params, v0, speed, coefficients, float(T), iterations=iterations,
+                      limits=(max_acceleration, max_jerk, min_tension), margins=margins,
+                      radius=radius, dt_save=dt_save, start=start) for T in durations]
+    feasible = [r for r, _ in runs if r.feasible]
+    if feasible:
+        return min(feasible, key=lambda r: r.value)
+    return min(runs, key=lambda rv: rv[1])[0]
