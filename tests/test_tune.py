@@ -306,13 +306,16 @@ def test_min_peak_polish_never_returns_a_worse_law(tmp_path, capsys, designed_st
 
 
 def test_shortest_stop_meets_its_limits_and_shortens_the_start():
-    """df.shortest_stop on one scenario (case C, 150 passengers), few weights and SLP
-    steps: its feasibility is what re-simulating says (here, at the same grid), and
+    """df.shortest_stop on one scenario (case A, 150 passengers: v0 = -3 m/s, the other
+    direction), few weights and SLP steps: a positive stop distance; its feasibility
+    is what re-simulating says (here, at the same grid), and
     each kept step is better: shorter from a feasible start, less violating from an
     infeasible one (this start, with 8 weights, is infeasible and becomes feasible)."""
-    scen = [df.Scenario(*df.paper_case("C", passengers_1=150.0))]
+    scen = [df.Scenario(*df.paper_case("A", passengers_1=150.0))]
+    assert float(scen[0].initial_speed) < 0
     res = df.shortest_stop(scen, coefficients=8, durations=(12.0,), iterations=3)
     assert isinstance(res.law, df.FreeFormStop) and res.duration == 12.0
+    assert float(res.law.distance) > 0 and res.value > 0
     sol = df.run_batch(res.law, *df.stack_scenarios(scen), dt_save=0.01)
     m = df.metrics(sol)
     peak = float(jnp.max(jnp.maximum(m["car1_peak_acceleration"],
@@ -333,7 +336,7 @@ def test_shortest_stop_meets_its_limits_and_shortens_the_start():
 
 def test_slp_routines_refuse_bad_input():
     scen = [df.Scenario(*df.paper_case("C")),
-            df.Scenario(df.paper_case("C")[0], 2.0)]
+            df.Scenario(df.paper_case("C")[0], -2.0)]
     with pytest.raises(df.DifffunInputError, match="one initial speed"):
         df.shortest_stop(scen, iterations=0)
     with pytest.raises(df.DifffunInputError, match="polishes a FreeFormStop"):

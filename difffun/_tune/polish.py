@@ -65,11 +65,13 @@ class PolishResult:
 
 
 def _common_speed(scenarios) -> tuple:
+    """The stacked scenarios and their one initial speed |v0| (m/s; the direction of
+    travel may differ: a law is of the speed's magnitude)."""
     params, v0 = stack_scenarios(list(scenarios))
-    speeds = np.unique(np.asarray(v0))
+    speeds = np.unique(np.abs(np.asarray(v0)))
     if speeds.size != 1:
         raise DifffunInputError(
-            "the SLP polish needs one initial speed for every scenario (the stop "
+            "the SLP polish needs one initial speed |v0| for every scenario (the stop "
             f"distance is linear in the weights only then); got {speeds.tolist()} m/s")
     return params, v0, float(speeds[0])
 
