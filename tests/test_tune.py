@@ -4,6 +4,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 import difffun as df
@@ -365,3 +366,33 @@ def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
     assert "worst stop distance" in stdout
     assert df.load_scenario(str(out / "law_C.toml")).on == "car1"
     assert (out / "convergence_C.png").stat().st_size > 10_000
+
+
+def test_gradient_mode_is_chosen_by_the_parameter_count():
+    """difffun's tuners (tune, tune_gains, the crane's tune) take gradients forward for
+    up to 32 parameters (diffrax.ForwardMode), reverse above, unless the caller's
+    options name an adjoint; both modes give the same value, aux and gradient."""
+    import diffrax
+
+    from difffun._tune import loop  # the shared mode choice (internal, on purpose)
+
+    mode, opts = loop.gradient_mode(5, df.SolverOptions(rtol=1e-8))
+    assert mode == "forward" and isinstance(opts.adjoint, diffrax.ForwardMode)
+    assert opts.rtol == 1e-8
+    mode, opts = loop.gradient_mode(33, df.SolverOptions())
+    assert mode == "reverse" and opts.adjoint is None
+    mode, _ = loop.gradient_mode(
+        5, df.SolverOptions(adjoint=diffrax.RecursiveCheckpointAdjoint()))
+    assert mode == "reverse"
+
+    def fn(u, scale):
+        return scale * jnp.sum(jnp.sin(u[0]) * u[1]), {"first": u[0][0]}
+
+    u = [jnp.array([0.3, -1.2, 2.0]), jnp.array(1.7)]
+    (vf, af), gf = loop.value_and_grad(fn, "forward")(u, 2.0)
+    (vr, ar), gr = loop.value_and_grad(fn, "reverse")(u, 2.0)
+    assert float(vf) == float(vr) and float(af["first"]) == 0.3
+    for a, b in zip(gf, gr, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-14)
+    with pytest.raises(df.DifffunInputError, match="'sideways'"):
+        loop.value_and_grad(fn, "sideways")

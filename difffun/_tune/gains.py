@@ -16,7 +16,7 @@ from .._engine.drives import AbstractDrive
 from .._engine.simulate import simulate
 from .._engine.solve import SolverOptions
 from .._errors import DifffunInputError, SimulationError
-from .loop import descend, log_split
+from .loop import descend, gradient_mode, log_split, value_and_grad
 from .tune import stack_scenarios
 
 __all__ = ["tune_gains"]
@@ -62,6 +62,8 @@ def tune_gains(
         steps: optimiser steps; optimizer: an optax transformation of the log gains
             (Adam 0.05 by default).
         duration, dt_save, options: of each simulation (s, s, solver settings).
+            The gradient goes in forward mode (``diffrax.ForwardMode``, one tangent
+            per gain) unless ``options`` sets another adjoint.
         progress: a progress bar on stderr (tqdm): True, False, or None for when
             stderr is a terminal.
         callback: called as ``callback(k, gains, row)`` after every step's evaluation
@@ -84,10 +86,12 @@ def tune_gains(
     if bad:
         raise DifffunInputError(f"tune_gains: gains must be positive finite numbers; "
                                 f"got {', '.join(f'{n}={gains[n]!r}' for n in bad)}")
-    options = options or SolverOptions(rtol=1e-7, atol=1e-7)
     optimizer = optimizer or optax.adam(0.05)
     params, v0 = stack_scenarios(scenarios)
     u0, to_gains = log_split(start)
+    n_params = sum(int(jnp.size(x)) for x in u0)
+    mode, options = gradient_mode(n_params, options or SolverOptions(rtol=1e-7,
+                                                                     atol=1e-7))
 
     def objective(u):
         drive = drive_of(to_gains(u))
@@ -102,7 +106,7 @@ def tune_gains(
         return loss(sols), jnp.all(sols.ok)
 
     run = descend(
-        eqx.filter_jit(jax.value_and_grad(objective, has_aux=True)), u0, optimizer,
+        eqx.filter_jit(value_and_grad(objective, mode)), u0, optimizer,
         steps, _assess, on_nonfinite="stop", name="gain tuning", progress=progress,
         describe=lambda r: f"loss {r['loss']:.5g}",
         callback=None if callback is None

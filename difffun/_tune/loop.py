@@ -27,6 +27,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -36,7 +37,51 @@ import optax
 from .._errors import DifffunInputError, DifffunWarning, NonFiniteGradientWarning
 from .._progress import progress_bar
 
-__all__ = ["Descent", "descend", "log_split"]
+__all__ = ["Descent", "descend", "log_split", "gradient_mode", "value_and_grad",
+           "FORWARD_MODE_MAX_PARAMETERS"]
+
+#: Up to this many parameters, difffun's own tuners take gradients in forward mode
+#: (``jax.jacfwd`` through ``diffrax.ForwardMode``: one tangent per parameter, no
+#: stored trajectory); above it, reverse mode. Measured in bench_simulate.py: for 17
+#: law parameters forward mode costs a third of reverse mode.
+FORWARD_MODE_MAX_PARAMETERS = 32
+
+
+def gradient_mode(n_params: int, options=None) -> tuple[str, Any]:
+    """The gradient mode for ``n_params`` parameters and the solver options to use
+    with it: ``("forward", options with diffrax.ForwardMode())`` for up to
+    :data:`FORWARD_MODE_MAX_PARAMETERS` parameters, else ``("reverse", options)``.
+    An adjoint the caller set in ``options`` decides instead (ForwardMode: forward;
+    any other: reverse). ``options`` may be None (then only the mode is chosen)."""
+    adjoint = None if options is None else options.adjoint
+    if adjoint is None:
+        mode = "forward" if n_params <= FORWARD_MODE_MAX_PARAMETERS else "reverse"
+        if mode == "forward" and options is not None:
+            options = dataclasses.replace(options, adjoint=diffrax.ForwardMode())
+        return mode, options
+    return ("forward" if isinstance(adjoint, diffrax.ForwardMode) else "reverse",
+            options)
+
+
+def value_and_grad(fn: Callable, mode: str) -> Callable:
+    """``fn(u, *args) -> (value, aux)`` as ``(u, *args) -> ((value, aux), d value/du)``
+    in ``mode`` (``"forward"``: ``jax.jacfwd``, the value and aux from the same
+    primal evaluation; ``"reverse"``: ``jax.value_and_grad``)."""
+    if mode == "reverse":
+        return jax.value_and_grad(fn, has_aux=True)
+    if mode != "forward":
+        raise DifffunInputError(f"gradient mode must be 'forward' or 'reverse'; got "
+                                f"{mode!r}")
+
+    def forward(u, *args):
+        def primal(uu):
+            value, aux = fn(uu, *args)
+            return value, (value, aux)
+
+        grad, (value, aux) = jax.jacfwd(primal, has_aux=True)(u)
+        return (value, aux), grad
+
+    return forward
 
 
 def log_split(tree) -> tuple[list, Callable]:

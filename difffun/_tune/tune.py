@@ -13,7 +13,6 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -27,7 +26,7 @@ from .._laws import AbstractMotionLaw, FreeFormStop
 from .._laws.free_form import _PIECES
 from .._plant.params import FunicularParams
 from .._scenario import Scenario
-from .loop import descend, log_split
+from .loop import descend, gradient_mode, log_split, value_and_grad
 
 __all__ = [
     "Constraint",
@@ -379,7 +378,8 @@ class TuningObjective:
       ok)``; ``lam`` is one multiplier array (per scenario) for each constraint.
     * ``value_and_grad(u, lam, mu) -> ((L, aux), dL/du)``: forward mode
       (``jax.jacfwd`` with ``diffrax.ForwardMode``) for up to 32 parameters, else
-      reverse mode.
+      reverse mode (:func:`~difffun._tune.loop.gradient_mode`; an adjoint set in
+      ``options`` decides instead).
     * ``u0``, ``to_law(u)``, ``n_scenarios``, ``n_params``, ``weights``.
     """
 
@@ -405,12 +405,8 @@ def tuning_objective(
         jnp.asarray(weights))
     u0, to_law = log_split(law)
     n_params = sum(int(np.size(x)) for x in u0)
-    forward_mode = n_params <= 32
-    if options is None:
-        options = SolverOptions(
-            rtol=1e-7, atol=1e-7,
-            adjoint=diffrax.ForwardMode() if forward_mode else None,
-        )
+    mode, options = gradient_mode(
+        n_params, SolverOptions(rtol=1e-7, atol=1e-7) if options is None else options)
     report_obj = problem.report or problem.objective
 
     def evaluate(u):
@@ -438,14 +434,8 @@ def tuning_objective(
             )
         return fa + pen, (true_f, true_g, true_v, g, ok)
 
-    if forward_mode:
-        def value_and_grad(u, lam, mu_):
-            L, aux = lagrangian(u, lam, mu_)
-            grad = jax.jacfwd(lambda uu: lagrangian(uu, lam, mu_)[0])(u)
-            return (L, aux), grad
-    else:
-        value_and_grad = jax.value_and_grad(lagrangian, has_aux=True)
-    return TuningObjective(lagrangian, value_and_grad, u0, to_law, n_scen, n_params, w)
+    return TuningObjective(lagrangian, value_and_grad(lagrangian, mode), u0, to_law,
+                           n_scen, n_params, w)
 
 
 def _law_assessor(problem, aggregate, weights):

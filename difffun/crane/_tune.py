@@ -30,7 +30,7 @@ from jaxtyping import Array
 
 from .._engine.solve import SolverOptions
 from .._errors import DifffunInputError
-from .._tune.loop import descend
+from .._tune.loop import descend, gradient_mode, value_and_grad
 from ._params import (
     SLIDE_TARGET,
     ActuatorLimits,
@@ -289,6 +289,10 @@ def tuning_loss(
 
 @eqx.filter_jit
 def _value_and_grad(raw, scenarios, limits, weights, t1, n_samples, options):
+    # Few gains: forward mode (diffrax.ForwardMode), unless options set an adjoint.
+    n_params = sum(int(jnp.size(x)) for x in jax.tree_util.tree_leaves(raw))
+    mode, options = gradient_mode(n_params, options)
+
     def loss_of_raw(r):
         return tuning_loss(
             raw_to_gains(r),
@@ -300,7 +304,7 @@ def _value_and_grad(raw, scenarios, limits, weights, t1, n_samples, options):
             options=options,
         )
 
-    (loss, _), grad = jax.value_and_grad(loss_of_raw, has_aux=True)(raw)
+    (loss, _), grad = value_and_grad(loss_of_raw, mode)(raw)
     return loss, grad
 
 
