@@ -9,9 +9,10 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
-from .._errors import DifffunInputError, check, did_you_mean
+from .._errors import DifffunInputError, _is_concrete, check, did_you_mean
 
 __all__ = ["FunicularParams", "PARAM_UNITS", "paper", "paper_case", "CASES", "batch_axes"]
 
@@ -171,26 +172,36 @@ class FunicularParams(eqx.Module):
         """
         if scalar:
             self.check_scalar()
+        # Concrete values are tested with NumPy: the same checks without compiling a
+        # small XLA program per operation, which cost about a second at the first
+        # eager call of a process (every CLI command). Traced: jnp, error_if.
+        concrete = _is_concrete(self)
+        xp = np if concrete else jnp
+
+        def arr(x):
+            return np.asarray(x) if concrete else x
+
         fields = {}
         for name in self.field_names():
             value = getattr(self, name)
+            v = arr(value)
             unit = PARAM_UNITS[name]
             value = check(
                 value,
-                ~jnp.isfinite(value),
+                ~xp.isfinite(v),
                 f"{name} is NaN or infinite; give a finite value in {unit}",
             )
             if name in _POSITIVE:
                 value = check(
                     value,
-                    value <= 0,
+                    v <= 0,
                     f"{name} must be > 0 {unit}; got a value <= 0. Fix the sign or "
                     f"the unit of {name}",
                 )
             elif name in _NONNEGATIVE:
                 value = check(
                     value,
-                    value < 0,
+                    v < 0,
                     f"{name} must be >= 0 {unit}; got a negative value. Fix the sign "
                     f"of {name}",
                 )
@@ -201,14 +212,14 @@ class FunicularParams(eqx.Module):
             fields["gearbox"] = self.gearbox.validated()
         fields["slack_force_scale"] = check(
             self.slack_force_scale,
-            ~(self.slack_force_scale > 0),
+            ~(arr(self.slack_force_scale) > 0),
             "slack_force_scale must be > 0 N (the smoothing of the tension-only wire "
             "law); 100 N is the default",
         )
         slope = fields["slope_angle"]
         fields["slope_angle"] = check(
             slope,
-            jnp.abs(slope) >= jnp.pi / 2,
+            xp.abs(arr(slope)) >= np.pi / 2,
             "slope_angle must be between -pi/2 and pi/2 rad (it is in radians, not "
             "degrees: 7 degrees is 0.12217 rad)",
         )
