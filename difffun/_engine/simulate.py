@@ -147,9 +147,11 @@ def _run(
         p, v0, st = params, v0, model.initial_statics(params, v0)
     else:
         p, v0, st = check_scenario(params, v0, drive, duration)
-    # Sample times as constants (duration and n_samples are static): diffrax checks
-    # a traced save grid at run time with a host callback, and a program with one is
-    # never kept by JAX's persistent compilation cache.
+    # The sample times are a constant of the program (duration and n_samples are
+    # static). (diffrax still checks the save grid at run time with a host callback,
+    # because it multiplies it by a traced direction; a program with a host callback
+    # is never kept by JAX's persistent compilation cache, so simulate's run is
+    # traced and compiled once per process.)
     ts = np.linspace(0.0, duration, n_samples)
     breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
     n_base = drive.initial_state(p, st, v0).shape[0]
