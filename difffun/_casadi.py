@@ -164,7 +164,9 @@ def _trunc(ca, v):
 
 def _convert(ca, x, *, new_dtype, **_):
     # CasADi has one number type: float -> float and bool -> 0/1 are the identity;
-    # float -> int truncates toward zero, as XLA does.
+    # float -> int truncates toward zero, as XLA does; anything -> bool is v != 0.
+    if np.dtype(new_dtype) == np.bool_:
+        return np.vectorize(lambda v: v != 0, otypes=[object])(x)
     if np.issubdtype(new_dtype, np.integer):
         return np.vectorize(lambda v: _trunc(ca, v), otypes=[object])(x)
     return x
@@ -199,7 +201,7 @@ def _dynamic_slice(ca, x, *starts, slice_sizes, **_):
     return out
 
 
-def _gather(ca, x, idx, *, dimension_numbers, slice_sizes, **_):
+def _gather(ca, x, idx, *, dimension_numbers, slice_sizes, mode=None, **_):
     dn = dimension_numbers
     if not (x.ndim == 1 and tuple(dn.collapsed_slice_dims) == (0,)
             and tuple(dn.start_index_map) == (0,) and tuple(dn.offset_dims) == ()
@@ -207,6 +209,15 @@ def _gather(ca, x, idx, *, dimension_numbers, slice_sizes, **_):
         raise DifffunInputError("casadi_dynamics: only 1-D element gathers (x[i]) are "
                                 "supported")
     flat = list(x)
+    if "FILL" in str(mode).upper():  # out of range gives NaN (jnp.take's default)
+        def pick(i):
+            inside = (i >= 0) * (i <= len(flat) - 1)
+            v = _pick(ca, i, flat)
+            if isinstance(inside, ca.SX):
+                return ca.if_else(inside, v, np.nan)
+            return v if bool(inside) else np.nan
+
+        return np.vectorize(pick, otypes=[object])(idx[..., 0])
     return np.vectorize(lambda i: _pick(ca, i, flat), otypes=[object])(idx[..., 0])
 
 
@@ -377,6 +388,10 @@ def _scan(ca, ins, *, jaxpr, length, num_consts, num_carry, reverse, **_):
         ys.append(y)
     if reverse:
         ys.reverse()
+    if not ys and len(jaxpr.jaxpr.outvars if hasattr(jaxpr, "jaxpr") else
+                      jaxpr.outvars) > num_carry:
+        raise DifffunInputError("casadi_dynamics: a scan of length 0 with outputs is "
+                                "not supported")
     stacked = [np.stack([np.asarray(y[k], dtype=object) for y in ys])
                for k in range(len(ys[0]))] if ys and ys[0] else []
     return [*carry, *stacked]
@@ -422,6 +437,11 @@ def _replay(ca, jaxpr, consts, args):
         elif name == "cond":
             outs = _cond(ca, ins, eqn.params["branches"])
         elif name in _RULES:
+            if name in ("and", "or", "not") and any(
+                    v.aval.dtype != np.bool_ for v in eqn.invars):
+                raise DifffunInputError(
+                    f"casadi_dynamics: the drive's program uses the bitwise {name!r} "
+                    "of integers, which has no CasADi translation here")
             outs = [_RULES[name](ca, *ins, **eqn.params)]
             if name == "div" and np.issubdtype(eqn.outvars[0].aval.dtype, np.integer):
                 outs = [np.vectorize(lambda v: _trunc(ca, v), otypes=[object])(outs[0])]

@@ -108,6 +108,8 @@ class OutputSet:
         (:func:`table_format`). A CSV gets its units file :func:`units_sidecar`
         beside it; ``.mat`` and ``.parquet`` files hold their units themselves."""
         fmt = table_format(path)
+        if fmt == "parquet":
+            pyarrow_parquet()  # say now, not after the run, that pyarrow is missing
         cols = {k: np.asarray(v, dtype=float) for k, v in columns.items()}
         used = {k: units[k] for k in cols}
         self.add(path, lambda tmp: _TABLE_WRITERS[fmt](tmp, cols, used), label)

@@ -112,3 +112,29 @@ def test_casadi_refusals_are_named():
         lambda t, s, pp: jnp.sort(jnp.stack([s.x1, s.x2]))[0])
     with pytest.raises(df.DifffunInputError, match="JAX primitive 'sort'"):
         df.export.casadi_dynamics(p, sorted_torque, initial_speed=2.0)
+
+
+def test_casadi_translations_of_the_rarer_primitives():
+    """Conversions to bool, out-of-range gathers in fill mode (NaN, as jnp.take) and a
+    refusal of integers' bitwise operations: a wrong function is never returned."""
+    import jax.numpy as jnp
+
+    p = df.paper_scenario("C").params
+
+    def replay(torque, y):
+        f = df.export.casadi_dynamics(p, df.MotorTorque(torque), initial_speed=3.0)
+        return np.asarray(f(0.0, y)).ravel()
+
+    y = np.array([0.0, 1.0, -0.5, 3.0, 0.0, 3.0])
+    to_bool = lambda t, s, pp: 1e5 * (s.x1 - 0.25).astype(bool).astype(float)  # noqa: E731
+    drive = df.MotorTorque(to_bool)
+    from difffun._plant import model
+    st = model.initial_statics(p, 3.0)
+    ref = np.asarray(drive.vector_field(0.0, y, p, st, 3.0))
+    np.testing.assert_allclose(replay(to_bool, y), ref, rtol=1e-12)
+    table = jnp.array([1.0, 2.0, 3.0])
+    fill = lambda t, s, pp: 1e5 * jnp.take(table, (s.x1 * 0 + 9).astype(int))  # noqa: E731
+    assert np.isnan(replay(fill, y)[1])  # the capstan's acceleration: NaN, as in JAX
+    bitwise = lambda t, s, pp: 1e5 * (s.v1.astype(int) & 1).astype(float)  # noqa: E731
+    with pytest.raises(df.DifffunInputError, match="bitwise 'and'"):
+        replay(bitwise, y)

@@ -171,6 +171,11 @@ def test_parquet_logs_and_trajectories_round_trip_with_units(tmp_path):
     pq.write_table(tbl, tmp_path / "plc.parquet")
     with pytest.raises(df.DifffunInputError, match="'v1' is in 'km/h'"):
         df.read_log(tmp_path / "plc.parquet", columns="time=t,v1=car1_speed")
+    # a writer's own columns (pandas' index) are not logged data
+    pq.write_table(pa.table({"t": log.t, "car1_speed": log["car1_speed"],
+                             "__index_level_0__": np.arange(log.t.size)}),
+                   tmp_path / "pd.parquet")
+    assert df.read_log(tmp_path / "pd.parquet").names == ("car1_speed",)
     pq.write_table(pa.table({"t": [0.0, 1.0, None], "car1_speed": [1.0, 2.0, 3.0]}),
                    tmp_path / "gap.parquet")
     with pytest.raises(df.DifffunInputError, match="'t' has 1 missing values"):
@@ -222,3 +227,11 @@ def test_parquet_without_pyarrow_names_the_extra(tmp_path, monkeypatch):
     with pytest.raises(df.DifffunInputError, match=r"difffun\[parquet\]"):
         _log().to_csv(tmp_path / "x.parquet")
     assert list(tmp_path.iterdir()) == []
+    # the CLI says so before the run: exit 2, one line, nothing written
+    from difffun._cli import main
+
+    scen = tmp_path / "c.toml"
+    scen.write_text('case = "C"\n')
+    assert main(["simulate", str(scen), "--out", str(tmp_path / "o"), "--format",
+                 "parquet"]) == 2
+    assert not (tmp_path / "o").exists()

@@ -21,7 +21,7 @@ from .._engine.solution import COLUMN_UNITS
 from .._errors import DifffunError, DifffunInputError, is_check_failure, one_line
 from .._identify.identify import WINDOW, identify
 from .._identify.logs import parse_noise, read_log, synthetic_log
-from .._io import OutputSet
+from .._io import OutputSet, pyarrow_parquet, table_format
 from .._objectives import METRIC_UNITS
 from .._plant.params import CASES, PARAM_UNITS, check_names
 from .._scenario import load_scenario, paper_scenario
@@ -188,6 +188,9 @@ def _cmd_simulate(args) -> int:
         log = synthetic_log(solutions[name], noise, seed=args.seed or 0, name=label)
         outputs.table(args.log, log.columns(), log.units, "--log")
 
+    if args.format == "parquet" or (args.log is not None
+                                    and table_format(args.log) == "parquet"):
+        pyarrow_parquet()  # a missing optional dependency, said before the run
     if args.log is not None:  # refuse an unwritable log path before the run
 
         OutputSet().add(args.log, None, "--log").check()

@@ -97,13 +97,13 @@ def _check_options(args) -> None:
         args.polish = 40 if shortest else 15
     if args.polish < 0:
         raise DifffunInputError("--polish must be >= 0 SLP iterations")
-    try:
-        args.stop_durations = [float(x) for x in str(args.stop_durations).split(",")
-                               if x.strip()]
-    except ValueError:
-        raise DifffunInputError("--stop-durations: give law durations in s like "
-                                f"12,13; got {args.stop_durations!r}") from None
     if shortest:
+        try:
+            args.stop_durations = [float(x) for x in
+                                   str(args.stop_durations).split(",") if x.strip()]
+        except ValueError:
+            raise DifffunInputError("--stop-durations: give law durations in s like "
+                                    f"12,13; got {args.stop_durations!r}") from None
         if not args.stop_durations or not all(
                 T > 0 and np.isfinite(T) for T in args.stop_durations):
             raise DifffunInputError("--stop-durations must be finite and > 0 s")
@@ -174,6 +174,11 @@ def main(args) -> int:
         "scenarios": scenarios_out,
         "worst": {"baseline": _worst(all_base), "tuned": _worst(all_tuned)},
         "problem": args.problem,
+        "limits": ({"max_acceleration": args.max_acceleration, "max_jerk": args.max_jerk,
+                    "min_tension": args.min_tension}
+                   if args.problem == "shortest-stop" else
+                   {"max_distance": args.max_distance, "min_tension": args.min_tension,
+                    "max_residual": args.max_residual}),
         "feasible": {name: r[1].feasible for name, r in results.items()},
         "chosen": {name: r[1].chosen for name, r in results.items()},
         "start": ("tail shape" if args.problem == "shortest-stop" else "designed"
@@ -216,7 +221,7 @@ def _run_problem(args, scen) -> _Run:
                             durations=args.stop_durations, iterations=args.polish,
                             max_acceleration=args.max_acceleration,
                             max_jerk=args.max_jerk, min_tension=args.min_tension)
-        h = res.history
+        h = [r for r in res.history if r["accepted"]]  # the iterates, not the trials
         return _Run(res.law, res.feasible, f"SLP at T = {res.duration:g} s", {
             "step": [r["iteration"] for r in h],
             "objective": [r["distance"] for r in h],

@@ -368,6 +368,8 @@ def _read_parquet(path, source, rename) -> dict:
             units[field.name] = meta[b"unit"].decode()
     raw = {}
     for name in table.column_names:
+        if name.startswith("__"):  # a writer's own columns (pandas' __index_level_0__)
+            continue
         col = table.column(name)
         if col.null_count:
             _fail(source, f"column {name!r} has {col.null_count} missing values; "

@@ -68,12 +68,20 @@ def _common_speed(scenarios) -> tuple:
     """The stacked scenarios and their one initial speed |v0| (m/s; the direction of
     travel may differ: a law is of the speed's magnitude)."""
     params, v0 = stack_scenarios(list(scenarios))
-    speeds = np.unique(np.abs(np.asarray(v0)))
-    if speeds.size != 1:
+    speeds = np.abs(np.asarray(v0, dtype=float))
+    if speeds.max() - speeds.min() > 1e-9 * speeds.max():
         raise DifffunInputError(
             "the SLP polish needs one initial speed |v0| for every scenario (the stop "
-            f"distance is linear in the weights only then); got {speeds.tolist()} m/s")
+            f"distance is linear in the weights only then); got "
+            f"{np.unique(speeds).tolist()} m/s")
     return params, v0, float(speeds[0])
+
+
+def run_length(duration: float) -> float:
+    """The run (s) the SLP simulates a law of ``duration`` s in: 24 s as the tuning
+    study, or the law plus 6 s of settling for a longer law (so that every car has
+    stopped and its residual is measured)."""
+    return max(24.0, float(duration) + 6.0)
 
 
 def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
@@ -116,7 +124,7 @@ def polish_min_peak(
 
     def outputs(w):
         s = run_batch(_laws.FreeFormDeceleration(_weights_law(w), duration), params,
-                      v0, dt_save=dt_save, options=opts)
+                      v0, dt_save=dt_save, options=opts, duration=run_length(duration))
         m = metrics(s)
         acc = jnp.stack([s.car1_acceleration, s.car2_acceleration]).reshape(-1)
         ten = jnp.minimum(s.wire1_tension, s.wire2_tension).reshape(-1)
@@ -160,9 +168,12 @@ def polish_min_peak(
         step, status = _trust_lp(np.concatenate([np.zeros(n), [1.0, 1e3]]), a_ub,
                                  np.concatenate(rhs), w, r, 2)
         if step is None:
-            r *= 0.5
-            history.append({"iteration": it, "accepted": False, "radius": r,
+            history.append({"iteration": it, "peak_acceleration": None,
+                            "feasible": False, "accepted": False, "radius": r,
                             "lp_status": status})
+            r *= 0.5
+            if r < 1e-3:
+                break
             continue
         y_new, feas_new, peak_new = measure(w + step)
         better = feas_new and (not feas or peak_new < peak)
@@ -205,7 +216,7 @@ def _stop_slp(params, v0, speed, n, duration, *, iterations, limits, margins, ra
 
     def outputs(w):
         s = run_batch(_laws.FreeFormDeceleration(_weights_law(w), duration), params,
-                      v0, dt_save=dt_save, options=opts)
+                      v0, dt_save=dt_save, options=opts, duration=run_length(duration))
         y = jnp.stack([s.car1_acceleration, s.car2_acceleration, s.car1_jerk,
                        s.car2_jerk, jnp.minimum(s.wire1_tension, s.wire2_tension)])
         return y, jnp.all(s.ok)
@@ -250,9 +261,13 @@ def _stop_slp(params, v0, speed, n, duration, *, iterations, limits, margins, ra
         rhs.append(yy[sel] - targets[2])
         a_ub = np.concatenate(rows)
         a_ub = np.hstack([a_ub, -np.ones((a_ub.shape[0], 1))])
-        step, _ = _trust_lp(np.concatenate([speed * centres / total, [1e3]]), a_ub,
-                            np.concatenate(rhs), w, r, 1)
+        step, status = _trust_lp(np.concatenate([speed * centres / total, [1e3]]),
+                                 a_ub, np.concatenate(rhs), w, r, 1)
         if step is None:
+            history.append({"iteration": it, "distance": None, "violation": None,
+                            "peak_acceleration": None, "peak_jerk": None,
+                            "min_tension": None, "accepted": False, "radius": r,
+                            "lp_status": status})
             r *= 0.5
             continue
         y_new, ok_new, viol_new, vals = measure(w + step)

@@ -13,16 +13,14 @@ import optax
 from .. import _laws
 from .._errors import DifffunInputError, did_you_mean
 from .._scenario import LAW_KINDS, Scenario, law_from_table
-from .polish import PolishResult, polish_min_peak
+from .polish import PolishResult, _common_speed, polish_min_peak
 from .tune import (
     TuneResult,
+    _worst_evaluator,
     design_free_form_stop,
     min_peak_acceleration_problem,
-    stack_scenarios,
     tune,
-    worst_of_batch,
 )
-from .tune import run_batch as _run_batch
 
 __all__ = ["StopTuning", "tune_stop", "starting_law"]
 
@@ -127,11 +125,13 @@ def tune_stop(
         return m[1] <= max_distance and m[2] >= min_tension and m[3] <= max_residual
 
     t0 = time.perf_counter()
-    params, v0 = stack_scenarios(scenarios)
+    if polish > 0 and law == "free_form_stop":
+        _common_speed(scenarios)  # refuse mixed speeds before the design and Adam
 
-    def worst(lw):
-        return [float(x) for x in worst_of_batch(_run_batch(lw, params, v0,
-                                                            dt_save=0.01))]
+    evaluate = _worst_evaluator(scenarios, 0.01)  # the design search's own program
+
+    def worst(lw):  # the same law gives the same numbers as the design's
+        return [float(x) for x in evaluate(lw)]
 
     designed = law == "free_form_stop" and design
     table = None
@@ -150,18 +150,22 @@ def tune_stop(
     if designed:
         mt = worst(res.law)
         ok_t, ok_0 = bool(mt[5]) and feasible(mt), bool(m0[5]) and feasible(m0)
-        if ok_0 and (not ok_t or m0[0] < mt[0]):
+        # Kept unless tuning improved it by more than rounding (a start that tuning
+        # returns unchanged comes back through the log-space coordinates, 1 ulp off).
+        if ok_0 and (not ok_t or m0[0] <= mt[0] * (1 + 1e-9)):
             best, chosen = law0, "design"
             res = dataclasses.replace(res, law=law0, feasible=True)
     t_tuned = time.perf_counter() - t0
-    before, pol, ok = best, None, bool(res.feasible)
-    m_before = worst(best) if polish > 0 or designed else None
+    before, pol = best, None
+    m_before = worst(best)
+    # feasible as measured at the 10 ms grid (Adam's own grid is coarser)
+    ok = bool(m_before[5]) and feasible(m_before)
     if polish > 0 and isinstance(best, _laws.FreeFormStop):
         pol = polish_min_peak(best, scenarios, iterations=polish,
                               max_distance=max_distance, min_tension=min_tension,
                               max_residual=max_residual)
         mp = worst(pol.law)
-        if feasible(mp) and mp[0] < m_before[0]:
+        if bool(mp[5]) and feasible(mp) and (not ok or mp[0] < m_before[0]):
             best, chosen, ok = pol.law, chosen + " + SLP", True
     times = {"design": t_design, "tuned": t_tuned, "total": time.perf_counter() - t0}
     return StopTuning(best, chosen, law0, m0, res, pol, before, m_before, table, times,
