@@ -16,8 +16,8 @@ from .._scenario import LAW_KINDS, Scenario, law_from_table
 from .polish import PolishResult, _common_speed, polish_min_peak
 from .tune import (
     TuneResult,
+    _design_with,
     _worst_evaluator,
-    design_free_form_stop,
     min_peak_acceleration_problem,
     tune,
 )
@@ -128,17 +128,19 @@ def tune_stop(
     if polish > 0 and law == "free_form_stop":
         _common_speed(scenarios)  # refuse mixed speeds before the design and Adam
 
-    evaluate = _worst_evaluator(scenarios, 0.01)  # the design search's own program
+    # One program for the design search and every later measurement: compiled once,
+    # and the same law gives the same numbers.
+    evaluate = _worst_evaluator(scenarios, 0.01)
 
-    def worst(lw):  # the same law gives the same numbers as the design's
+    def worst(lw):
         return [float(x) for x in evaluate(lw)]
 
     designed = law == "free_form_stop" and design
     table = None
     if designed:
         target = max_distance - 0.1 if max_distance > 1.0 else 0.995 * max_distance
-        law0, m0, table = design_free_form_stop(
-            scenarios, coefficients, distances=(target,), feasible=feasible)
+        law0, m0, table = _design_with(evaluate, scenarios, coefficients, (target,),
+                                       feasible)
     else:
         law0, m0 = starting_law(law, 3.0, max_distance, coefficients), None
     t_design = time.perf_counter() - t0
@@ -157,7 +159,10 @@ def tune_stop(
             res = dataclasses.replace(res, law=law0, feasible=True)
     t_tuned = time.perf_counter() - t0
     before, pol = best, None
-    m_before = worst(best)
+    if designed:  # already measured above
+        m_before = m0 if chosen == "design" else mt
+    else:
+        m_before = worst(best)
     # feasible as measured at the 10 ms grid (Adam's own grid is coarser)
     ok = bool(m_before[5]) and feasible(m_before)
     if polish > 0 and isinstance(best, _laws.FreeFormStop):

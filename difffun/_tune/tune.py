@@ -295,10 +295,19 @@ def design_free_form_stop(scenarios: Sequence[Scenario], n_coefficients: int = 3
     Returns:
         (law, m, table): the chosen law, its worst metrics, and one row per design.
     """
+    return _design_with(_worst_evaluator(scenarios, dt_save), scenarios,
+                        n_coefficients, distances, feasible, score, violation, shapers,
+                        eps, tau)
+
+
+def _design_with(evaluate, scenarios, n_coefficients, distances, feasible=None,
+                 score=None, violation=None, shapers=DESIGN_SHAPERS, eps=DESIGN_EPS,
+                 tau=DESIGN_TAU):
+    """:func:`design_free_form_stop` with a given evaluator (``_worst_evaluator``), so
+    that a caller that measures more laws afterwards compiles the program once."""
     feasible = feasible or (lambda m: m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3)
     score = score or (lambda m: m[0])
     violation = violation or score
-    evaluate = _worst_evaluator(scenarios, dt_save)
     v0 = float(scenarios[0].initial_speed)
     table, best = [], None
     for d, (shaper, omega), e, ta in itertools.product(distances, shapers, eps, tau):
