@@ -9,7 +9,7 @@ import numpy as np
 from jaxtyping import Array
 
 from .._errors import RESULTS
-from .._io import write_csv, write_table
+from .._io import write_table
 from .._laws import TabulatedLaw
 from .._objectives import has_stopped, metrics
 from .._plant.model import capstan_inertia
@@ -186,8 +186,3 @@ class Solution(eqx.Module):
         if cols["t"].ndim != 1:
             raise ValueError("to_csv needs a single run, not a batch; index it first")
         write_table(path, cols, COLUMN_UNITS)
-
-
-def write_atomic_csv(path, header, data) -> None:
-    """Write a CSV atomically (see :func:`difffun._io.write_csv`)."""
-    write_csv(path, header, data)

@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._engine.solution import write_atomic_csv
 from .._engine.solve import raise_if_failed
 from .._errors import DifffunError
+from .._io import write_csv
 from ._params import CraneScenario
 
 __all__ = [
@@ -124,7 +124,7 @@ class CraneSolution(eqx.Module):
         cols = self.columns()
         if cols["t"].ndim != 1:
             raise DifffunError("to_csv needs a single run, not a batch; index it first")
-        write_atomic_csv(path, COLUMNS, np.column_stack([cols[c] for c in COLUMNS]))
+        write_csv(path, COLUMNS, np.column_stack([cols[c] for c in COLUMNS]))
 
     def metrics(self) -> CraneMetrics:
         """:func:`metrics` of this run."""
