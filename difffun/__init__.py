@@ -31,6 +31,7 @@ from ._engine.drives import CapstanKinematics as CapstanKinematics  # noqa: E402
 from ._engine.drives import CapstanState as CapstanState  # noqa: E402
 from ._engine.drives import MotorTorque as MotorTorque  # noqa: E402
 from ._engine.drives import Planner as Planner  # noqa: E402
+from ._engine.friction import FrictionEvents as FrictionEvents  # noqa: E402
 from ._engine.simulate import check_scenario as check_scenario  # noqa: E402
 from ._engine.simulate import plan as plan  # noqa: E402
 from ._engine.simulate import simulate as simulate  # noqa: E402

@@ -20,7 +20,7 @@ import numpy as np
 from ._engine.drives import AbstractDrive, MotorTorque
 from ._errors import DifffunInputError
 from ._plant import model
-from ._plant.params import FunicularParams
+from ._plant.params import FunicularParams, refuse_stick_slip
 
 __all__ = ["casadi_dynamics", "CASADI_INPUTS"]
 
@@ -70,6 +70,7 @@ def casadi_dynamics(params: FunicularParams, drive, *, initial_speed,
     """
     ca = _casadi()
     p = params
+    refuse_stick_slip(p, "casadi_dynamics (one vector field)")
     st = model.initial_statics(p, jnp.asarray(initial_speed, dtype=float))
     v0 = jnp.asarray(initial_speed, dtype=float)
     if isinstance(drive, str):

@@ -55,7 +55,10 @@ class RESULTS(diffrax.RESULTS):  # pyright: ignore[reportGeneralTypeIssues]
     - ``slack_wire_1``, ``slack_wire_2``: a wire is slack at t = 0 (tension <= 0 N);
     - ``law_end_time``: the motion law ends at a negative or infinite time (s);
     - ``wire_1_too_short``, ``wire_2_too_short``: a wire (m) is shorter than the
-      travel of its car towards the capstan.
+      travel of its car towards the capstan;
+
+    and ``friction_events_exhausted``: a ``friction_model = "stick_slip"`` run met
+    more stick/slip transitions than ``SolverOptions.max_friction_events``.
 
     ``Solution.result`` is a member (batched under ``vmap``); compare with ``==``
     (``sol.result == df.RESULTS.successful``), read the message with
@@ -88,6 +91,11 @@ class RESULTS(diffrax.RESULTS):  # pyright: ignore[reportGeneralTypeIssues]
         "wire_length_2 (m) is shorter than the travel of car 2 towards the capstan: "
         "the car would reach the top station. Use a longer wire_length_2, or a shorter "
         "stop"
+    )
+    friction_events_exhausted = (
+        "the stick-slip friction changed phase more often than "
+        "SolverOptions(max_friction_events=...) allows before the end of the run: "
+        "raise max_friction_events, or shorten the run (duration, s)"
     )
 
 

@@ -34,6 +34,7 @@ from ._laws import (
 from ._plant.drivetrain import Gearbox, GearMesh
 from ._plant.params import (
     CASES,
+    FRICTION_MODELS,
     PARAM_UNITS,
     FunicularParams,
     check_names,
@@ -629,6 +630,27 @@ def _plant_options(doc: dict) -> dict:
     return out
 
 
+def _friction_options(ptable: dict) -> dict:
+    """Pop ``friction_model`` (a string) and ``static_friction`` (-) from a
+    ``[params]`` table: the friction plant options (issue 14)."""
+    out = {}
+    if "friction_model" in ptable:
+        model_name = ptable.pop("friction_model")
+        if not isinstance(model_name, str) or model_name not in FRICTION_MODELS:
+            hint = did_you_mean(str(model_name), FRICTION_MODELS)
+            raise DifffunInputError(
+                f"[params] friction_model must be one of "
+                f"{', '.join(repr(m) for m in FRICTION_MODELS)}; got "
+                f"{_toml(model_name)}{hint}"
+            )
+        out["friction_model"] = model_name
+    if "static_friction" in ptable:
+        out["static_friction"] = _number(
+            "params", "static_friction", ptable.pop("static_friction"), "-"
+        )
+    return out
+
+
 def _default_dt_save() -> float:
     """The sample interval of :meth:`Scenario.run` (simulate's default dt_save), s."""
 
@@ -642,7 +664,9 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
     Tables: ``case`` (optional top-level key, ``"A"``/``"B"``/``"C"``: start from that
     paper case instead of the plain preset), ``[params]`` (any subset of the
     :class:`~difffun.FunicularParams` names, SI units), ``[initial] speed`` (m/s),
-    ``[law]`` (see :func:`law_from_table`), ``[run] duration`` (s) and optionally
+    ``[law]`` (see :func:`law_from_table`; ``[params]`` also takes the friction
+    options ``friction_model = "tanh" | "stick_slip"`` and ``static_friction`` (-)),
+    ``[run] duration`` (s) and optionally
     ``rtol``, ``atol``, ``max_steps``. Plant options (issue 7): ``[track] chainage``
     (m from the top station) and ``slope_angle`` (rad) lists, ``[wires] tension_only``
     and ``slack_force_scale`` (N), ``[gearbox] ratio, efficiency, motor_inertia,
@@ -659,7 +683,8 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
             f"{source}: a scenario is a TOML document (a table); got {_kind_of(doc)}"
         )
     where = {key: name for name, keys in _TABLES.items() for key in keys}
-    where.update({key: "params" for key in PARAM_UNITS})
+    where.update({key: "params" for key in (*PARAM_UNITS, "friction_model",
+                                             "static_friction")})
     _unknown(f"top level of {source}", doc, _TOP_KEYS, elsewhere=where)
     case = doc.get("case")
     if case is not None:
@@ -671,10 +696,11 @@ def parse_scenario(doc: dict, *, source: str = "scenario") -> Scenario:
         params, v0 = paper_case(case)
     else:
         params, v0 = paper(), CASES["A"][2]
-    ptable = _section(doc, "params", _EXAMPLES["params"])
+    ptable = dict(_section(doc, "params", _EXAMPLES["params"]))
+    friction = _friction_options(ptable)
     check_names(ptable, "parameter")
     changes = {k: _number("params", k, v, PARAM_UNITS[k]) for k, v in ptable.items()}
-    params = params.replace(**changes)
+    params = params.replace(**changes, **friction)
     params = params.replace(**_plant_options(doc))
     initial = _read_table(doc, "initial") or {}
     v0 = initial.get("speed", v0)

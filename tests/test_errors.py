@@ -96,7 +96,8 @@ def test_failures_are_one_type_results():
         _run(bad, v0)
     assert bool(err.value.result == df.RESULTS.slack_wire_2)
     assert str(err.value) == df.RESULTS[df.RESULTS.slack_wire_2]
-    assert len(df.RESULTS) == len(diffrax.RESULTS) + 6  # diffrax's and 6 checks
+    # diffrax's, the 6 checks and friction_events_exhausted (stick-slip)
+    assert len(df.RESULTS) == len(diffrax.RESULTS) + 7
 
 
 def test_bad_law_parameters():

@@ -119,7 +119,7 @@ from .._progress import progress_bar
 from .._objectives import METRIC_NAMES
 from .._objectives import metrics as core_metrics
 from .._plant import model
-from .._plant.params import PARAM_UNITS, FunicularParams
+from .._plant.params import PARAM_UNITS, FunicularParams, refuse_stick_slip
 from .._scenario import Scenario
 
 __all__ = [
@@ -1275,6 +1275,7 @@ def _check_sweep_args(base, dispatch) -> None:
             f"dispatch must be one of {', '.join(map(repr, DISPATCHES))}; got "
             f"{dispatch!r}"
         )
+    refuse_stick_slip(base.params, "sweep")
 
 
 def _table_columns(params: dict, metric_names, out: dict, codes, invalid) -> dict:

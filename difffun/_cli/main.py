@@ -85,6 +85,28 @@ def _impulses(sol) -> list[dict]:
     ]
 
 
+def _friction_events(sol) -> dict:
+    """A stick-slip run's transitions (``Solution.friction_events``), for JSON."""
+    ev = sol.friction_events
+    n = int(ev.count)
+    return {
+        "static_friction": float(sol.params.static_friction_coefficient),
+        "count": n,
+        "time": [float(t) for t in np.asarray(ev.time[:n])],
+        "phase": np.asarray(ev.phase[:n]).tolist(),
+        "acceleration_step": np.asarray(ev.acceleration_jump[:n]).tolist(),
+        "largest_acceleration_step": float(ev.largest_jump()),
+    }
+
+
+#: Units of summary.json's ``friction_events`` entries (stick-slip runs only).
+FRICTION_EVENT_UNITS = {
+    "static_friction": "-", "count": "transitions", "time": "s",
+    "phase": "+1/-1 sliding forwards/backwards, 0 stuck, 2-4 imposed by the law",
+    "acceleration_step": "m/s^2", "largest_acceleration_step": "m/s^2",
+}
+
+
 def _units() -> dict:
     """The units of everything summary.json holds (SI)."""
     return {"metrics": dict(METRIC_UNITS), "params": dict(PARAM_UNITS),
@@ -134,6 +156,11 @@ def _run_and_write(
         "torque_impulses": {name: _impulses(sol) for name, sol in solutions.items()},
         "units": _units(),
     }
+    events = {name: _friction_events(sol) for name, sol in solutions.items()
+              if sol.friction_events is not None}
+    if events:  # friction_model = "stick_slip"
+        summary["friction_events"] = events
+        summary["units"]["friction_events"] = dict(FRICTION_EVENT_UNITS)
     outputs = OutputSet()
     for name, sol in solutions.items():
         path = os.path.join(out, f"{csv_prefix}{name}.{fmt}")

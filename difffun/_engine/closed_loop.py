@@ -124,6 +124,13 @@ class ClosedLoop(AbstractDrive):
             plant.x2, plant.v2, a2, t1, t2, m,
         )
 
+    def bodies(self, t, y, p, st, v0):
+        R = p.capstan_radius
+        return R * y[0], R * y[1], y[2], y[3], y[4], y[5]
+
+    def speed_index(self, car):
+        return 3 if car == 1 else 5
+
     def command(self, t, y, p, st, v0):
         """The unsaturated command M_cmd at (t, y), N m (for plots and audits)."""
         return self._eval(t, y, p, st, v0)[9]

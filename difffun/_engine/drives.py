@@ -92,6 +92,16 @@ class AbstractDrive(eqx.Module):
     def imposed_travel(self, v0, duration) -> tuple[Array, Array]:
         """(min, max) position (m) of the body whose law is imposed, for the wire check."""
 
+    @abc.abstractmethod
+    def bodies(self, t, y, p: FunicularParams, st: model.Statics, v0) -> tuple:
+        """Positions and speeds ``(s, vs, x1, v1, x2, v2)`` at (t, y), m and m/s."""
+
+    @abc.abstractmethod
+    def speed_index(self, car: int) -> int | None:
+        """Where car ``car``'s speed is in the state (``None``: its motion is
+        imposed, not integrated). Stick-slip friction integrates a car's phases
+        only where it is in the state."""
+
     def law_followed(self, t, y, p: FunicularParams, st: model.Statics, v0) -> Array:
         """Whether the drive can make its body follow the law at (t, y): True unless
         a tension-only planner's law needs a wire force below
@@ -141,6 +151,13 @@ class CapstanKinematics(AbstractDrive):
         _, a1, a2, _, _ = self._cars(t, y, p, st, v0)
         return jnp.stack([y[1], a1, y[3], a2])
 
+    def bodies(self, t, y, p, st, v0):
+        k = self.law.kinematics(t, v0)
+        return k.position, k.speed, y[0], y[1], y[2], y[3]
+
+    def speed_index(self, car):
+        return 1 if car == 1 else 3
+
     def motion(self, t, y, p, st, v0):
         k, a1, a2, t1, t2 = self._cars(t, y, p, st, v0)
         torque = model.motor_torque(p, k.acceleration / p.capstan_radius, t1, t2)
@@ -189,6 +206,13 @@ class MotorTorque(AbstractDrive):
     def vector_field(self, t, y, p, st, v0):
         state, _, _, theta_acc, a1, a2, _, _, _ = self._eval(t, y, p, st)
         return jnp.stack([state.omega, theta_acc, state.v1, a1, state.v2, a2])
+
+    def bodies(self, t, y, p, st, v0):
+        R = p.capstan_radius
+        return R * y[0], R * y[1], y[2], y[3], y[4], y[5]
+
+    def speed_index(self, car):
+        return 3 if car == 1 else 5
 
     def motion(self, t, y, p, st, v0):
         state, s, vs, theta_acc, a1, a2, t1, t2, m = self._eval(t, y, p, st)
@@ -294,6 +318,17 @@ class Planner(AbstractDrive):
         else:
             a1 = b1
         return s, vs, x1, v1, a1, x2, v2, a2, t1, t2
+
+    def bodies(self, t, y, p, st, v0):
+        s, vs, k, x, v = self._capstan_from_state(t, y, p, st, v0)
+        if self.car == 1:
+            return s, vs, k.position, k.speed, x, v
+        return s, vs, x, v, k.position, k.speed
+
+    def speed_index(self, car):
+        if car == self.car:
+            return None
+        return 1 if self.algebraic else 2
 
     def vector_field(self, t, y, p, st, v0):
         s, vs, x1, v1, a1, x2, v2, a2, _, _ = self._cars(t, y, p, st, v0)

@@ -23,9 +23,10 @@ from .._laws import AbstractMotionLaw
 from .._plant import model
 from .._plant.params import FunicularParams
 from .drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
+from .friction import integrate_phases, with_phase
 from .slack import slack_intervals
 from .solution import Solution
-from .solve import SolverOptions, integrate, raise_if_failed
+from .solve import SolverOptions, check_saved_samples, integrate, raise_if_failed
 
 __all__ = ["simulate", "plan", "check_scenario", "scenario_checks", "as_drive"]
 
@@ -155,12 +156,11 @@ def _run(
     ts = np.linspace(0.0, duration, n_samples)
     breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
     n_base = drive.initial_state(p, st, v0).shape[0]
-    sol, ys, ys_breaks = _integrate_run(
-        drive, p, st, v0, duration, ts, breaks, options, audit
-    )
+    run = _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit)
+    result, num_steps, ys, ys_breaks, phases, events = run
     if throw:
-        ys = raise_if_failed(ys, sol.result)
-    motion, jerk, followed = _observe_samples(drive, p, st, v0, n_base, ts, ys)
+        ys = raise_if_failed(ys, result)
+    motion, jerk, followed = _observe_samples(drive, p, st, v0, n_base, ts, ys, phases)
     impulses, impulse_work = _breakpoint_impulses(
         drive, p, st, v0, n_base, duration, breaks, ys_breaks
     )
@@ -173,23 +173,22 @@ def _run(
     if p.tension_only:
         slack = slack_intervals(drive, p, st, v0, duration, options)
     return _to_solution(
-        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy, sol,
-        slack, jnp.all(followed),
+        ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy,
+        result, num_steps, slack, jnp.all(followed), events,
     )
 
 
 def _run_field(drive, p, st, v0, n_base: int, audit: bool):
     """The vector field of a run: the drive's, plus the audit's power channels."""
 
-    def base_field(t, y):
-        return drive.vector_field(t, y, p, st, v0)
-
     def field(t, y, args):
+        # args: the stick-slip phase (friction.py), or None.
+        pp = p if args is None else with_phase(p, args)
         if not audit:
-            return base_field(t, y)
+            return drive.vector_field(t, y, pp, st, v0)
         yb = y[:n_base]
-        m = drive.motion(t, yb, p, st, v0)
-        terms = model.power_terms(p, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
+        m = drive.motion(t, yb, pp, st, v0)
+        terms = model.power_terms(pp, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
         omega = m.vs / p.capstan_radius
         p_in = m.torque * omega
         if p.gearbox is not None:
@@ -201,44 +200,47 @@ def _run_field(drive, p, st, v0, n_base: int, audit: bool):
             jnp.maximum(-p_motor, 0.0),
             p_motor - p_in,
         ]
-        return jnp.concatenate([base_field(t, yb), jnp.stack(channels)])
+        return jnp.concatenate([drive.vector_field(t, yb, pp, st, v0), jnp.stack(channels)])
 
     return field
 
 
 def _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit):
-    """Integrate a run: (diffrax solution, states at ``ts``, states at ``breaks``)."""
+    """Integrate a run: ``(result, accepted steps, states at ts, states at breaks,
+    stick-slip phases at ts (None for tanh friction), FrictionEvents or None)``."""
     y0 = drive.initial_state(p, st, v0)
     field = _run_field(drive, p, st, v0, y0.shape[0], audit)
     n_audit = 1 + len(_AUDIT_TERMS) + 3
     if audit:
         y0 = jnp.concatenate([y0, jnp.zeros(n_audit)])
+    jumps = _solver_jumps(drive, v0, breaks) if breaks.shape[0] > 0 else None
+    if p.friction_model == "stick_slip":
+        ys, phases, result, steps, events = integrate_phases(
+            drive, p, st, v0, field, y0, duration, (ts, breaks), options, jumps
+        )
+        return result, steps, ys[0], ys[1], phases[0], events
     save = (ts, breaks) if breaks.shape[0] > 0 else ts
-    sol = integrate(
-        field,
-        y0,
-        0.0,
-        duration,
-        save,
-        options=options,
-        jump_ts=_solver_jumps(drive, v0, breaks) if breaks.shape[0] > 0 else None,
-    )
+    sol = integrate(field, y0, 0.0, duration, save, options=options, jump_ts=jumps)
     if breaks.shape[0] > 0:
         ys, ys_breaks = sol.ys
     else:
         ys, ys_breaks = sol.ys, jnp.zeros((0, y0.shape[0]))
-    return sol, ys, ys_breaks
+    steps = sol.stats["num_accepted_steps"]
+    return as_results(sol.result), steps, ys, ys_breaks, None, None
 
 
-def _observe_samples(drive, p, st, v0, n_base: int, ts, ys):
-    """Every signal at the samples: (Motion, car jerks (n, 2), law followed)."""
+def _observe_samples(drive, p, st, v0, n_base: int, ts, ys, phases=None):
+    """Every signal at the samples: (Motion, car jerks (n, 2), law followed).
 
-    def observe(t, y):
+    ``phases``: each sample's stick-slip phase (n, 2), or None."""
+
+    def observe(t, y, phase):
+        pp = p if phase is None else with_phase(p, phase)
         yb = y[:n_base]
-        m, jerk = drive.observe(t, yb, p, st, v0)
-        return m, jerk, drive.law_followed(t, yb, p, st, v0)
+        m, jerk = drive.observe(t, yb, pp, st, v0)
+        return m, jerk, drive.law_followed(t, yb, pp, st, v0)
 
-    return jax.vmap(observe)(ts, ys)
+    return jax.vmap(observe)(ts, ys, phases)
 
 
 def _breakpoint_impulses(drive, p, st, v0, n_base: int, duration, breaks, ys_breaks):
@@ -344,8 +346,8 @@ def _real_jumps(drive, v0, breaks):
 
 
 def _to_solution(
-    ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy, sol, slack=None,
-    law_followed=True,
+    ts, m: Motion, jerk, p, v0, end_time, breaks, impulses, energy, result, num_steps,
+    slack=None, law_followed=True, friction_events=None,
 ):
     R = p.capstan_radius
     return Solution(
@@ -368,12 +370,13 @@ def _to_solution(
         impulse_times=breaks,
         torque_impulses=impulses,
         energy=energy,
-        result=as_results(sol.result),
-        num_steps=sol.stats["num_accepted_steps"],
+        result=as_results(result),
+        num_steps=num_steps,
         params=p,
         initial_speed=v0,
         slack=slack,
         law_followed=jnp.asarray(law_followed),
+        friction_events=friction_events,
     )
 
 
@@ -437,6 +440,9 @@ def simulate(
     duration, dt_save, v0 = _prepare(params, initial_speed, duration, dt_save)
     drive = as_drive(drive)
     n = _n_samples(duration, dt_save)
+    # Before the sample grid is allocated (1e9 samples would be 8 GB of times alone);
+    # integrate() checks again with the breakpoints' grid added.
+    check_saved_samples(n, options.max_samples, t1=duration, field="duration")
     if _is_concrete((params, v0, drive)):
         # Eager: raise the documented DifffunInputError before compiling anything, and
         # a SimulationError (not an equinox runtime error) if the solve fails.

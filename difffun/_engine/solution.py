@@ -83,6 +83,9 @@ class Solution(eqx.Module):
             tension-only floor at some sample (the wire would have to push; the car
             then does not follow the law there, though the imposed columns show the
             law). Always True for linear wires and the other drives.
+        friction_events: with ``friction_model = "stick_slip"``, the
+            :class:`~difffun.FrictionEvents` (every stick and breakaway: time, phases,
+            acceleration step); else None.
     """
 
     t: Array
@@ -110,6 +113,7 @@ class Solution(eqx.Module):
     initial_speed: Array
     slack: Any = None
     law_followed: Array = True
+    friction_events: Any = None
 
     @property
     def ok(self):

@@ -63,6 +63,10 @@ class SolverOptions(eqx.Module):
             recomputes nothing (about 1.5× faster here, memory ∝ n: mind batches).
             ``diffrax.ForwardMode()`` with ``jax.jacfwd`` is the fastest for the
             ~20 parameters of a funicular (see experiments/bench_simulate.py).
+        max_friction_events: with ``friction_model = "stick_slip"``, the most
+            stick/slip transitions a run may have (each starts a new solve; the
+            compiled program holds this many); more is reported as
+            ``RESULTS.friction_events_exhausted``.
     """
 
     rtol: float = eqx.field(static=True, default=1e-8)
@@ -73,6 +77,7 @@ class SolverOptions(eqx.Module):
     fixed_dt: float | None = eqx.field(static=True, default=None)
     adjoint: diffrax.AbstractAdjoint | None = eqx.field(static=True, default=None)
     max_samples: int = eqx.field(static=True, default=MAX_SAVED_SAMPLES)
+    max_friction_events: int = eqx.field(static=True, default=64)
 
     def __check_init__(self):
         for name in ("rtol", "atol"):
@@ -82,7 +87,7 @@ class SolverOptions(eqx.Module):
                     f"SolverOptions {name} must be a number > 0 (dimensionless for "
                     f"rtol, the state's SI units for atol); got {value!r}"
                 )
-        for name in ("max_steps", "max_samples"):
+        for name in ("max_steps", "max_samples", "max_friction_events"):
             value = getattr(self, name)
             if not _is_integer(value) or value < 1:
                 raise DifffunInputError(
@@ -182,6 +187,7 @@ def integrate(
     jump_ts=None,
     dense: bool = False,
     event: diffrax.Event | None = None,
+    save_final: bool = False,
 ) -> diffrax.Solution:
     """Solve ``dy/dt = vector_field(t, y, args)`` from ``t0`` to ``t1``.
 
@@ -198,7 +204,11 @@ def integrate(
             of a stopping law. They are declared to the step-size controller, which
             steps exactly onto them and restarts FSAL there.
         dense: also keep the dense interpolant (``sol.evaluate``).
-        event: a ``diffrax.Event`` that ends the solve early (see _slack.py).
+        event: a ``diffrax.Event`` that ends the solve early (see slack.py and
+            friction.py).
+        save_final: also save the final time and state: then ``ts`` must be a
+            tuple, and ``sol.ts``/``sol.ys`` get one more entry (length 1) after its
+            grids (where a solve ended by an ``event`` stopped).
 
     Raises:
         DifffunInputError: the save grids hold more than ``options.max_samples``
@@ -234,7 +244,7 @@ def integrate(
         dt0=dt0,
         y0=y0,
         args=args,
-        saveat=_saveat(ts, dense),
+        saveat=_saveat(ts, dense, save_final),
         stepsize_controller=controller,
         max_steps=max_steps,
         event=event,
@@ -247,13 +257,16 @@ def integrate(
     )
 
 
-def _saveat(ts, dense: bool) -> diffrax.SaveAt:
+def _saveat(ts, dense: bool, save_final: bool = False) -> diffrax.SaveAt:
     if ts is None:
         return diffrax.SaveAt(t1=True, dense=dense)
     if isinstance(ts, tuple):
-        return diffrax.SaveAt(
-            subs=tuple(diffrax.SubSaveAt(ts=t) for t in ts), dense=dense
-        )
+        subs = tuple(diffrax.SubSaveAt(ts=t) for t in ts)
+        if save_final:
+            subs = (*subs, diffrax.SubSaveAt(t1=True))
+        return diffrax.SaveAt(subs=subs, dense=dense)
+    if save_final:
+        raise ValueError("integrate(save_final=True) needs ts as a tuple of grids")
     return diffrax.SaveAt(ts=ts, dense=dense)
 
 
@@ -275,6 +288,7 @@ _NAMES: tuple[str, ...] = (
     "max_steps_rejected",
     "internal_error",
     *SCENARIO_CHECKS,
+    "friction_events_exhausted",
 )
 
 #: What to do about a solver failure: these sentences replace diffrax's messages.
@@ -297,7 +311,7 @@ def _sentence(name: str) -> str:
         return ""
     if name in _ADVICE:
         return _ADVICE[name]
-    if name in SCENARIO_CHECKS:
+    if name in (*SCENARIO_CHECKS, "friction_events_exhausted"):
         return RESULTS[getattr(RESULTS, name)]
     return f"the ODE solver failed ({name})"
 

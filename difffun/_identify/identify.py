@@ -78,6 +78,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from .._engine.solve import SolverOptions
+from .._plant.params import refuse_stick_slip
 from .experiments import (
     INPUTS,
     _check_options,
@@ -193,6 +194,8 @@ def identify(
     t_start = time.perf_counter()
     _check_options(input, input_correction, window)
     logs, scen, names = _logs_and_scenarios(logs, scenarios)
+    for params, _, _ in scen:
+        refuse_stick_slip(params, "identify")
     fit, fixed, initial, bounds = _check_parameters(fit, fixed, initial, bounds, starts)
     noise_tables = _noise_table(noise, len(logs), names)
     params_list, coords = _coordinates(fit, scen, fixed, initial, bounds)

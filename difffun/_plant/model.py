@@ -17,6 +17,12 @@ from .params import FunicularParams
 __all__ = [
     "Statics",
     "smooth_sign",
+    "friction_sign",
+    "normal_forces",
+    "car_forces",
+    "frictions",
+    "STUCK",
+    "IMPOSED",
     "free_lengths",
     "car_masses",
     "capstan_inertia",
@@ -41,6 +47,61 @@ __all__ = [
 def smooth_sign(p: FunicularParams, v):
     """s(v) = tanh(v / v_ε): the regularised sign of the Coulomb friction."""
     return jnp.tanh(v / p.friction_velocity_scale)
+
+
+#: Phase codes of ``FunicularParams.friction_phase`` (one per car) under
+#: ``friction_model = "stick_slip"``: +1 / −1 sliding with friction −μN·(±1), STUCK
+#: held by stiction (a = 0, the friction is whatever holds the car), and for a car
+#: whose motion is imposed (the planner's) IMPOSED + σ, σ ∈ {−1, 0, 1}: friction
+#: −μN·sign(v), and −μN·σ while the law holds it at rest (stiction keeps the sliding
+#: value, which is inside its band, so the wire force does not step when the law
+#: stops; σ is the sign of the initial speed).
+STUCK = 0.0
+IMPOSED = 3.0
+
+
+def friction_sign(p: FunicularParams, v):
+    """The sign the sliding friction takes at speed ``v`` (m/s) without a phase:
+    tanh(v/v_ε) (``"tanh"``) or sign(v) (``"stick_slip"``)."""
+    if p.friction_model == "stick_slip":
+        return jnp.sign(v)
+    return smooth_sign(p, v)
+
+
+def normal_forces(p: FunicularParams, x1, x2, m1, m2):
+    """The normal forces m_i·g·cos α_i on the track, N."""
+    a1, a2 = slope_angles(p, x1, x2)
+    return m1 * p.gravity * jnp.cos(a1), m2 * p.gravity * jnp.cos(a2)
+
+
+def _sliding_sign(p: FunicularParams, v, code):
+    """The friction's sign (−friction/(μN)) for a car at speed v in phase ``code``
+    (None: no phase, :func:`friction_sign`); 0 for a stuck car."""
+    if code is None:
+        return friction_sign(p, v)
+    at_rest = code - IMPOSED
+    imposed = jnp.where(v == 0, at_rest, jnp.sign(v))
+    return jnp.where(code >= IMPOSED - 1, imposed, code)
+
+
+def _phase_code(p: FunicularParams, car: int):
+    return None if p.friction_phase is None else p.friction_phase[car - 1]
+
+
+def frictions(p: FunicularParams, v1, v2, n1, n2, f1, f2):
+    """Friction force on each car (N, along its motion's axis).
+
+    ``n_i`` the normal forces, ``f_i`` every other force on the car (wire, gravity,
+    damping), N. Without a phase (``p.friction_phase`` None): −μ·n·s(v), s the
+    model's sign (:func:`friction_sign`). With one (stick–slip, set per phase by the
+    simulation): sliding −μ·n·(±1), or for a STUCK car −f, which holds it.
+    """
+    codes = (_phase_code(p, 1), _phase_code(p, 2))
+    out = []
+    for v, n, f, code in zip((v1, v2), (n1, n2), (f1, f2), codes, strict=True):
+        sliding = -p.rolling_friction * n * _sliding_sign(p, v, code)
+        out.append(sliding if code is None else jnp.where(code == STUCK, -f, sliding))
+    return tuple(out)
 
 
 def slope_angles(p: FunicularParams, x1, x2):
@@ -102,24 +163,38 @@ def stiffnesses(p: FunicularParams, x1, x2):
     return ea / l1, ea / l2
 
 
+def _load_1(p, x1, v1, m1):
+    """Gravity and car damping on car 1 (all but the wire and friction), N."""
+    a, _ = slope_angles(p, x1, jnp.zeros_like(x1))
+    return -m1 * p.gravity * jnp.sin(a) - p.car_damping * v1
+
+
+def _load_2(p, x2, v2, m2):
+    """Gravity and car damping on car 2 (all but the wire and friction), N."""
+    _, a = slope_angles(p, jnp.zeros_like(x2), x2)
+    return m2 * p.gravity * jnp.sin(a) - p.car_damping * v2
+
+
 def _resistance_1(p, x1, v1, m1):
-    """Gravity, friction and car damping on car 1 (all but the wire), N."""
+    """Gravity, sliding friction (sign of v1, or of its phase) and car damping on
+    car 1 (all but the wire), N."""
     g = p.gravity
     a, _ = slope_angles(p, x1, jnp.zeros_like(x1))
     return (
         -m1 * g * jnp.sin(a)
-        - p.rolling_friction * m1 * g * jnp.cos(a) * smooth_sign(p, v1)
+        - p.rolling_friction * m1 * g * jnp.cos(a) * _sliding_sign(p, v1, _phase_code(p, 1))
         - p.car_damping * v1
     )
 
 
 def _resistance_2(p, x2, v2, m2):
-    """Gravity, friction and car damping on car 2 (all but the wire), N."""
+    """Gravity, sliding friction (sign of v2, or of its phase) and car damping on
+    car 2 (all but the wire), N."""
     g = p.gravity
     _, a = slope_angles(p, jnp.zeros_like(x2), x2)
     return (
         m2 * g * jnp.sin(a)
-        - p.rolling_friction * m2 * g * jnp.cos(a) * smooth_sign(p, v2)
+        - p.rolling_friction * m2 * g * jnp.cos(a) * _sliding_sign(p, v2, _phase_code(p, 2))
         - p.car_damping * v2
     )
 
@@ -207,13 +282,28 @@ def tensions(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
     return t1, t2
 
 
+def car_forces(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
+    """Every force on each car but friction (wire, gravity, damping), the normal
+    forces, and the tensions, N: ``(f1, f2, n1, n2, t1, t2)``."""
+    m1, m2 = car_masses(p, x1, x2)
+    t1, t2 = tensions(p, st, s, vs, x1, v1, x2, v2)
+    n1, n2 = normal_forces(p, x1, x2, m1, m2)
+    f1 = t1 + _load_1(p, x1, v1, m1)
+    f2 = -t2 + _load_2(p, x2, v2, m2)
+    return f1, f2, n1, n2, t1, t2
+
+
 def car_accelerations(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2):
     """Car accelerations (m/s²) and wire tensions (N) for a given capstan state."""
     m1, m2 = car_masses(p, x1, x2)
-    t1, t2 = tensions(p, st, s, vs, x1, v1, x2, v2)
-    a1 = (t1 + _resistance_1(p, x1, v1, m1)) / m1
-    a2 = (-t2 + _resistance_2(p, x2, v2, m2)) / m2
-    return a1, a2, t1, t2
+    if p.friction_phase is None:
+        t1, t2 = tensions(p, st, s, vs, x1, v1, x2, v2)
+        a1 = (t1 + _resistance_1(p, x1, v1, m1)) / m1
+        a2 = (-t2 + _resistance_2(p, x2, v2, m2)) / m2
+        return a1, a2, t1, t2
+    f1, f2, n1, n2, t1, t2 = car_forces(p, st, s, vs, x1, v1, x2, v2)
+    r1, r2 = frictions(p, v1, v2, n1, n2, f1, f2)
+    return (f1 + r1) / m1, (f2 + r2) / m2, t1, t2
 
 
 def required_tension_1(p: FunicularParams, x1, v1, a1):
@@ -283,12 +373,14 @@ def power_terms(p: FunicularParams, st: Statics, s, vs, x1, v1, x2, v2) -> dict:
     a1, a2 = slope_angles(p, x1, x2)
     wire_damping = p.wire_damping * (de1**2 + de2**2)
     car_damping = p.car_damping * (v1**2 + v2**2)
+    # −friction·v; in a stick-slip phase a stuck car (v = 0) dissipates nothing.
+    c1, c2 = _phase_code(p, 1), _phase_code(p, 2)
     friction = (
         p.rolling_friction
         * g
         * (
-            m1 * jnp.cos(a1) * v1 * smooth_sign(p, v1)
-            + m2 * jnp.cos(a2) * v2 * smooth_sign(p, v2)
+            m1 * jnp.cos(a1) * v1 * _sliding_sign(p, v1, c1)
+            + m2 * jnp.cos(a2) * v2 * _sliding_sign(p, v2, c2)
         )
     )
     dk1 = ea * v1 / l1**2

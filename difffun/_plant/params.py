@@ -42,8 +42,23 @@ PARAM_UNITS: dict[str, str] = {
     "friction_velocity_scale": "m/s",
 }
 
-#: Plant options (issue 7) that replace() accepts besides the parameters.
-PLANT_OPTIONS = ("track", "gearbox", "tension_only", "slack_force_scale")
+#: Plant options (issues 7 and 14) that replace() accepts besides the parameters.
+PLANT_OPTIONS = (
+    "track",
+    "gearbox",
+    "tension_only",
+    "slack_force_scale",
+    "friction_model",
+    "static_friction",
+    "friction_phase",
+)
+
+#: The car friction laws (``friction_model``).
+FRICTION_MODELS = ("tanh", "stick_slip")
+
+
+def _optional_f64(x):
+    return None if x is None else _f64(x)
 
 # Fields that must be strictly positive, and those that must be >= 0.
 _POSITIVE = (
@@ -104,6 +119,17 @@ class FunicularParams(eqx.Module):
         tension_only: wires that cannot push. The wire force is the smooth positive
             part ½(T + √(T² + ε²)) of model.md's linear tension T (static).
         slack_force_scale: ε of that positive part, N.
+        friction_model: the cars' Coulomb friction (static). ``"tanh"`` (default,
+            model.md): μ·N·tanh(v/v_ε), smooth. ``"stick_slip"``: μ·N·sign(v) while a
+            car slides, and stiction: a car whose speed reaches zero sticks while the
+            force needed to hold it is within ``static_friction``·N, and breaks away
+            when that is exceeded. ``simulate``/``plan`` locate every transition as
+            an event (see docs: the model's friction), so gradients flow through
+            the event times.
+        static_friction: μ_s of ``"stick_slip"`` (-); ``None`` (default) means the
+            same as ``rolling_friction``. Must be ≥ ``rolling_friction``.
+        friction_phase: internal, set by the simulation while it integrates a
+            stick–slip phase (``None`` otherwise; leave it).
 
     Construct from the preset with :func:`paper` or :func:`paper_case` and change fields
     with :meth:`replace`; :meth:`validate` checks values (eagerly and under jit).
@@ -137,6 +163,24 @@ class FunicularParams(eqx.Module):
     gearbox: Any = None
     tension_only: bool = eqx.field(static=True, default=False)
     slack_force_scale: Float[Array, "..."] = eqx.field(converter=_f64, default=100.0)
+    friction_model: str = eqx.field(static=True, default="tanh")
+    static_friction: Any = eqx.field(converter=_optional_f64, default=None)
+    friction_phase: Any = None
+
+    def __check_init__(self):
+        if self.friction_model not in FRICTION_MODELS:
+            hint = did_you_mean(self.friction_model, FRICTION_MODELS)
+            raise DifffunInputError(
+                f"friction_model must be one of {', '.join(map(repr, FRICTION_MODELS))}; "
+                f"got {self.friction_model!r}{hint}"
+            )
+
+    @property
+    def static_friction_coefficient(self):
+        """μ_s (-): ``static_friction``, or ``rolling_friction`` when it is None."""
+        if self.static_friction is None:
+            return self.rolling_friction
+        return self.static_friction
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -147,7 +191,8 @@ class FunicularParams(eqx.Module):
         """A copy with some fields changed; unknown names raise a clear error.
 
         Besides the parameters, the plant options ``track``, ``gearbox``,
-        ``tension_only`` and ``slack_force_scale`` can be changed here.
+        ``tension_only``, ``slack_force_scale``, ``friction_model`` and
+        ``static_friction`` can be changed here.
         """
         check_names([n for n in changes if n not in PLANT_OPTIONS], "parameter")
         return dataclasses.replace(self, **changes)
@@ -216,6 +261,29 @@ class FunicularParams(eqx.Module):
             "slack_force_scale must be > 0 N (the smoothing of the tension-only wire "
             "law); 100 N is the default",
         )
+        if self.static_friction is not None:
+            mus = self.static_friction
+            fields["static_friction"] = check(
+                mus,
+                ~xp.isfinite(arr(mus)) | (arr(mus) < arr(fields["rolling_friction"])),
+                "static_friction (-) must be finite and >= rolling_friction (a car "
+                "that stuck would otherwise break away at once and stop again); leave "
+                "it out to use rolling_friction",
+            )
+        if self.friction_model == "stick_slip":
+            fields["rolling_friction"] = check(
+                fields["rolling_friction"],
+                ~(arr(self.static_friction_coefficient) > 0),
+                "friction_model = 'stick_slip' needs static_friction (or, without it, "
+                "rolling_friction) > 0 (-): with no stiction a car cannot stick; use "
+                "friction_model = 'tanh' for a frictionless track",
+            )
+        if self.friction_model == "stick_slip" and self.tension_only:
+            raise DifffunInputError(
+                "friction_model = 'stick_slip' with tension-only wires is not "
+                "supported yet; use friction_model = 'tanh' or linear wires "
+                "(tension_only = false)"
+            )
         slope = fields["slope_angle"]
         fields["slope_angle"] = check(
             slope,
@@ -244,6 +312,17 @@ class FunicularParams(eqx.Module):
                     f"{name!r}),))(params) (under jax.vmap, a batched field left out "
                     "of in_axes arrives here unbatched)"
                 )
+
+
+def refuse_stick_slip(params, what: str) -> None:
+    """Raise a clear error if ``params`` use ``friction_model = "stick_slip"``, which
+    only ``simulate`` and ``plan`` integrate event by event."""
+    if getattr(params, "friction_model", "tanh") == "stick_slip":
+        raise DifffunInputError(
+            f"{what} does not support friction_model = 'stick_slip' yet (only "
+            "simulate and plan integrate its stick/slip events); use "
+            "friction_model = 'tanh' here"
+        )
 
 
 def check_names(names, what: str = "parameter") -> None:

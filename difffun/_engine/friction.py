@@ -1,0 +1,250 @@
+"""Event-exact stick–slip friction (``friction_model = "stick_slip"``, issue 14).
+
+Each car whose motion is integrated is, at every instant, in one of three phases:
+
+* sliding forwards (+1) or backwards (−1): the friction is −μ·N·(±1), constant;
+* stuck (0): its speed is exactly zero and stays so; stiction holds it with whatever
+  force f the rest of the system puts on it (wire, gravity, damping), as long as
+  |f| ≤ μ_s·N.
+
+In a phase the vector field is smooth, so the run is a sequence of ordinary solves.
+A phase ends at a ``diffrax.Event`` (a root of a smooth function of the state, found
+with a Newton root finder on the solver's dense interpolant):
+
+* a sliding car's speed reaches zero (σ·v crosses zero): it sticks if |f| ≤ μ_s·N
+  there, else it slides on in the direction of f;
+* a stuck car's holding force leaves the band (μ_s·N − |f| crosses zero): it breaks
+  away in the direction of f.
+
+The next solve starts at the event time from the state there (a car that sticks has
+its speed set to its exact value, 0). The event time is found by root finding with
+implicit differentiation, so derivatives of the solution flow through every
+transition time. The segments run in a ``lax.scan`` of ``max_friction_events + 1``
+steps, each skipped once the run has reached its end (a forward run pays only for the
+phases it has; reverse mode works because the loop length is static). A run that
+needs more transitions is reported as ``RESULTS.friction_events_exhausted``.
+
+A car whose motion the drive imposes (the planner's car) is not evented: its
+friction is −μ·N·sign(v) of its law.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array
+
+from .._errors import RESULTS, as_results
+from .._plant import model
+from .solve import integrate
+
+__all__ = ["FrictionEvents", "with_phase", "integrate_phases"]
+
+
+class FrictionEvents(eqx.Module):
+    """The stick/slip transitions of a ``friction_model = "stick_slip"`` run.
+
+    Attributes:
+        time: shape (max_friction_events,): when each transition happened, s; ``inf``
+            after the last.
+        phase: shape (max_friction_events, 2): each car's phase after it (+1 / −1
+            sliding forwards / backwards, 0 stuck, 2 to 4 a car whose motion is
+            imposed).
+        acceleration_jump: shape (max_friction_events, 2): the step in each car's
+            acceleration at the transition, m/s² (after minus before; 0 for a car
+            whose phase did not change). Friction steps at every stick and
+            breakaway, so the jerk there is a Dirac of this weight, which the sampled
+            ``car*_jerk`` (the regular part) does not show.
+        count: the number of transitions.
+    """
+
+    time: Array
+    phase: Array
+    acceleration_jump: Array
+    count: Array
+
+    def largest_jump(self):
+        """The largest |acceleration step| at a transition over both cars, m/s²."""
+        return jnp.max(jnp.abs(self.acceleration_jump), initial=0.0)
+
+
+def with_phase(p, phase):
+    """``p`` with ``friction_phase`` set (the codes of :mod:`difffun._plant.model`)."""
+    return dataclasses.replace(p, friction_phase=phase)
+
+
+def _free_cars(drive):
+    return tuple(car for car in (1, 2) if drive.speed_index(car) is not None)
+
+
+def initial_phase(drive, p, st, v0, y0):
+    """Each car's phase at t = 0: sliding with the sign of v0, or (v0 = 0) stuck if
+    stiction can hold it, else sliding in the direction of its force."""
+    sigma = jnp.sign(v0)
+    codes = [model.IMPOSED + sigma, model.IMPOSED + sigma]
+    forces = _car_forces(drive, p, st, v0, 0.0, y0, None)
+    mus = p.static_friction_coefficient
+    for car in _free_cars(drive):
+        f, n = forces[car - 1]
+        at_rest = jnp.where(jnp.abs(f) <= mus * n, model.STUCK, jnp.sign(f))
+        codes[car - 1] = jnp.where(v0 != 0, sigma, at_rest)
+    return jnp.stack([jnp.asarray(c, dtype=float) for c in codes])
+
+
+def _car_forces(drive, p, st, v0, t, y, phase):
+    """((f1, n1), (f2, n2)): each car's non-friction and normal force at (t, y), N."""
+    pp = p if phase is None else with_phase(p, phase)
+    s, vs, x1, v1, x2, v2 = drive.bodies(t, y, pp, st, v0)
+    f1, f2, n1, n2, _, _ = model.car_forces(pp, st, s, vs, x1, v1, x2, v2)
+    return (f1, n1), (f2, n2)
+
+
+def _accelerations(drive, p, st, v0, t, y, phase):
+    pp = with_phase(p, phase)
+    s, vs, x1, v1, x2, v2 = drive.bodies(t, y, pp, st, v0)
+    a1, a2, _, _ = model.car_accelerations(pp, st, s, vs, x1, v1, x2, v2)
+    return jnp.stack([a1, a2])
+
+
+def _condition(drive, p, st, v0, n_base: int, car: int, t, y, phase):
+    """Car ``car``'s transition condition, crossing zero downwards at a transition.
+
+    Sliding: σ·v (m/s; the car stops). Stuck: 1 − |f|/(μ_s·N) (the holding force
+    leaves the band; |f| is smooth near the root, where it is μ_s·N > 0).
+    """
+    yb = y[:n_base]
+    f, n = _car_forces(drive, p, st, v0, t, yb, phase)[car - 1]
+    code = phase[car - 1]
+    v = yb[drive.speed_index(car)]
+    band = p.static_friction_coefficient * n
+    return jnp.where(code == model.STUCK, 1.0 - jnp.abs(f) / band, code * v)
+
+
+def _transition(drive, p, st, v0, n_base: int, t, y, phase, fired):
+    """The phases and state after the transitions ``fired`` (one flag per free car).
+
+    A sliding car that stops sticks if |f| ≤ μ_s·N, else slides on in the direction
+    of f; a stuck car breaks away in the direction of f."""
+    forces = _car_forces(drive, p, st, v0, t, y[:n_base], phase)
+    mus = p.static_friction_coefficient
+    new = phase
+    for hit, car in zip(fired, _free_cars(drive), strict=True):
+        f, n = forces[car - 1]
+        code = phase[car - 1]
+        after = jnp.where(
+            code == model.STUCK,
+            jnp.sign(f),
+            jnp.where(jnp.abs(f) <= mus * n, model.STUCK, jnp.sign(f)),
+        )
+        new = new.at[car - 1].set(jnp.where(hit, after, code))
+        i = drive.speed_index(car)
+        # The car stopped (or starts from rest): its speed is exactly 0 here.
+        y = y.at[i].set(jnp.where(hit, 0.0, y[i]))
+    return y, new
+
+
+def integrate_phases(drive, p, st, v0, field, y0, duration, grids, options, jump_ts):
+    """Integrate a stick–slip run phase by phase (see the module docstring).
+
+    Args:
+        field: the run's vector field ``f(t, y, phase)``.
+        y0: the state at t = 0 (the drive's, plus any audit channels after it).
+        grids: a tuple of sorted time grids (s) to save the state at.
+        jump_ts: the drive's discontinuity times for the step-size controller, or
+            None.
+
+    Returns:
+        ``(ys, phases, result, num_steps, events)``: per grid the states (n, dim) and
+        each car's phase at its times (n, 2) (the right limit where a sample falls on
+        a transition), the :class:`~difffun.RESULTS` member, the accepted steps of
+        all solves, and the :class:`FrictionEvents`.
+    """
+    n_base = drive.initial_state(p, st, v0).shape[0]
+    cars = _free_cars(drive)
+    n_events = options.max_friction_events
+
+    def cond(car):
+        def fn(t, y, args, **kwargs):
+            return _condition(drive, p, st, v0, n_base, car, t, y, args)
+
+        return fn
+
+    event = diffrax.Event(
+        [cond(car) for car in cars],
+        root_finder=optx.Newton(rtol=1e-10, atol=1e-10),
+        direction=False,
+    )
+
+    def pending(t, y, phase):
+        """Transitions already due at the start of a phase: a second car whose
+        condition crossed in the same solver step as the event's (diffrax reports
+        only the first), or a car starting outside its phase at t = 0."""
+        fired = [_condition(drive, p, st, v0, n_base, c, t, y, phase) < 0 for c in cars]
+        return _transition(drive, p, st, v0, n_base, t, y, phase, fired)
+
+    phase0 = initial_phase(drive, p, st, v0, y0[:n_base])
+    y0, phase0 = pending(jnp.zeros(()), y0, phase0)
+    outs0 = tuple(jnp.full((g.shape[0], y0.shape[0]), jnp.inf) for g in grids)
+    phases0 = tuple(jnp.broadcast_to(phase0, (g.shape[0], 2)) for g in grids)
+    carry0 = (
+        jnp.zeros(()), y0, phase0, jnp.zeros((), bool), RESULTS.successful,
+        outs0, phases0, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
+    )
+    no_event = (jnp.asarray(jnp.inf), jnp.zeros(2), jnp.zeros(2))
+
+    def run(carry):
+        t, y, phase, _, result, outs, phases, steps, count = carry
+        sol = integrate(
+            field, y, t, duration, tuple(jnp.clip(g, t, duration) for g in grids),
+            phase, options=options, jump_ts=jump_ts, event=event, save_final=True,
+        )
+        *ys, y_end = sol.ys
+        t_end, y_end = sol.ts[-1][0], y_end[0]
+        outcome = as_results(sol.result)
+        hit = outcome == RESULTS.event_occurred
+        failed = ~hit & (outcome != RESULTS.successful)
+        outs = tuple(
+            jnp.where((g >= t)[:, None], yk, o) for g, yk, o in zip(grids, ys, outs)
+        )
+        phases = tuple(
+            jnp.where((g >= t)[:, None], phase[None, :], ph)
+            for g, ph in zip(grids, phases)
+        )
+        mask = sol.event_mask
+        fired = [mask[k] & hit for k in range(len(cars))]
+        y_new, phase_new = _transition(
+            drive, p, st, v0, n_base, t_end, y_end, phase, fired
+        )
+        y_new, phase_new = pending(t_end, y_new, phase_new)
+        before = _accelerations(drive, p, st, v0, t_end, y_end[:n_base], phase)
+        after = _accelerations(drive, p, st, v0, t_end, y_new[:n_base], phase_new)
+        jump = jnp.where(phase_new != phase, after - before, 0.0)
+        result = RESULTS.where(failed, outcome, result)
+        log = (jnp.where(hit, t_end, jnp.inf), phase_new, jnp.where(hit, jump, 0.0))
+        new = (
+            t_end, y_new, phase_new, ~hit, result, outs, phases,
+            steps + sol.stats["num_accepted_steps"].astype(jnp.int32),
+            count + hit.astype(jnp.int32),
+        )
+        return new, log
+
+    def segment(carry, _):
+        done = carry[3]
+        return jax.lax.cond(done, lambda c: (c, no_event), run, carry)
+
+    carry, log = jax.lax.scan(segment, carry0, None, length=n_events + 1)
+    _, _, _, done, result, outs, phases, steps, count = carry
+    result = RESULTS.where(
+        ~done & (result == RESULTS.successful), RESULTS.friction_events_exhausted, result
+    )
+    times, phase_log, jumps = log
+    events = FrictionEvents(
+        time=times[:n_events], phase=phase_log[:n_events],
+        acceleration_jump=jumps[:n_events], count=jnp.minimum(count, n_events),
+    )
+    return outs, phases, result, steps, events

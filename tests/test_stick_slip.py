@@ -1,0 +1,202 @@
+"""Event-exact stick–slip friction (issue 14.4): phases, events, gradients, refusals."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import difffun as df
+from difffun import model
+
+LAW = df.Cycloidal(duration=12.0)
+
+
+@pytest.fixture(scope="module")
+def case_a():
+    params, v0 = df.paper_case("A", friction_model="stick_slip")
+    return params, v0, df.simulate(params, v0, LAW, duration=16.0, audit=True)
+
+
+def _forces(sol):
+    """Every non-friction force and the normal force of each car at the samples."""
+    p = sol.params
+    st = model.initial_statics(p, sol.initial_speed)
+    R = p.capstan_radius
+    f1, f2, n1, n2, _, _ = model.car_forces(
+        p, st, sol.capstan_angle * R, sol.capstan_speed * R, sol.car1_position,
+        sol.car1_speed, sol.car2_position, sol.car2_speed,
+    )
+    return (np.asarray(f1), np.asarray(n1)), (np.asarray(f2), np.asarray(n2))
+
+
+def test_cars_stick_at_zero_speed_and_stiction_holds_them(case_a):
+    params, v0, sol = case_a
+    assert bool(sol.ok)
+    ev = sol.friction_events
+    n = int(ev.count)
+    assert n >= 2  # both cars stick at the end of this stop
+    times = np.asarray(ev.time)
+    assert np.all(np.diff(times[:n]) > 0) and np.all(np.isinf(times[n:]))
+    phases = np.asarray(ev.phase[:n])
+    assert np.all(phases[-1] == 0.0)  # both stuck at the end
+    t = np.asarray(sol.t)
+    mus = float(params.static_friction_coefficient)
+    for car, (f, normal) in zip((1, 2), _forces(sol), strict=True):
+        v = np.asarray(getattr(sol, f"car{car}_speed"))
+        a = np.asarray(getattr(sol, f"car{car}_acceleration"))
+        k = int(np.argmax(phases[:, car - 1] == 0.0))  # its (first) stick
+        te = times[k]
+        stuck = (t >= te) & (t < (times[k + 1] if k + 1 < n else np.inf))
+        if k + 1 < n and phases[k + 1, car - 1] != 0.0:
+            stuck &= t < times[k + 1]
+        # Stuck: exactly at rest, not accelerating, and held inside the band.
+        assert np.all(v[stuck] == 0.0) and np.all(a[stuck] == 0.0)
+        assert np.all(np.abs(f[stuck]) <= mus * normal[stuck] * (1 + 1e-12))
+        # Before it stuck it slid with the sign of v0, its speed going to zero at te
+        # (the event is the root: the speed 10 ms before is a few mm/s at most).
+        before = (t < te) & (t > te - 0.02)
+        assert np.all(np.sign(v[before]) == np.sign(v0))
+        assert np.all(np.abs(v[before]) < 0.02 * 0.6)  # |a| < 0.6 m/s^2
+    # The friction steps at every stick: the largest step is reported.
+    jumps = np.abs(np.asarray(ev.acceleration_jump[:n]))
+    assert float(ev.largest_jump()) == pytest.approx(jumps.max())
+    assert 0.0 < jumps.max() <= float(params.rolling_friction * params.gravity) * 1.01
+
+
+def test_power_balance_closes_across_the_events(case_a):
+    _, _, sol = case_a
+    balance = df.power_balance(sol)
+    assert float(balance["relative_residual"]) < 1e-8
+    # A stuck car dissipates nothing; the friction's work only grows.
+    assert np.all(np.diff(np.asarray(sol.energy["friction"])) >= -1e-9)
+
+
+def test_default_tanh_is_unchanged_and_stick_slip_stops_the_ringing(case_a):
+    params, v0, sol = case_a
+    smooth = df.simulate(params.replace(friction_model="tanh"), v0, LAW, duration=16.0)
+    assert df.paper().friction_model == "tanh"
+    # Same run until the cars reach standstill, then no residual oscillation.
+    t = np.asarray(sol.t)
+    early = t < float(sol.friction_events.time[0]) - 0.5
+    np.testing.assert_allclose(
+        np.asarray(sol.car1_position)[early], np.asarray(smooth.car1_position)[early],
+        atol=1e-4,
+    )
+    m_ss, m_tanh = sol.metrics(), smooth.metrics()
+    assert m_ss["car1_residual_amplitude"] < 1e-3 * m_tanh["car1_residual_amplitude"]
+
+
+def test_gradients_flow_through_the_event_times():
+    params, v0 = df.paper_case("A", friction_model="stick_slip")
+    options = df.SolverOptions(adjoint=diffrax.ForwardMode())
+
+    def outputs(duration, car_damping):
+        p = params.replace(car_damping=car_damping)
+        sol = df.simulate(
+            p, v0, df.Cycloidal(duration=duration), duration=14.0, options=options,
+            throw=False,
+        )
+        return jnp.stack([
+            sol.car1_position[-1], sol.car2_position[-1], sol.friction_events.time[0]
+        ])
+
+    x = (12.0, 500.0)
+    jac = jax.jit(jax.jacfwd(outputs, argnums=(0, 1)))(*x)
+    f = jax.jit(outputs)
+    for i, h in enumerate((1e-3, 0.1)):
+        up = list(x)
+        dn = list(x)
+        up[i] += h
+        dn[i] -= h
+        fd = (np.asarray(f(*up)) - np.asarray(f(*dn))) / (2 * h)
+        # The stop position moves with the stick time: a jump term a model without
+        # the event's derivative would miss entirely.
+        assert np.all(np.abs(fd) > 0)
+        np.testing.assert_allclose(np.asarray(jac[i]), fd, rtol=1e-4)
+
+
+def test_planner_keeps_the_imposed_car_on_its_law_and_events_the_other():
+    params, v0 = df.paper_case("A", friction_model="stick_slip", static_friction=0.015)
+    law = df.Polynomial4567(duration=12.0)
+    sol = df.plan(params, v0, law, duration=16.0)
+    smooth = df.plan(params.replace(friction_model="tanh"), v0, law, duration=16.0)
+    n = int(sol.friction_events.count)
+    assert n >= 1
+    phases = np.asarray(sol.friction_events.phase[:n])
+    assert np.all(phases[:, 0] >= 2)  # car 1 is imposed: never evented
+    assert phases[-1, 1] == 0.0  # car 2 stuck
+    k = law.kinematics(sol.t, v0)
+    np.testing.assert_allclose(np.asarray(sol.car1_position), np.asarray(k.position),
+                               atol=1e-12)
+    # No step in the wire force when the law stops (stiction keeps the sliding
+    # value): car 2 is not jolted, unlike the tanh friction's release.
+    m, m_tanh = sol.metrics(), smooth.metrics()
+    assert m["car2_peak_acceleration"] == pytest.approx(
+        m_tanh["car2_peak_acceleration"], rel=1e-3
+    )
+    assert m["car2_peak_jerk"] < 0.5 * m_tanh["car2_peak_jerk"]
+
+
+def test_too_many_transitions_is_a_reported_failure():
+    params, v0 = df.paper_case("A", friction_model="stick_slip")
+    options = df.SolverOptions(max_friction_events=1)
+    with pytest.raises(df.SimulationError, match="max_friction_events"):
+        df.simulate(params, v0, LAW, duration=16.0, options=options)
+    sol = df.simulate(params, v0, LAW, duration=16.0, options=options, throw=False)
+    assert sol.result == df.RESULTS.friction_events_exhausted
+
+
+def test_bad_friction_options_name_the_field_and_the_fix(tmp_path):
+    with pytest.raises(df.DifffunInputError, match="did you mean 'stick_slip'"):
+        df.paper(friction_model="stick-slip")
+    with pytest.raises(df.DifffunInputError, match="static_friction.*>= rolling_friction"):
+        df.paper(friction_model="stick_slip", static_friction=0.005).validate()
+    with pytest.raises(df.DifffunInputError, match="needs static_friction"):
+        df.paper(friction_model="stick_slip", rolling_friction=0.0).validate()
+    with pytest.raises(df.DifffunInputError, match="tension-only wires"):
+        df.paper(friction_model="stick_slip", tension_only=True).validate()
+    base = df.paper_scenario("C")
+    ss = df.Scenario(base.params.replace(friction_model="stick_slip"), base.initial_speed,
+                     base.law, on=base.on, duration=base.duration)
+    with pytest.raises(df.DifffunInputError, match="sweep does not support"):
+        df.sweep(ss, df.grid(passengers_1=[0.0, 75.0]))
+    with pytest.raises(df.DifffunInputError, match="casadi_dynamics.*does not support"):
+        df.export.casadi_dynamics(ss.params, ss.drive(), initial_speed=3.0)
+    # The scenario file: [params] friction_model and static_friction.
+    doc = {"case": "C", "params": {"friction_model": "stick_slip",
+                                   "static_friction": 0.012},
+           "law": {"kind": "cycloidal", "duration": 12.0}}
+    sc = df.parse_scenario(doc)
+    assert sc.params.friction_model == "stick_slip"
+    assert float(sc.params.static_friction) == 0.012
+    doc["params"]["friction_model"] = "stickslip"
+    with pytest.raises(df.DifffunInputError, match=r"\[params\] friction_model.*did you mean"):
+        df.parse_scenario(doc)
+    log = tmp_path / "log.csv"
+    log.write_text("t,capstan_angle\n" + "".join(f"{0.01 * i},0\n" for i in range(20)))
+    with pytest.raises(df.DifffunInputError, match="identify does not support"):
+        df.identify([str(log)], sc, fit=["wire_damping"])
+
+
+def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
+    import json
+
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
+
+    toml = tmp_path / "ss.toml"
+    toml.write_text('case = "C"\n[params]\nfriction_model = "stick_slip"\n'
+                    'static_friction = 0.012\n[law]\nkind = "cycloidal"\n'
+                    'duration = 12.0\n[run]\nduration = 16.0\n')
+    out = tmp_path / "out"
+    assert main(["simulate", str(toml), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    (name, events), = summary["friction_events"].items()
+    assert events["static_friction"] == 0.012 and events["count"] >= 1
+    assert len(events["time"]) == events["count"]
+    assert summary["units"]["friction_events"]["time"] == "s"
+    capsys.readouterr()
+    toml.write_text('[params]\nfriction_model = "coulomb"\n')
+    assert main(["simulate", str(toml), "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "friction_model" in err[0] and "stick_slip" in err[0]

@@ -1,0 +1,116 @@
+"""The SLP routines of issue 14.5 (polish_min_peak, shortest_stop) and the CLI's
+problems (split from test_tune.py so that the two files run on different workers)."""
+
+import jax.numpy as jnp
+import pytest
+
+import difffun as df
+
+
+def _cli(argv, capsys):
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
+
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture(scope="module")
+def designed_start_C():
+    """The start `difffun tune --cases C --loads 0,150` uses (its default limits: 18 m,
+    5 kN, 5 mm): the best designed stop and its measured worst metrics m0 (m0[0] is the
+    peak car acceleration, m/s²). summary.json does not report them, so the test
+    recomputes them with the same public call."""
+    scen = [df.Scenario(*df.paper_case("C", passengers_1=n)) for n in (0.0, 150.0)]
+
+    def feasible(m):
+        return m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3
+
+    law0, m0, _ = df.design_free_form_stop(scen, 30, distances=(18.0 - 0.1,),
+                                           feasible=feasible)
+    assert bool(m0[5]) and feasible(m0)
+    return law0, [float(x) for x in m0]
+
+
+def test_min_peak_polish_never_returns_a_worse_law(tmp_path, capsys, designed_start_C):
+    """`difffun tune --polish 2` from the designed start with no Adam step: the minimax
+    SLP keeps a step only if it is measured feasible and lower, so the written worst
+    peak is at most the design's, and lower when the polish took a step."""
+    import json
+
+    _, m0 = designed_start_C
+    out = tmp_path / "tune"
+    rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "0",
+                       "--polish", "2", "--out", str(out)], capsys)
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    w = summary["worst"]["tuned"]
+    peak = max(w["car1_peak_acceleration"], w["car2_peak_acceleration"])
+    assert summary["feasible"] == {"C": True}
+    assert peak <= m0[0] * (1 + 1e-9)
+    if "SLP" in summary["chosen"]["C"]:
+        assert peak < m0[0] - 1e-4
+    assert max(w["car1_stop_distance"], w["car2_stop_distance"]) <= 18.0
+    assert min(w["wire1_min_tension"], w["wire2_min_tension"]) >= 5e3
+
+
+def test_shortest_stop_meets_its_limits_and_shortens_the_start():
+    """df.shortest_stop on one scenario (case A, 150 passengers: v0 = -3 m/s, the other
+    direction), few weights and SLP steps: a positive stop distance; its feasibility
+    is what re-simulating says (here, at the same grid), and
+    each kept step is better: shorter from a feasible start, less violating from an
+    infeasible one (this start, with 8 weights, is infeasible and becomes feasible)."""
+    scen = [df.Scenario(*df.paper_case("A", passengers_1=150.0))]
+    assert float(scen[0].initial_speed) < 0
+    res = df.shortest_stop(scen, coefficients=8, durations=(12.0,), iterations=3)
+    assert isinstance(res.law, df.FreeFormStop) and res.duration == 12.0
+    assert float(res.law.distance) > 0 and res.value > 0
+    sol = df.run_batch(res.law, *df.stack_scenarios(scen), dt_save=0.01)
+    m = df.metrics(sol)
+    peak = float(jnp.max(jnp.maximum(m["car1_peak_acceleration"],
+                                     m["car2_peak_acceleration"])))
+    jerk = float(jnp.max(jnp.maximum(m["car1_peak_jerk"], m["car2_peak_jerk"])))
+    tension = float(jnp.min(jnp.minimum(m["wire1_min_tension"],
+                                        m["wire2_min_tension"])))
+    start, last = res.history[0], [h for h in res.history if h["accepted"]][-1]
+    assert res.feasible == (peak <= 0.5 and jerk <= 1.0 and tension >= 5e3)
+    if start["violation"] <= 1.0:  # a feasible start: only shorter steps are kept
+        assert res.value <= start["distance"] + 1e-12
+    else:  # an infeasible start: only less violating steps are kept
+        assert res.feasible or last["violation"] < start["violation"]
+    assert len(res.history) == 4
+    stop = float(jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])))
+    assert abs(stop - res.value) < 0.05  # the law's distance is the cars' (±creep)
+
+
+def test_slp_routines_refuse_bad_input():
+    scen = [df.Scenario(*df.paper_case("C")),
+            df.Scenario(df.paper_case("C")[0], -2.0)]
+    with pytest.raises(df.DifffunInputError, match="one initial speed"):
+        df.shortest_stop(scen, iterations=0)
+    with pytest.raises(df.DifffunInputError, match="polishes a FreeFormStop"):
+        df.polish_min_peak(df.Cycloidal(12.0), scen[:1])
+    with pytest.raises(df.DifffunInputError, match="durations must be > 0"):
+        df.shortest_stop(scen[:1], durations=(0.0,))
+
+
+def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
+    """`difffun tune --problem shortest-stop`: the summary schema of min-peak (with
+    the problem named and the worst case under `worst`) and a law TOML that runs."""
+    import json
+
+    out = tmp_path / "short"
+    rc, stdout, err = _cli(["tune", "--problem", "shortest-stop", "--cases", "C",
+                            "--loads", "150", "--coefficients", "8", "--polish", "3",
+                            "--stop-durations", "12", "--out", str(out)], capsys)
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["problem"] == "shortest-stop" and summary["start"] == "tail shape"
+    assert summary["chosen"] == {"C": "SLP at T = 12 s"}
+    w = summary["worst"]["tuned"]
+    if summary["feasible"]["C"]:
+        assert max(w["car1_peak_acceleration"], w["car2_peak_acceleration"]) <= 0.5
+        assert max(w["car1_peak_jerk"], w["car2_peak_jerk"]) <= 1.0
+    assert "worst stop distance" in stdout
+    assert df.load_scenario(str(out / "law_C.toml")).on == "car1"
+    assert (out / "convergence_C.png").stat().st_size > 10_000
