@@ -16,7 +16,9 @@ with a Newton root finder on the solver's dense interpolant):
 * a stuck car's holding force leaves the band (μ_s·N − |f| crosses zero): it breaks
   away in the direction of f.
 
-The next solve starts at the event time from the state there (a car that sticks has
+Both cars' conditions are watched as one, their minimum, whose root is the first
+transition; a bisection on the step's interpolant finds it. The next solve starts at
+the event time from the state there (a car that sticks has
 its speed set to its exact value, 0). The event time is found by root finding with
 implicit differentiation, so derivatives of the solution flow through every
 transition time. The segments run in a ``lax.scan`` of ``max_friction_events + 1``
@@ -168,15 +170,17 @@ def integrate_phases(drive, p, st, v0, field, y0, duration, grids, options, jump
     cars = _free_cars(drive)
     n_events = options.max_friction_events
 
-    def cond(car):
-        def fn(t, y, args, **kwargs):
-            return _condition(drive, p, st, v0, n_base, car, t, y, args)
+    def conditions(t, y, phase):
+        return jnp.stack(
+            [_condition(drive, p, st, v0, n_base, car, t, y, phase) for car in cars]
+        )
 
-        return fn
-
+    # One scalar condition, the least of the cars': it crosses zero at the first
+    # car's transition, and a bracketing root finder (bisection on the step's
+    # interpolant) finds it whatever the shape of the conditions inside the step.
     event = diffrax.Event(
-        [cond(car) for car in cars],
-        root_finder=optx.Newton(rtol=1e-10, atol=1e-10),
+        lambda t, y, args, **kwargs: jnp.min(conditions(t, y, args)),
+        root_finder=optx.Bisection(rtol=1e-12, atol=1e-12),
         direction=False,
     )
 
@@ -184,7 +188,7 @@ def integrate_phases(drive, p, st, v0, field, y0, duration, grids, options, jump
         """Transitions already due at the start of a phase: a second car whose
         condition crossed in the same solver step as the event's (diffrax reports
         only the first), or a car starting outside its phase at t = 0."""
-        fired = [_condition(drive, p, st, v0, n_base, c, t, y, phase) < 0 for c in cars]
+        fired = list(conditions(t, y, phase) < 0)
         return _transition(drive, p, st, v0, n_base, t, y, phase, fired)
 
     phase0 = initial_phase(drive, p, st, v0, y0[:n_base])
@@ -215,8 +219,9 @@ def integrate_phases(drive, p, st, v0, field, y0, duration, grids, options, jump
             jnp.where((g >= t)[:, None], phase[None, :], ph)
             for g, ph in zip(grids, phases)
         )
-        mask = sol.event_mask
-        fired = [mask[k] & hit for k in range(len(cars))]
+        # The car whose condition is the root (the least at the event time).
+        first = jnp.argmin(conditions(t_end, y_end, phase))
+        fired = [(first == k) & hit for k in range(len(cars))]
         y_new, phase_new = _transition(
             drive, p, st, v0, n_base, t_end, y_end, phase, fired
         )
