@@ -75,6 +75,21 @@ class FrictionEvents(eqx.Module):
         return jnp.max(jnp.abs(self.acceleration_jump), initial=0.0)
 
 
+class _Bracketing(optx.Bisection):
+    """Bisection that stops on the bracket's width alone.
+
+    optimistix's also waits for |condition| < atol, which never comes where the
+    condition jumps across zero inside a step (an imposed law whose speed crosses
+    zero flips its car's friction, stepping the planner's wire force); there the
+    transition is at the jump, which the bracket pins to its width. At a smooth root
+    the two criteria agree."""
+
+    def terminate(self, fn, y, args, options, state, tags):
+        del fn, args, options, tags
+        width = jnp.abs(state.lower - state.upper)
+        return width < self.atol + self.rtol * jnp.abs(y), optx.RESULTS.successful
+
+
 def with_phase(p, phase):
     """``p`` with ``friction_phase`` set (the codes of :mod:`difffun._plant.model`)."""
     return dataclasses.replace(p, friction_phase=phase)
@@ -180,7 +195,7 @@ def integrate_phases(drive, p, st, v0, field, y0, duration, grids, options, jump
     # interpolant) finds it whatever the shape of the conditions inside the step.
     event = diffrax.Event(
         lambda t, y, args, **kwargs: jnp.min(conditions(t, y, args)),
-        root_finder=optx.Bisection(rtol=1e-12, atol=1e-12),
+        root_finder=_Bracketing(rtol=1e-12, atol=1e-12),
         direction=False,
     )
 
