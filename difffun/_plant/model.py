@@ -53,11 +53,14 @@ def smooth_sign(p: FunicularParams, v):
 #: ``friction_model = "stick_slip"``: +1 / −1 sliding with friction −μN·(±1), STUCK
 #: held by stiction (a = 0, the friction is whatever holds the car), and for a car
 #: whose motion is imposed (the planner's) IMPOSED + σ, σ ∈ {−1, 0, 1}: friction
-#: −μN·sign(v), and −μN·σ while the law holds it at rest (stiction keeps the sliding
-#: value, which is inside its band, so the wire force does not step when the law
-#: stops; σ is the sign of the initial speed).
+#: −μN·sign(v), and −μN·σ while the law holds it at rest (|v| ≤ IMPOSED_REST_SPEED;
+#: stiction keeps the sliding value, which is inside its band, so the wire force does
+#: not step when the law stops; σ is the sign of the initial speed).
 STUCK = 0.0
 IMPOSED = 3.0
+#: An imposed car slower than this (m/s) is at rest for its friction: a law's own
+#: rounding near its end (speeds of 1e-16 m/s of either sign) must not flip it.
+IMPOSED_REST_SPEED = 1e-9
 
 
 def friction_sign(p: FunicularParams, v):
@@ -80,7 +83,7 @@ def _sliding_sign(p: FunicularParams, v, code):
     if code is None:
         return friction_sign(p, v)
     at_rest = code - IMPOSED
-    imposed = jnp.where(v == 0, at_rest, jnp.sign(v))
+    imposed = jnp.where(jnp.abs(v) <= IMPOSED_REST_SPEED, at_rest, jnp.sign(v))
     return jnp.where(code >= IMPOSED - 1, imposed, code)
 
 
