@@ -370,3 +370,35 @@ def test_cli_times_match_their_artefact():
     for job, cold, warm in rows:
         assert _same(cold, jobs[job]["cache_cold"]["wall_s"]), job
         assert _same(warm, jobs[job]["cache_warm"]["wall_s"]), job
+
+
+def test_friction_model_table_matches_its_artefact():
+    doc = _artefact("friction_study.json")["table"]
+    laws = {"case A (its 3 loads)": "A", "case B": "B", "case C": "C",
+            "one law, all nine": "one_law", "shortest stop, all nine": "shortest_stop"}
+    models = {"tanh, v_ε = 0.005": "tanh_0.005", "tanh, v_ε = 0.01 (tuned for)":
+              "tanh_0.01", "tanh, v_ε = 0.02": "tanh_0.02", "stick–slip": "stick_slip"}
+    rows = re.findall(
+        r"^\| ([^|]+?) \| ([^|]+?) \| ([\d.]+) m/s² \| ([\d.]+) m/s³ \| ([\d.]+) m \| "
+        r"([\d.]+) mm \| ([^|]+?) \|$",
+        _section("## Tuning deceleration laws"), flags=re.M,
+    )
+    assert len(rows) == 20, rows
+    for law, model, peak, jerk, stop, residual, step in rows:
+        r = doc[laws[law]][models[model]]
+        assert _same(peak, r["peak_acceleration"]), (law, model, peak)
+        assert _same(jerk, r["peak_jerk"]), (law, model, jerk)
+        assert _same(stop, r["stop_distance"]), (law, model, stop)
+        assert _same(residual, r["residual_amplitude"], 1e-3), (law, model, residual)
+        if model == "stick–slip":
+            m = re.match(r"([\d.]+) m/s² \((\d+) transitions\)", step)
+            assert m and _same(m[1], r["largest_acceleration_step"]), (law, step)
+            assert int(m[2]) == r["most_transitions"]
+        else:
+            assert step == "–"
+    text = " ".join(_section("## Tuning deceleration laws").split())
+    assert "reaches 0.5765 m/s²" in text
+    assert _same("0.5765", doc["one_law"]["tanh_0.005"]["peak_acceleration"])
+    m = re.search(r"regular jerk ([\d.]+) / ([\d.]+) / ([\d.]+) m/s³", text)
+    for got, key in zip(m.groups(), ("tanh_0.005", "tanh_0.01", "tanh_0.02"), strict=True):
+        assert _same(got, doc["one_law"][key]["peak_jerk"])
