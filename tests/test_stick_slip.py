@@ -200,3 +200,16 @@ def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
     assert main(["simulate", str(toml), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "friction_model" in err[0] and "stick_slip" in err[0]
+
+
+def test_vmap_over_loads_equals_the_single_runs():
+    params, v0 = df.paper_case("C", friction_model="stick_slip")
+    batch = params.replace(passengers_1=jnp.array([0.0, 150.0]))
+    run = jax.vmap(lambda q: df.simulate(q, v0, LAW, duration=16.0, throw=False),
+                   in_axes=(df.batch_axes(batch, "passengers_1"),))
+    sols = jax.jit(run)(batch)
+    for i, n in enumerate((0.0, 150.0)):
+        one = df.simulate(params.replace(passengers_1=n), v0, LAW, duration=16.0)
+        assert int(sols.friction_events.count[i]) == int(one.friction_events.count) > 0
+        np.testing.assert_allclose(np.asarray(sols.car1_position[i]),
+                                   np.asarray(one.car1_position), atol=1e-12)
