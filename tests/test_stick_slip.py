@@ -30,6 +30,24 @@ def _forces(sol):
     return (np.asarray(f1), np.asarray(n1)), (np.asarray(f2), np.asarray(n2))
 
 
+def _check_the_friction_law(sol, cars=(1, 2)):
+    """At every sample: a moving car feels −μN·sign(v) (friction opposes the motion,
+    so no stop was missed), a car at rest is held inside the band |f| ≤ μ_s·N (no
+    breakaway was missed)."""
+    p = sol.params
+    masses = model.car_masses(p, sol.car1_position, sol.car2_position)
+    mu, mus = float(p.rolling_friction), float(p.static_friction_coefficient)
+    for car in cars:
+        f, normal = _forces(sol)[car - 1]
+        v = np.asarray(getattr(sol, f"car{car}_speed"))
+        a = np.asarray(getattr(sol, f"car{car}_acceleration"))
+        friction = np.asarray(masses[car - 1]) * a - f
+        moving = v != 0
+        np.testing.assert_allclose(friction[moving], -mu * normal[moving] * np.sign(
+            v[moving]), rtol=1e-9, atol=1e-9)
+        assert np.all(np.abs(f[~moving]) <= mus * normal[~moving] * (1 + 1e-12))
+
+
 def test_cars_stick_at_zero_speed_and_stiction_holds_them(case_a):
     params, v0, sol = case_a
     assert bool(sol.ok)
@@ -58,6 +76,7 @@ def test_cars_stick_at_zero_speed_and_stiction_holds_them(case_a):
         before = (t < te) & (t > te - 0.02)
         assert np.all(np.sign(v[before]) == np.sign(v0))
         assert np.all(np.abs(v[before]) < 0.02 * 0.6)  # |a| < 0.6 m/s^2
+    _check_the_friction_law(sol)
     # The friction steps at every stick: the largest step is reported.
     jumps = np.abs(np.asarray(ev.acceleration_jump[:n]))
     assert float(ev.largest_jump()) == pytest.approx(jumps.max())
@@ -129,6 +148,7 @@ def test_planner_keeps_the_imposed_car_on_its_law_and_events_the_other():
     k = law.kinematics(sol.t, v0)
     np.testing.assert_allclose(np.asarray(sol.car1_position), np.asarray(k.position),
                                atol=1e-12)
+    _check_the_friction_law(sol, cars=(2,))
     # No step in the wire force when the law stops (stiction keeps the sliding
     # value): car 2 is not jolted, unlike the tanh friction's release.
     m, m_tanh = sol.metrics(), smooth.metrics()
@@ -136,6 +156,20 @@ def test_planner_keeps_the_imposed_car_on_its_law_and_events_the_other():
         m_tanh["car2_peak_acceleration"], rel=1e-3
     )
     assert m["car2_peak_jerk"] < 0.5 * m_tanh["car2_peak_jerk"]
+
+
+def test_from_rest_a_torque_step_breaks_both_cars_away():
+    """v0 = 0: both cars start stuck; a torque step breaks car 2 loose first (its
+    wire slackens), then car 1 a few ms later, inside the same solver step as far as
+    the first phase goes: each transition is its own event."""
+    params, _ = df.paper_case("C", friction_model="stick_slip")
+    sol = df.simulate(params, 0.0, lambda t, state, p: 0.0 * t + 1.0e5, duration=3.0)
+    ev = sol.friction_events
+    assert int(ev.count) == 2
+    times, phases = np.asarray(ev.time[:2]), np.asarray(ev.phase[:2])
+    assert 0 < times[0] < times[1] < 0.05
+    np.testing.assert_array_equal(phases, [[0.0, 1.0], [1.0, 1.0]])
+    _check_the_friction_law(sol)
 
 
 def test_too_many_transitions_is_a_reported_failure():

@@ -133,13 +133,19 @@ def _condition(drive, p, st, v0, n_base: int, car: int, t, y, phase):
 
     Sliding: σ·v (m/s; the car stops). Stuck: 1 − |f|/(μ_s·N) (the holding force
     leaves the band; |f| is smooth near the root, where it is μ_s·N > 0).
+    The event watches the least over the cars; diffrax fires on a crossing from > 0
+    to ≤ 0 between two steps.
     """
     yb = y[:n_base]
     f, n = _car_forces(drive, p, st, v0, t, yb, phase)[car - 1]
     code = phase[car - 1]
     v = yb[drive.speed_index(car)]
     band = p.static_friction_coefficient * n
-    return jnp.where(code == model.STUCK, 1.0 - jnp.abs(f) / band, code * v)
+    # A car that has just broken away (its speed exactly 0, as a transition sets it)
+    # has not stopped again: 1, not 0, so that the minimum over the cars starts
+    # positive and the other car's crossing in the phase's first step is seen.
+    sliding = jnp.where(code * v == 0, 1.0, code * v)
+    return jnp.where(code == model.STUCK, 1.0 - jnp.abs(f) / band, sliding)
 
 
 def _transition(drive, p, st, v0, n_base: int, t, y, phase, fired):

@@ -215,10 +215,12 @@ def _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit):
         y0 = jnp.concatenate([y0, jnp.zeros(n_audit)])
     jumps = _solver_jumps(drive, v0, breaks) if breaks.shape[0] > 0 else None
     if p.friction_model == "stick_slip":
+        grids = (ts, breaks) if breaks.shape[0] > 0 else (ts,)
         ys, phases, result, steps, events = integrate_phases(
-            drive, p, st, v0, field, y0, duration, (ts, breaks), options, jumps
+            drive, p, st, v0, field, y0, duration, grids, options, jumps
         )
-        return result, steps, ys[0], ys[1], phases[0], events
+        ys_breaks = ys[1] if breaks.shape[0] > 0 else jnp.zeros((0, y0.shape[0]))
+        return result, steps, ys[0], ys_breaks, phases[0], events
     save = (ts, breaks) if breaks.shape[0] > 0 else ts
     sol = integrate(field, y0, 0.0, duration, save, options=options, jump_ts=jumps)
     if breaks.shape[0] > 0:
