@@ -397,6 +397,8 @@ def test_friction_model_table_matches_its_artefact():
         else:
             assert step == "–"
     text = " ".join(_section("## Tuning deceleration laws").split())
+    m = re.search(r"friction_study\.py`, (\d+) s;", text)
+    assert m and _same(m[1], _artefact("friction_study.json")["wall_time_s"])
     assert "reaches 0.5765 m/s²" in text
     assert _same("0.5765", doc["one_law"]["tanh_0.005"]["peak_acceleration"])
     m = re.search(r"regular jerk ([\d.]+) / ([\d.]+) / ([\d.]+) m/s³", text)
