@@ -213,29 +213,6 @@ def test_bad_friction_options_name_the_field_and_the_fix(tmp_path):
         df.identify([str(log)], sc, fit=["wire_damping"])
 
 
-def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
-    import json
-
-    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
-
-    toml = tmp_path / "ss.toml"
-    toml.write_text('case = "C"\n[params]\nfriction_model = "stick_slip"\n'
-                    'static_friction = 0.012\n[law]\nkind = "cycloidal"\n'
-                    'duration = 12.0\n[run]\nduration = 16.0\n')
-    out = tmp_path / "out"
-    assert main(["simulate", str(toml), "--out", str(out)]) == 0
-    summary = json.loads((out / "summary.json").read_text())
-    (name, events), = summary["friction_events"].items()
-    assert events["static_friction"] == 0.012 and events["count"] >= 1
-    assert len(events["time"]) == events["count"]
-    assert summary["units"]["friction_events"]["time"] == "s"
-    capsys.readouterr()
-    toml.write_text('[params]\nfriction_model = "coulomb"\n')
-    assert main(["simulate", str(toml), "--out", str(tmp_path / "bad")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "friction_model" in err[0] and "stick_slip" in err[0]
-
-
 def test_vmap_over_loads_equals_the_single_runs():
     params, v0 = df.paper_case("C", friction_model="stick_slip")
     batch = params.replace(passengers_1=jnp.array([0.0, 150.0]))
@@ -247,3 +224,27 @@ def test_vmap_over_loads_equals_the_single_runs():
         assert int(sols.friction_events.count[i]) == int(one.friction_events.count) > 0
         np.testing.assert_allclose(np.asarray(sols.car1_position[i]),
                                    np.asarray(one.car1_position), atol=1e-12)
+
+
+def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
+    import json
+
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
+
+    toml = tmp_path / "ss.toml"
+    # The vmap test's single runs, as a file (so the same compiled run).
+    toml.write_text('case = "C"\n[params]\nfriction_model = "stick_slip"\n'
+                    '[law]\nkind = "cycloidal"\nduration = 12.0\n'
+                    '[run]\nduration = 16.0\n')
+    out = tmp_path / "out"
+    assert main(["simulate", str(toml), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    (name, events), = summary["friction_events"].items()
+    assert events["static_friction"] == 0.01 and events["count"] >= 1
+    assert len(events["time"]) == events["count"]
+    assert summary["units"]["friction_events"]["time"] == "s"
+    capsys.readouterr()
+    toml.write_text('[params]\nfriction_model = "coulomb"\n')
+    assert main(["simulate", str(toml), "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "friction_model" in err[0] and "stick_slip" in err[0]
