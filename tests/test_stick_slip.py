@@ -213,17 +213,23 @@ def test_bad_friction_options_name_the_field_and_the_fix(tmp_path):
         df.identify([str(log)], sc, fit=["wire_damping"])
 
 
-def test_vmap_over_loads_equals_the_single_runs():
-    params, v0 = df.paper_case("C", friction_model="stick_slip")
-    batch = params.replace(passengers_1=jnp.array([0.0, 150.0]))
-    run = jax.vmap(lambda q: df.simulate(q, v0, LAW, duration=16.0, throw=False),
-                   in_axes=(df.batch_axes(batch, "passengers_1"),))
-    sols = jax.jit(run)(batch)
-    for i, n in enumerate((0.0, 150.0)):
-        one = df.simulate(params.replace(passengers_1=n), v0, LAW, duration=16.0)
-        assert int(sols.friction_events.count[i]) == int(one.friction_events.count) > 0
+def test_vmap_over_loads_and_speeds_equals_the_single_runs():
+    """A batch whose members have different transitions (one none at all: it starts
+    at rest and the law keeps it there) equals its single runs."""
+    params, _ = df.paper_case("C", friction_model="stick_slip")
+    batch = params.replace(passengers_1=jnp.array([150.0, 0.0]))
+    speeds = jnp.array([3.0, 0.0])
+    run = jax.vmap(lambda q, v: df.simulate(q, v, LAW, duration=16.0, throw=False),
+                   in_axes=(df.batch_axes(batch, "passengers_1"), 0))
+    sols = jax.jit(run)(batch, speeds)
+    counts = []
+    for i, (n, v) in enumerate(((150.0, 3.0), (0.0, 0.0))):
+        one = df.simulate(params.replace(passengers_1=n), v, LAW, duration=16.0)
+        counts.append(int(one.friction_events.count))
+        assert int(sols.friction_events.count[i]) == counts[-1]
         np.testing.assert_allclose(np.asarray(sols.car1_position[i]),
                                    np.asarray(one.car1_position), atol=1e-12)
+    assert counts[0] > 0 and counts[1] == 0
 
 
 def test_cli_simulate_reports_the_transitions(tmp_path, capsys):

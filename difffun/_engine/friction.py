@@ -201,7 +201,10 @@ def integrate_phases(drive, p, st, v0, field, y0, duration, grids, options, jump
     # interpolant) finds it whatever the shape of the conditions inside the step.
     event = diffrax.Event(
         lambda t, y, args, **kwargs: jnp.min(conditions(t, y, args)),
-        root_finder=_Bracketing(rtol=1e-12, atol=1e-12),
+        # flip=True: every condition falls from > 0 at the step's start to ≤ 0 at
+        # its end (and so does diffrax's stand-in for a member without an event under
+        # vmap, whose root is the step's end: optimistix's sign check would refuse it).
+        root_finder=_Bracketing(rtol=1e-12, atol=1e-12, flip=True),
         direction=False,
     )
 
