@@ -194,10 +194,15 @@ def test_tune_cli_falls_back_to_the_design_when_tuning_makes_it_worse(
     (["--problem", "shortest-stop", "--stop-durations", "0"], "--stop-durations"),
     (["--problem", "shortest-stop", "--max-jerk", "0"], "--max-jerk"),
     (["--problem", "shortest-stop", "--law", "cycloidal"], "--law"),
+    # An option the problem would ignore is refused, naming it and its problem.
+    (["--problem", "shortest-stop", "--max-distance", "17"], "--max-distance"),
+    (["--problem", "shortest-stop", "--no-design"], "--no-design"),
+    (["--max-jerk", "2"], "--max-jerk"),
 ])
 def test_tune_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, field):
     out = tmp_path / "tune"
-    rc, _, err = _cli(["tune", *argv, "--steps", "1", "--out", str(out)], capsys)
+    steps = [] if "shortest-stop" in argv else ["--steps", "1"]  # min-peak's option
+    rc, _, err = _cli(["tune", *argv, *steps, "--out", str(out)], capsys)
     assert rc == 2
     assert len(err.strip().splitlines()) == 1 and field in err
     assert not out.exists()

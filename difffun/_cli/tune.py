@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
 import time
@@ -26,12 +27,16 @@ def add_parser(sub) -> None:
     p.add_argument("--law", default="free_form_stop", help="law kind (see [law] kinds)")
     p.add_argument("--cases", default="A,B,C")
     p.add_argument("--loads", default="0,75,150", help="passengers_1 values")
-    p.add_argument("--max-distance", type=float, default=18.0, help="m")
+    p.add_argument("--max-distance", type=float, default=argparse.SUPPRESS,
+                   help="min-peak: stop distance limit, m (default: 18.0)")
     p.add_argument("--min-tension", type=float, default=5e3, help="N")
-    p.add_argument("--max-residual", type=float, default=5e-3, help="m")
-    p.add_argument("--steps", type=int, default=60, help="Adam steps")
-    p.add_argument("--learning-rate", type=float, default=0.01,
-                   help="initial Adam step; cosine decay to a tenth over --steps")
+    p.add_argument("--max-residual", type=float, default=argparse.SUPPRESS,
+                   help="min-peak: residual oscillation limit, m (default: 0.005)")
+    p.add_argument("--steps", type=int, default=argparse.SUPPRESS,
+                   help="min-peak: Adam steps (default: 60)")
+    p.add_argument("--learning-rate", type=float, default=argparse.SUPPRESS,
+                   help="min-peak: initial Adam step; cosine decay to a tenth over "
+                   "--steps (default: 0.01)")
     p.add_argument("--problem", choices=("min-peak", "shortest-stop"),
                    default="min-peak",
                    help="min-peak: the lowest worst peak car acceleration within "
@@ -46,15 +51,17 @@ def add_parser(sub) -> None:
     p.add_argument("--polish", type=int, default=None, metavar="N",
                    help="SLP iterations: the minimax polish after Adam (min-peak, "
                    "default 15; 0 for none) or the shortest-stop search (default 40)")
-    p.add_argument("--max-acceleration", type=float, default=0.5,
-                   help="shortest-stop: peak car acceleration limit, m/s^2")
-    p.add_argument("--max-jerk", type=float, default=1.0,
-                   help="shortest-stop: peak car jerk limit, m/s^3")
-    p.add_argument("--stop-durations", default="12,13", metavar="T,...",
-                   help="shortest-stop: the law durations tried, s")
-    p.add_argument("--no-design", dest="design", action="store_false", default=True,
-                   help="free_form_stop: start from a flat shape instead of the best "
-                        "designed stop (difffun.design_free_form_stop)")
+    p.add_argument("--max-acceleration", type=float, default=argparse.SUPPRESS,
+                   help="shortest-stop: peak car acceleration limit, m/s^2 "
+                   "(default: 0.5)")
+    p.add_argument("--max-jerk", type=float, default=argparse.SUPPRESS,
+                   help="shortest-stop: peak car jerk limit, m/s^3 (default: 1.0)")
+    p.add_argument("--stop-durations", default=argparse.SUPPRESS, metavar="T,...",
+                   help="shortest-stop: the law durations tried, s (default: 12,13)")
+    p.add_argument("--no-design", dest="design", action="store_false",
+                   default=argparse.SUPPRESS,
+                   help="min-peak with free_form_stop: start from a flat shape instead "
+                        "of the best designed stop (difffun.design_free_form_stop)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--per-case", dest="per_case", action="store_true", default=True)
     mode.add_argument("--one-law", dest="per_case", action="store_false")
@@ -87,9 +94,34 @@ def _worst(metric_dicts: list[dict]) -> dict:
         m[name] for m in metric_dicts) for name in metric_dicts[0]}
 
 
+#: The options of one problem only, and their defaults (the other problem refuses
+#: them: an option that would be ignored is an error, not a silent no-op).
+_MIN_PEAK_ONLY = {"max_distance": 18.0, "max_residual": 5e-3, "steps": 60,
+                  "learning_rate": 0.01, "design": True}
+_SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": "12,13"}
+
+
+def _problem_options(args) -> None:
+    """Refuse the other problem's options; fill in this problem's defaults."""
+    shortest = args.problem == "shortest-stop"
+    own, other = (_SHORTEST_ONLY, _MIN_PEAK_ONLY) if shortest else (
+        _MIN_PEAK_ONLY, _SHORTEST_ONLY)
+    for name in other:
+        if hasattr(args, name):
+            flag = "--no-design" if name == "design" else "--" + name.replace("_", "-")
+            other_problem = "min-peak" if shortest else "shortest-stop"
+            raise DifffunInputError(
+                f"{flag} is an option of --problem {other_problem}, not of "
+                f"--problem {args.problem}; leave it out")
+    for name, value in {**own, **other}.items():
+        if not hasattr(args, name):
+            setattr(args, name, value)
+
+
 def _check_options(args) -> None:
     """The numeric options, named as on the command line (before any run); fills in
     the problem's defaults."""
+    _problem_options(args)
     shortest = args.problem == "shortest-stop"
     if args.coefficients is None:
         args.coefficients = 20 if shortest else 30
