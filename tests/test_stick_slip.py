@@ -193,8 +193,8 @@ def test_bad_friction_options_name_the_field_and_the_fix(tmp_path):
     base = df.paper_scenario("C")
     ss = df.Scenario(base.params.replace(friction_model="stick_slip"), base.initial_speed,
                      base.law, on=base.on, duration=base.duration)
-    with pytest.raises(df.DifffunInputError, match="sweep does not support"):
-        df.sweep(ss, df.grid(passengers_1=[0.0, 75.0]))
+    with pytest.raises(df.DifffunInputError, match="engine='fast'.*engine='core'"):
+        df.sweep(ss, df.grid(passengers_1=[0.0, 75.0]), engine="fast")
     with pytest.raises(df.DifffunInputError, match="casadi_dynamics.*does not support"):
         df.export.casadi_dynamics(ss.params, ss.drive(), initial_speed=3.0)
     # The scenario file: [params] friction_model and static_friction.
@@ -230,6 +230,20 @@ def test_vmap_over_loads_and_speeds_equals_the_single_runs():
         np.testing.assert_allclose(np.asarray(sols.car1_position[i]),
                                    np.asarray(one.car1_position), atol=1e-12)
     assert counts[0] > 0 and counts[1] == 0
+
+
+def test_sweep_runs_stick_slip_on_the_core_engine():
+    """sweep chooses the core engine (vmap of simulate) for stick-slip friction, and
+    its metrics are simulate's."""
+    params, v0 = df.paper_case("C", friction_model="stick_slip")
+    base = df.Scenario(params, v0, LAW, on="capstan", duration=16.0)
+    table = df.sweep(base, {"passengers_1": [150.0, 0.0]},
+                     metrics=["car1_peak_acceleration", "car1_residual_amplitude"])
+    assert table.info["engine"] == "core"
+    for i, n in enumerate((150.0, 0.0)):
+        m = df.simulate(params.replace(passengers_1=n), v0, LAW, duration=16.0).metrics()
+        for k in ("car1_peak_acceleration", "car1_residual_amplitude"):
+            assert float(table.columns[k][i]) == pytest.approx(m[k], rel=1e-9, abs=1e-12)
 
 
 def test_cli_simulate_reports_the_transitions(tmp_path, capsys):

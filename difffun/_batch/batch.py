@@ -39,8 +39,9 @@ Engines. Both compute :func:`difffun.metrics` of the run sampled every ``dt_save
   per iteration, not diffrax's save buffers; the stages are unrolled instead of
   diffrax's inner stage loop; samples are observed once, vectorised, after the loop.
 * ``"core"``: ``jax.vmap`` of :func:`~difffun.simulate` / :func:`~difffun.plan` with
-  ``throw=False``; for other solvers (implicit ones such as ``diffrax.Kvaerno5()``)
-  and as the reference in tests.
+  ``throw=False``; for other solvers (implicit ones such as ``diffrax.Kvaerno5()``),
+  for ``friction_model = "stick_slip"`` (its phases are separate solves) and as the
+  reference in tests.
 
 Fixed steps (``SolverOptions(fixed_dt=...)``): constant steps, clipped to the law's
 breakpoints, on a time grid shared by the chunk whenever no swept value moves the
@@ -119,7 +120,7 @@ from .._progress import progress_bar
 from .._objectives import METRIC_NAMES
 from .._objectives import metrics as core_metrics
 from .._plant import model
-from .._plant.params import PARAM_UNITS, FunicularParams, refuse_stick_slip
+from .._plant.params import PARAM_UNITS, FunicularParams
 from .._scenario import Scenario
 
 __all__ = [
@@ -1275,7 +1276,6 @@ def _check_sweep_args(base, dispatch) -> None:
             f"dispatch must be one of {', '.join(map(repr, DISPATCHES))}; got "
             f"{dispatch!r}"
         )
-    refuse_stick_slip(base.params, "sweep")
 
 
 def _table_columns(params: dict, metric_names, out: dict, codes, invalid) -> dict:
@@ -1369,8 +1369,16 @@ def _make_plan(base, cols, metric_names, dt_save, options, engine, samples_per_s
         raise DifffunInputError(
             f"engine must be 'auto', 'fast' or 'core'; got {engine!r}"
         )
+    stick_slip = base.params.friction_model == "stick_slip"
     if engine == "auto":
-        engine = "fast" if fast_engine_supports(options.solver) else "core"
+        fast = fast_engine_supports(options.solver) and not stick_slip
+        engine = "fast" if fast else "core"
+    elif engine == "fast" and stick_slip:
+        raise DifffunInputError(
+            "engine='fast' integrates one smooth vector field; friction_model = "
+            "'stick_slip' runs on engine='core' (vmap of simulate/plan, phase by "
+            "phase), which engine='auto' chooses"
+        )
     elif engine == "fast" and not fast_engine_supports(options.solver):
         raise DifffunInputError(
             "the fast engine needs an explicit FSAL Runge-Kutta solver with an error "
