@@ -17,6 +17,11 @@ For each law and model: the worst (over scenarios and both cars) peak accelerati
 peak jerk, stop distance and residual amplitude, the least wire tension, and for
 stick-slip the largest acceleration step and the most transitions in one run.
 
+And the cost of the events, tanh against stick-slip in the same run: case A, a 12 s
+cycloidal stop on the capstan, 24 s at 1e-8, jitted (car 1's final position): compile
+and best-of-5 run time of the forward run and of its jacfwd with respect to the law's
+duration (diffrax.ForwardMode).
+
 Usage: python experiments/friction_study.py
        [--study experiments/results/tune_deceleration.json]
        [--out experiments/results/friction_study.json]
@@ -29,6 +34,9 @@ import json
 import os
 import sys
 import time
+
+import diffrax
+import jax
 
 
 import difffun as df
@@ -67,6 +75,30 @@ def worst(sols) -> dict:
     return out
 
 
+def cost(model: str) -> dict:
+    """Compile and run times (s) of a forward run and its jacfwd under ``model``."""
+    p, v0 = df.paper_case("A", friction_model=model)
+    fwd = df.SolverOptions(adjoint=diffrax.ForwardMode())
+
+    def final(d, options=df.SolverOptions()):
+        sol = df.simulate(p, v0, df.Cycloidal(d), options=options, throw=False)
+        return sol.car1_position[-1]
+
+    out = {}
+    for name, fn in (("forward", jax.jit(final)),
+                     ("jacfwd", jax.jit(jax.jacfwd(lambda d: final(d, fwd))))):
+        t0 = time.perf_counter()
+        fn(12.0).block_until_ready()
+        out[f"{name}_compile_s"] = time.perf_counter() - t0
+        runs = []
+        for i in range(5):
+            t0 = time.perf_counter()
+            fn(12.0 + 1e-3 * (i + 1)).block_until_ready()
+            runs.append(time.perf_counter() - t0)
+        out[f"{name}_run_s"] = min(runs)
+    return out
+
+
 def scenarios(which: str):
     cases = df.CASES if which in ("one_law", "shortest_stop") else (which,)
     return [(c, n) for c in cases for n in LOADS]
@@ -102,9 +134,15 @@ def main(argv=None) -> int:
                   f"residual {row['residual_amplitude'] * 1e3:.2f} mm "
                   f"step {row.get('largest_acceleration_step', float('nan')):.4f}",
                   flush=True)
+    wall = time.perf_counter() - t0
+    costs = {m: cost(m) for m in ("tanh", "stick_slip")}
+    for m, c in costs.items():
+        print(f"cost {m:10s} forward compile {c['forward_compile_s']:.1f} s, run "
+              f"{c['forward_run_s'] * 1e3:.2f} ms; jacfwd compile "
+              f"{c['jacfwd_compile_s']:.1f} s, run {c['jacfwd_run_s'] * 1e3:.2f} ms")
     doc = {"study": os.path.relpath(args.study), "models": MODELS, "loads": LOADS,
-           "grid_s": 0.01, "rtol": 1e-8, "table": table,
-           "wall_time_s": time.perf_counter() - t0}
+           "grid_s": 0.01, "rtol": 1e-8, "table": table, "wall_time_s": wall,
+           "cost": costs, "load_average_at_end": os.getloadavg()[0]}
     write_artefact(args.out, doc)
     print(f"wrote {args.out} ({doc['wall_time_s']:.0f} s)")
     return 0
