@@ -399,6 +399,18 @@ def test_friction_model_table_matches_its_artefact():
     text = " ".join(_section("## Tuning deceleration laws").split())
     m = re.search(r"friction_study\.py`, (\d+) s;", text)
     assert m and _same(m[1], _artefact("friction_study.json")["wall_time_s"])
+    cost = _artefact("friction_study.json")["cost"]
+    m = re.search(r"forward run compiles in ([\d.]+) s instead of ([\d.]+) s and runs in "
+                  r"([\d.]+) ms instead of ([\d.]+) ms.*?compiles in ([\d.]+) s instead of "
+                  r"([\d.]+) s and runs in ([\d.]+) ms instead of ([\d.]+) ms", text)
+    assert m, "the cost sentence changed: update this test"
+    ss, th = cost["stick_slip"], cost["tanh"]
+    want = [(ss["forward_compile_s"], 1), (th["forward_compile_s"], 1),
+            (ss["forward_run_s"], 1e-3), (th["forward_run_s"], 1e-3),
+            (ss["jacfwd_compile_s"], 1), (th["jacfwd_compile_s"], 1),
+            (ss["jacfwd_run_s"], 1e-3), (th["jacfwd_run_s"], 1e-3)]
+    for got, (value, scale) in zip(m.groups(), want, strict=True):
+        assert _same(got, value, scale), (got, value)
     assert "reaches 0.5765 m/s²" in text
     assert _same("0.5765", doc["one_law"]["tanh_0.005"]["peak_acceleration"])
     m = re.search(r"regular jerk ([\d.]+) / ([\d.]+) / ([\d.]+) m/s³", text)
