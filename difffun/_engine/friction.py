@@ -100,16 +100,19 @@ def _free_cars(drive):
 
 
 def initial_phase(drive, p, st, v0, y0):
-    """Each car's phase at t = 0: sliding with the sign of v0, or (v0 = 0) stuck if
-    stiction can hold it, else sliding in the direction of its force."""
+    """Each car's phase at t = 0: sliding with the sign of its speed in ``y0``, or (at
+    rest) stuck if stiction can hold it, else sliding in the direction of its force.
+    An imposed car's code carries the sign of v0 (its friction while the law holds it
+    at rest)."""
     sigma = jnp.sign(v0)
     codes = [model.IMPOSED + sigma, model.IMPOSED + sigma]
     forces = _car_forces(drive, p, st, v0, 0.0, y0, None)
     mus = p.static_friction_coefficient
     for car in _free_cars(drive):
         f, n = forces[car - 1]
+        v = y0[drive.speed_index(car)]
         at_rest = jnp.where(jnp.abs(f) <= mus * n, model.STUCK, jnp.sign(f))
-        codes[car - 1] = jnp.where(v0 != 0, sigma, at_rest)
+        codes[car - 1] = jnp.where(v != 0, jnp.sign(v), at_rest)
     return jnp.stack([jnp.asarray(c, dtype=float) for c in codes])
 
 
