@@ -23,7 +23,7 @@ from jaxtyping import Array
 from .._laws import AbstractMotionLaw
 from .._plant import model
 from .._plant.drivetrain import MotorLimits
-from .drives import AbstractDrive, CapstanState, Motion
+from .drives import SHAFT_SPEED_INDEX, AbstractDrive, CapstanState, Motion, shaft_bodies
 
 __all__ = [
     "AbstractController",
@@ -125,11 +125,10 @@ class ClosedLoop(AbstractDrive):
         )
 
     def bodies(self, t, y, p, st, v0):
-        R = p.capstan_radius
-        return R * y[0], R * y[1], y[2], y[3], y[4], y[5]
+        return shaft_bodies(y, p)
 
     def speed_index(self, car):
-        return 3 if car == 1 else 5
+        return SHAFT_SPEED_INDEX[car]
 
     def command(self, t, y, p, st, v0):
         """The unsaturated command M_cmd at (t, y), N m (for plots and audits)."""

@@ -122,6 +122,17 @@ class AbstractDrive(eqx.Module):
         return self.motion(t, y, p, st, v0), jerk
 
 
+#: Where each car's speed is in the state (θ, ω, x1, v1, x2, v2) of the drives that
+#: integrate the capstan shaft (MotorTorque, ClosedLoop).
+SHAFT_SPEED_INDEX = {1: 3, 2: 5}
+
+
+def shaft_bodies(y, p: FunicularParams):
+    """``(s, vs, x1, v1, x2, v2)`` of a shaft state (θ, ω, x1, v1, x2, v2, ...)."""
+    R = p.capstan_radius
+    return R * y[0], R * y[1], y[2], y[3], y[4], y[5]
+
+
 def _law_travel(law: AbstractMotionLaw, v0, duration):
     ts = jnp.linspace(0.0, duration, 129)
     x = law.kinematics(ts, v0).position
@@ -208,11 +219,10 @@ class MotorTorque(AbstractDrive):
         return jnp.stack([state.omega, theta_acc, state.v1, a1, state.v2, a2])
 
     def bodies(self, t, y, p, st, v0):
-        R = p.capstan_radius
-        return R * y[0], R * y[1], y[2], y[3], y[4], y[5]
+        return shaft_bodies(y, p)
 
     def speed_index(self, car):
-        return 3 if car == 1 else 5
+        return SHAFT_SPEED_INDEX[car]
 
     def motion(self, t, y, p, st, v0):
         state, s, vs, theta_acc, a1, a2, t1, t2, m = self._eval(t, y, p, st)

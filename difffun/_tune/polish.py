@@ -98,6 +98,42 @@ def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
     return (None if lp.status != 0 else lp.x[:n]), int(lp.status)
 
 
+def _trust_region(w, y, cur, *, iterations, radius, jac, step_of, measure, better,
+                  grows, record, early_stop):
+    """The sequential-LP loop of :func:`polish_min_peak` and :func:`shortest_stop`.
+
+    ``step_of(y, G, w, r)`` builds and solves the problem's LP at the weights ``w``
+    (outputs ``y``, Jacobian ``G = jac(w)``, trust radius ``r``): ``(Δw or None,
+    status)``; ``measure(w)`` re-simulates: ``(y, state)``; ``better(cur, new)``
+    decides whether a step is kept; after a kept step the radius grows (×1.5, at most
+    0.3) if ``grows(new)``, after a rejected step or a failed LP it halves;
+    ``early_stop``: stop once it is below 1e-3. ``record(iteration, state or None,
+    accepted, r, lp_status or None)`` is one history entry. Returns ``(w, y, cur,
+    history)``."""
+    history = [record(0, cur, True, radius, None)]
+    r = radius
+    for it in range(1, iterations + 1):
+        step, status = step_of(y, jac(jnp.asarray(w)), w, r)
+        if step is None:
+            history.append(record(it, None, False, r, status))
+            r *= 0.5
+            if early_stop and r < 1e-3:
+                break
+            continue
+        y_new, new = measure(w + step)
+        keep = better(cur, new)
+        history.append(record(it, new, keep, r, None))
+        if keep:
+            w, y, cur = w + step, y_new, new
+            if grows(new):
+                r = min(1.5 * r, 0.3)
+        else:
+            r *= 0.5
+        if early_stop and r < 1e-3:  # converged: steps this small change nothing
+            break
+    return w, y, cur, history
+
+
 def _weights_law(w):
     return jnp.log(jnp.expm1(jnp.asarray(w)))
 
@@ -141,17 +177,12 @@ def polish_min_peak(
         y = tuple(np.asarray(q) for q in (acc, ten, dist, res))
         feas = bool(ok) and (y[1].min() >= min_tension and y[2].max() <= max_distance
                              and y[3].max() <= max_residual)
-        return y, feas, float(np.abs(y[0]).max())
+        return y, (feas, float(np.abs(y[0]).max()))
 
-    w = np.asarray(jax.nn.softplus(law.coefficients))
-    y, feas, peak = measure(w)
-    history = [{"iteration": 0, "peak_acceleration": peak, "feasible": feas,
-                "accepted": True, "radius": radius}]
-    r = radius
-    for it in range(1, iterations + 1):
-        G = [np.asarray(g) for g in jac(jnp.asarray(w))]
+    def step_of(y, G, w, r):
+        G = [np.asarray(g) for g in G]
         acc, ten, dist, res = y
-        sel = np.abs(acc) > 0.6 * peak  # the rows that can become the peak
+        sel = np.abs(acc) > 0.6 * np.abs(acc).max()  # the rows that can become the peak
         rows = [np.hstack([G[0][sel], -np.ones((sel.sum(), 1))]),
                 np.hstack([-G[0][sel], -np.ones((sel.sum(), 1))])]
         rhs = [-acc[sel], acc[sel]]
@@ -165,27 +196,23 @@ def polish_min_peak(
             elastic.append(np.full(keep.sum(), -1.0))
         e_col = np.concatenate([np.zeros(2 * sel.sum()), *elastic])[:, None]
         a_ub = np.hstack([np.concatenate(rows), e_col])
-        step, status = _trust_lp(np.concatenate([np.zeros(n), [1.0, 1e3]]), a_ub,
-                                 np.concatenate(rhs), w, r, 2)
-        if step is None:
-            history.append({"iteration": it, "peak_acceleration": None,
-                            "feasible": False, "accepted": False, "radius": r,
-                            "lp_status": status})
-            r *= 0.5
-            if r < 1e-3:
-                break
-            continue
-        y_new, feas_new, peak_new = measure(w + step)
-        better = feas_new and (not feas or peak_new < peak)
-        history.append({"iteration": it, "peak_acceleration": peak_new,
-                        "feasible": feas_new, "accepted": better, "radius": r})
-        if better:
-            w, y, feas, peak = w + step, y_new, feas_new, peak_new
-            r = min(1.5 * r, 0.3)
-        else:
-            r *= 0.5
-        if r < 1e-3:  # converged: steps this small no longer change the peak
-            break
+        return _trust_lp(np.concatenate([np.zeros(n), [1.0, 1e3]]), a_ub,
+                         np.concatenate(rhs), w, r, 2)
+
+    def record(it, state, accepted, r, status):
+        feas, peak = state if state is not None else (False, None)
+        entry = {"iteration": it, "peak_acceleration": peak, "feasible": feas,
+                 "accepted": accepted, "radius": r}
+        if status is not None:
+            entry["lp_status"] = status
+        return entry
+
+    w = np.asarray(jax.nn.softplus(law.coefficients))
+    y, cur = measure(w)
+    w, y, (feas, peak), history = _trust_region(
+        w, y, cur, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
+        measure=measure, grows=lambda new: True, record=record, early_stop=True,
+        better=lambda cur, new: new[0] and (not cur[0] or new[1] < cur[1]))
     c = _weights_law(w)
     distance = float(_laws.FreeFormDeceleration(c, duration).travel(speed))
     return PolishResult(_laws.FreeFormStop(c, distance), peak, feas, duration, law,
@@ -233,22 +260,14 @@ def _stop_slp(params, v0, speed, n, duration, *, iterations, limits, margins, ra
         y = np.asarray(y)
         acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
         viol = max(acc / max_acc, jerk / max_jerk, min_tension / max(ten, 1.0))
-        return y, bool(ok), viol, (float(acc), float(jerk), float(ten))
+        return y, {"ok": bool(ok), "feasible": bool(ok) and viol <= 1.0,
+                   "distance": distance(w), "violation": viol,
+                   "values": (float(acc), float(jerk), float(ten))}
 
-    t, a, d = tail_shape(*start, v0=speed)
-    stretch = duration / t[-1]
-    start_law = fit_free_form_stop(t * stretch, a, n, d * stretch)
-    w = np.asarray(jax.nn.softplus(start_law.coefficients))
-    total = w.sum()  # fixed: every step keeps Σw
-    y, ok, viol, vals = measure(w)
-    cur = (ok and viol <= 1.0, distance(w), viol)
-    history = [{"iteration": 0, "distance": cur[1], "violation": viol,
-                "peak_acceleration": vals[0], "peak_jerk": vals[1],
-                "min_tension": vals[2], "accepted": True, "radius": radius}]
     targets = (max_acc - margins[0], max_jerk - margins[1], min_tension + margins[2])
-    r = radius
-    for it in range(1, iterations + 1):
-        G = np.asarray(jac(jnp.asarray(w)))
+
+    def step_of(y, G, w, r):
+        G = np.asarray(G)
         rows, rhs = [], []
         for q, lim in ((slice(0, 2), targets[0]), (slice(2, 4), targets[1])):
             yy, gg = y[q].reshape(-1), G[q].reshape(-1, n)
@@ -261,29 +280,36 @@ def _stop_slp(params, v0, speed, n, duration, *, iterations, limits, margins, ra
         rhs.append(yy[sel] - targets[2])
         a_ub = np.concatenate(rows)
         a_ub = np.hstack([a_ub, -np.ones((a_ub.shape[0], 1))])
-        step, status = _trust_lp(np.concatenate([speed * centres / total, [1e3]]),
-                                 a_ub, np.concatenate(rhs), w, r, 1)
-        if step is None:
-            history.append({"iteration": it, "distance": None, "violation": None,
-                            "peak_acceleration": None, "peak_jerk": None,
-                            "min_tension": None, "accepted": False, "radius": r,
-                            "lp_status": status})
-            r *= 0.5
-            continue
-        y_new, ok_new, viol_new, vals = measure(w + step)
-        d_new = distance(w + step)
-        feas_new = ok_new and viol_new <= 1.0
-        better = ok_new and ((feas_new and (not cur[0] or d_new < cur[1]))
-                             or (not cur[0] and not feas_new and viol_new < cur[2]))
-        history.append({"iteration": it, "distance": d_new, "violation": viol_new,
-                        "peak_acceleration": vals[0], "peak_jerk": vals[1],
-                        "min_tension": vals[2], "accepted": better, "radius": r})
-        if better:
-            w, y, cur = w + step, y_new, (feas_new, d_new, viol_new)
-            if feas_new:
-                r = min(1.5 * r, 0.3)
-        else:
-            r *= 0.5
+        return _trust_lp(np.concatenate([speed * centres / total, [1e3]]), a_ub,
+                         np.concatenate(rhs), w, r, 1)
+
+    def better(cur, new):  # feasible and shorter, or (both infeasible) less violating
+        return new["ok"] and (
+            (new["feasible"] and (not cur["feasible"] or new["distance"] < cur["distance"]))
+            or (not cur["feasible"] and not new["feasible"]
+                and new["violation"] < cur["violation"]))
+
+    def record(it, state, accepted, r, status):
+        if state is None:
+            return {"iteration": it, "distance": None, "violation": None,
+                    "peak_acceleration": None, "peak_jerk": None, "min_tension": None,
+                    "accepted": accepted, "radius": r, "lp_status": status}
+        acc, jerk, ten = state["values"]
+        return {"iteration": it, "distance": state["distance"],
+                "violation": state["violation"], "peak_acceleration": acc,
+                "peak_jerk": jerk, "min_tension": ten, "accepted": accepted, "radius": r}
+
+    t, a, d = tail_shape(*start, v0=speed)
+    stretch = duration / t[-1]
+    start_law = fit_free_form_stop(t * stretch, a, n, d * stretch)
+    w = np.asarray(jax.nn.softplus(start_law.coefficients))
+    total = w.sum()  # fixed: every step keeps Σw
+    y, state = measure(w)
+    w, y, state, history = _trust_region(
+        w, y, state, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
+        measure=measure, better=better, grows=lambda new: new["feasible"],
+        record=record, early_stop=False)
+    cur = (state["feasible"], state["distance"], state["violation"])
     law = _laws.FreeFormStop(_weights_law(w), cur[1])
     return PolishResult(law, cur[1], cur[0], duration, start_law, history), cur[2]
 
