@@ -213,37 +213,25 @@ def test_bad_friction_options_name_the_field_and_the_fix(tmp_path):
         df.identify([str(log)], sc, fit=["wire_damping"])
 
 
-def test_vmap_over_loads_and_speeds_equals_the_single_runs():
-    """A batch whose members have different transitions (one none at all: it starts
-    at rest and the law keeps it there) equals its single runs."""
-    params, _ = df.paper_case("C", friction_model="stick_slip")
-    batch = params.replace(passengers_1=jnp.array([150.0, 0.0]))
-    speeds = jnp.array([3.0, 0.0])
-    run = jax.vmap(lambda q, v: df.simulate(q, v, LAW, duration=16.0, throw=False),
-                   in_axes=(df.batch_axes(batch, "passengers_1"), 0))
-    sols = jax.jit(run)(batch, speeds)
-    counts = []
-    for i, (n, v) in enumerate(((150.0, 3.0), (0.0, 0.0))):
-        one = df.simulate(params.replace(passengers_1=n), v, LAW, duration=16.0)
-        counts.append(int(one.friction_events.count))
-        assert int(sols.friction_events.count[i]) == counts[-1]
-        np.testing.assert_allclose(np.asarray(sols.car1_position[i]),
-                                   np.asarray(one.car1_position), atol=1e-12)
-    assert counts[0] > 0 and counts[1] == 0
-
-
 def test_sweep_runs_stick_slip_on_the_core_engine():
-    """sweep chooses the core engine (vmap of simulate) for stick-slip friction, and
-    its metrics are simulate's."""
+    """sweep chooses the core engine (vmap of simulate) for stick-slip friction; its
+    metrics are simulate's, also where the members have different transitions (one
+    none at all: it starts at rest and the law keeps it there)."""
     params, v0 = df.paper_case("C", friction_model="stick_slip")
     base = df.Scenario(params, v0, LAW, on="capstan", duration=16.0)
-    table = df.sweep(base, {"passengers_1": [150.0, 0.0]},
-                     metrics=["car1_peak_acceleration", "car1_residual_amplitude"])
+    names = ["car1_peak_acceleration", "car1_residual_amplitude", "car2_stop_distance"]
+    points = {"passengers_1": [150.0, 0.0], "initial_speed": [3.0, 0.0]}
+    table = df.sweep(base, points, metrics=names,
+                     devices=jax.devices()[:1])  # one executable to compile
     assert table.info["engine"] == "core"
-    for i, n in enumerate((150.0, 0.0)):
-        m = df.simulate(params.replace(passengers_1=n), v0, LAW, duration=16.0).metrics()
-        for k in ("car1_peak_acceleration", "car1_residual_amplitude"):
+    counts = []
+    for i, (n, v) in enumerate(zip(*points.values(), strict=True)):
+        one = df.simulate(params.replace(passengers_1=n), v, LAW, duration=16.0)
+        counts.append(int(one.friction_events.count))
+        m = one.metrics()
+        for k in names:
             assert float(table.columns[k][i]) == pytest.approx(m[k], rel=1e-9, abs=1e-12)
+    assert counts[0] > 0 and counts[1] == 0
 
 
 def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
@@ -252,7 +240,7 @@ def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
     from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
     toml = tmp_path / "ss.toml"
-    # The vmap test's single runs, as a file (so the same compiled run).
+    # The sweep test's first point, as a file (so the same compiled run).
     toml.write_text('case = "C"\n[params]\nfriction_model = "stick_slip"\n'
                     '[law]\nkind = "cycloidal"\nduration = 12.0\n'
                     '[run]\nduration = 16.0\n')

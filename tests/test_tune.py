@@ -286,6 +286,28 @@ def test_the_engine_does_not_import_the_tuner():
                 assert "_tune" not in (node.module or ""), (path.name, node.module)
 
 
+def test_min_peak_polish_never_returns_a_worse_law(tmp_path, capsys, designed_start_C):
+    """`difffun tune --polish 2` from the designed start with no Adam step: the minimax
+    SLP keeps a step only if it is measured feasible and lower, so the written worst
+    peak is at most the design's, and lower when the polish took a step."""
+    import json
+
+    _, m0 = designed_start_C
+    out = tmp_path / "tune"
+    rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "0",
+                       "--polish", "2", "--out", str(out)], capsys)
+    assert rc == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    w = summary["worst"]["tuned"]
+    peak = max(w["car1_peak_acceleration"], w["car2_peak_acceleration"])
+    assert summary["feasible"] == {"C": True}
+    assert peak <= m0[0] * (1 + 1e-9)
+    if "SLP" in summary["chosen"]["C"]:
+        assert peak < m0[0] - 1e-4
+    assert max(w["car1_stop_distance"], w["car2_stop_distance"]) <= 18.0
+    assert min(w["wire1_min_tension"], w["wire2_min_tension"]) >= 5e3
+
+
 def test_gradient_mode_is_chosen_by_the_parameter_count():
     """difffun's tuners (tune, tune_gains, the crane's tune) take gradients forward for
     up to 32 parameters (diffrax.ForwardMode), reverse above, unless the caller's

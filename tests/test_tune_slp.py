@@ -1,5 +1,6 @@
-"""The SLP routines of issue 14.5 (polish_min_peak, shortest_stop) and the CLI's
-problems (split from test_tune.py so that the two files run on different workers)."""
+"""The SLP routines of issue 14.5 (shortest_stop) and the CLI's shortest-stop problem
+(split from test_tune.py so that the two files run on different workers; the min-peak
+polish test stays there, with the designed start it shares)."""
 
 import jax.numpy as jnp
 import pytest
@@ -13,45 +14,6 @@ def _cli(argv, capsys):
     rc = main(argv)
     out, err = capsys.readouterr()
     return rc, out, err
-
-
-@pytest.fixture(scope="module")
-def designed_start_C():
-    """The start `difffun tune --cases C --loads 0,150` uses (its default limits: 18 m,
-    5 kN, 5 mm): the best designed stop and its measured worst metrics m0 (m0[0] is the
-    peak car acceleration, m/s²). summary.json does not report them, so the test
-    recomputes them with the same public call."""
-    scen = [df.Scenario(*df.paper_case("C", passengers_1=n)) for n in (0.0, 150.0)]
-
-    def feasible(m):
-        return m[1] <= 18.0 and m[2] >= 5e3 and m[3] <= 5e-3
-
-    law0, m0, _ = df.design_free_form_stop(scen, 30, distances=(18.0 - 0.1,),
-                                           feasible=feasible)
-    assert bool(m0[5]) and feasible(m0)
-    return law0, [float(x) for x in m0]
-
-
-def test_min_peak_polish_never_returns_a_worse_law(tmp_path, capsys, designed_start_C):
-    """`difffun tune --polish 2` from the designed start with no Adam step: the minimax
-    SLP keeps a step only if it is measured feasible and lower, so the written worst
-    peak is at most the design's, and lower when the polish took a step."""
-    import json
-
-    _, m0 = designed_start_C
-    out = tmp_path / "tune"
-    rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "0",
-                       "--polish", "2", "--out", str(out)], capsys)
-    assert rc == 0, err
-    summary = json.loads((out / "summary.json").read_text())
-    w = summary["worst"]["tuned"]
-    peak = max(w["car1_peak_acceleration"], w["car2_peak_acceleration"])
-    assert summary["feasible"] == {"C": True}
-    assert peak <= m0[0] * (1 + 1e-9)
-    if "SLP" in summary["chosen"]["C"]:
-        assert peak < m0[0] - 1e-4
-    assert max(w["car1_stop_distance"], w["car2_stop_distance"]) <= 18.0
-    assert min(w["wire1_min_tension"], w["wire2_min_tension"]) >= 5e3
 
 
 def test_shortest_stop_meets_its_limits_and_shortens_the_start():
