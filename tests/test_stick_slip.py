@@ -120,19 +120,20 @@ def test_gradients_flow_through_the_event_times():
             sol.car1_position[-1], sol.car2_position[-1], sol.friction_events.time[0]
         ])
 
-    x = (12.0, 500.0)
-    jac = jax.jit(jax.jacfwd(outputs, argnums=(0, 1)))(*x)
-    f = jax.jit(outputs)
+    # One compiled program gives the value (for the differences) and the derivative
+    # along any direction (forward mode through the events).
+    value_and_tangent = jax.jit(lambda x, dx: jax.jvp(outputs, tuple(x), tuple(dx)))
+    x = jnp.array([12.0, 500.0])
     for i, h in enumerate((1e-3, 0.1)):
-        up = list(x)
-        dn = list(x)
-        up[i] += h
-        dn[i] -= h
-        fd = (np.asarray(f(*up)) - np.asarray(f(*dn))) / (2 * h)
+        e = jnp.zeros(2).at[i].set(1.0)
+        _, tangent = value_and_tangent(x, e)
+        up, _ = value_and_tangent(x + h * e, e)
+        dn, _ = value_and_tangent(x - h * e, e)
+        fd = (np.asarray(up) - np.asarray(dn)) / (2 * h)
         # The stop position moves with the stick time: a jump term a model without
         # the event's derivative would miss entirely.
         assert np.all(np.abs(fd) > 0)
-        np.testing.assert_allclose(np.asarray(jac[i]), fd, rtol=1e-4)
+        np.testing.assert_allclose(np.asarray(tangent), fd, rtol=1e-4)
 
 
 def test_planner_keeps_the_imposed_car_on_its_law_and_events_the_other():
