@@ -257,3 +257,18 @@ def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
     assert main(["simulate", str(toml), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "friction_model" in err[0] and "stick_slip" in err[0]
+
+
+def test_planner_impulses_see_the_phase_friction_and_the_balance_closes():
+    """A law whose acceleration steps at its end (the planner's capstan speed jumps
+    there): the impulse is the acceleration step's, as under tanh, not a friction
+    that flips to sign(0) = 0 at the breakpoint (that made it 2,405 instead of
+    3,939 N m s), and the power balance with the impulses' work closes."""
+    law = df.ConstantDeceleration(0.25)
+    sols = {}
+    for model_name in ("tanh", "stick_slip"):
+        params, v0 = df.paper_case("C", friction_model=model_name)
+        sols[model_name] = df.plan(params, v0, law, duration=16.0, audit=True)
+    np.testing.assert_allclose(np.asarray(sols["stick_slip"].torque_impulses),
+                               np.asarray(sols["tanh"].torque_impulses), rtol=1e-5)
+    assert float(df.power_balance(sols["stick_slip"])["relative_residual"]) < 1e-6

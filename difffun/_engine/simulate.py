@@ -157,12 +157,12 @@ def _run(
     breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
     n_base = drive.initial_state(p, st, v0).shape[0]
     run = _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit)
-    result, num_steps, ys, ys_breaks, phases, events = run
+    result, num_steps, ys, ys_breaks, phases, break_phases, events = run
     if throw:
         ys = raise_if_failed(ys, result)
     motion, jerk, followed = _observe_samples(drive, p, st, v0, n_base, ts, ys, phases)
     impulses, impulse_work = _breakpoint_impulses(
-        drive, p, st, v0, n_base, duration, breaks, ys_breaks
+        drive, p, st, v0, n_base, duration, breaks, ys_breaks, break_phases
     )
     energy = None
     if audit:
@@ -207,7 +207,8 @@ def _run_field(drive, p, st, v0, n_base: int, audit: bool):
 
 def _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit):
     """Integrate a run: ``(result, accepted steps, states at ts, states at breaks,
-    stick-slip phases at ts (None for tanh friction), FrictionEvents or None)``."""
+    stick-slip phases at ts and at breaks (None for tanh friction), FrictionEvents or
+    None)``."""
     y0 = drive.initial_state(p, st, v0)
     field = _run_field(drive, p, st, v0, y0.shape[0], audit)
     n_audit = 1 + len(_AUDIT_TERMS) + 3
@@ -219,8 +220,11 @@ def _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit):
         ys, phases, result, steps, events = integrate_phases(
             drive, p, st, v0, field, y0, duration, grids, options, jumps
         )
-        ys_breaks = ys[1] if breaks.shape[0] > 0 else jnp.zeros((0, y0.shape[0]))
-        return result, steps, ys[0], ys_breaks, phases[0], events
+        if breaks.shape[0] > 0:
+            ys_breaks, break_phases = ys[1], phases[1]
+        else:
+            ys_breaks, break_phases = jnp.zeros((0, y0.shape[0])), jnp.zeros((0, 2))
+        return result, steps, ys[0], ys_breaks, phases[0], break_phases, events
     save = (ts, breaks) if breaks.shape[0] > 0 else ts
     sol = integrate(field, y0, 0.0, duration, save, options=options, jump_ts=jumps)
     if breaks.shape[0] > 0:
@@ -228,7 +232,7 @@ def _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit):
     else:
         ys, ys_breaks = sol.ys, jnp.zeros((0, y0.shape[0]))
     steps = sol.stats["num_accepted_steps"]
-    return as_results(sol.result), steps, ys, ys_breaks, None, None
+    return as_results(sol.result), steps, ys, ys_breaks, None, None, None
 
 
 def _observe_samples(drive, p, st, v0, n_base: int, ts, ys, phases=None):
@@ -245,23 +249,26 @@ def _observe_samples(drive, p, st, v0, n_base: int, ts, ys, phases=None):
     return jax.vmap(observe)(ts, ys, phases)
 
 
-def _breakpoint_impulses(drive, p, st, v0, n_base: int, duration, breaks, ys_breaks):
+def _breakpoint_impulses(drive, p, st, v0, n_base: int, duration, breaks, ys_breaks,
+                         phases=None):
     """Torque impulses (N m s) at the breakpoints and their work (J).
 
-    I·ΔΘ̇ from the one-sided capstan speeds.
+    I·ΔΘ̇ from the one-sided capstan speeds. ``phases``: the stick-slip phase at each
+    breakpoint (the friction there is the phase's on both sides), or None.
     """
     if breaks.shape[0] == 0:
         return jnp.zeros((0,)), jnp.zeros((0,))
     R = p.capstan_radius
     inertia = model.capstan_inertia(p)
 
-    def impulse(tb, yb):
+    def impulse(tb, yb, phase):
+        pp = p if phase is None else with_phase(p, phase)
         eps = 1e-9 * (1.0 + jnp.abs(tb))
-        left = drive.motion(tb - eps, yb[:n_base], p, st, v0).vs
-        right = drive.motion(tb + eps, yb[:n_base], p, st, v0).vs
+        left = drive.motion(tb - eps, yb[:n_base], pp, st, v0).vs
+        right = drive.motion(tb + eps, yb[:n_base], pp, st, v0).vs
         return inertia * (right - left) / R, 0.5 * inertia * ((right / R) ** 2 - (left / R) ** 2)
 
-    impulses, impulse_work = jax.vmap(impulse)(breaks, ys_breaks)
+    impulses, impulse_work = jax.vmap(impulse)(breaks, ys_breaks, phases)
     # A breakpoint at the very end of the run has no "after" inside the run; where
     # the law is smooth (a change of formula only, as at spline knots) the one-sided
     # difference is only a·2ε of round-off, not an impulse.

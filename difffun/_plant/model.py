@@ -91,6 +91,16 @@ def _phase_code(p: FunicularParams, car: int):
     return None if p.friction_phase is None else p.friction_phase[car - 1]
 
 
+def _law_sign(p: FunicularParams, v, code):
+    """The friction's sign in a required tension (the force that makes a car follow
+    a given motion): the imposed car's phase rule, else :func:`friction_sign` of v
+    (so a car's required force at rest has no friction, whatever phase the
+    integrated cars are in)."""
+    if code is None:
+        return friction_sign(p, v)
+    return jnp.where(code >= IMPOSED - 1, _sliding_sign(p, v, code), friction_sign(p, v))
+
+
 def frictions(p: FunicularParams, v1, v2, n1, n2, f1, f2):
     """Friction force on each car (N, along its motion's axis).
 
@@ -185,7 +195,7 @@ def _resistance_1(p, x1, v1, m1):
     a, _ = slope_angles(p, x1, jnp.zeros_like(x1))
     return (
         -m1 * g * jnp.sin(a)
-        - p.rolling_friction * m1 * g * jnp.cos(a) * _sliding_sign(p, v1, _phase_code(p, 1))
+        - p.rolling_friction * m1 * g * jnp.cos(a) * _law_sign(p, v1, _phase_code(p, 1))
         - p.car_damping * v1
     )
 
@@ -197,7 +207,7 @@ def _resistance_2(p, x2, v2, m2):
     _, a = slope_angles(p, jnp.zeros_like(x2), x2)
     return (
         m2 * g * jnp.sin(a)
-        - p.rolling_friction * m2 * g * jnp.cos(a) * _sliding_sign(p, v2, _phase_code(p, 2))
+        - p.rolling_friction * m2 * g * jnp.cos(a) * _law_sign(p, v2, _phase_code(p, 2))
         - p.car_damping * v2
     )
 
