@@ -91,8 +91,9 @@ class _Bracketing(optx.Bisection):
 
 
 def with_phase(p, phase):
-    """``p`` with ``friction_phase`` set (the codes of :mod:`difffun._plant.model`)."""
-    return dataclasses.replace(p, friction_phase=phase)
+    """``p`` with ``friction_phase`` set (the codes of :mod:`difffun._plant.model`);
+    ``p`` itself for ``phase=None`` (smooth friction, or no phase known)."""
+    return p if phase is None else dataclasses.replace(p, friction_phase=phase)
 
 
 def _free_cars(drive):
@@ -118,7 +119,7 @@ def initial_phase(drive, p, st, v0, y0):
 
 def _car_forces(drive, p, st, v0, t, y, phase):
     """((f1, n1), (f2, n2)): each car's non-friction and normal force at (t, y), N."""
-    pp = p if phase is None else with_phase(p, phase)
+    pp = with_phase(p, phase)
     s, vs, x1, v1, x2, v2 = drive.bodies(t, y, pp, st, v0)
     f1, f2, n1, n2, _, _ = model.car_forces(pp, st, s, vs, x1, v1, x2, v2)
     return (f1, n1), (f2, n2)
@@ -131,8 +132,9 @@ def _accelerations(drive, p, st, v0, t, y, phase):
     return jnp.stack([a1, a2])
 
 
-def _condition(drive, p, st, v0, n_base: int, car: int, t, y, phase):
-    """Car ``car``'s transition condition, crossing zero downwards at a transition.
+def _conditions(drive, p, st, v0, n_base: int, t, y, phase):
+    """Each free car's transition condition (stacked), crossing zero downwards at
+    its transition.
 
     Sliding: σ·v (m/s; the car stops). Stuck: 1 − |f|/(μ_s·N) (the holding force
     leaves the band; |f| is smooth near the root, where it is μ_s·N > 0).
@@ -140,15 +142,20 @@ def _condition(drive, p, st, v0, n_base: int, car: int, t, y, phase):
     to ≤ 0 between two steps.
     """
     yb = y[:n_base]
-    f, n = _car_forces(drive, p, st, v0, t, yb, phase)[car - 1]
-    code = phase[car - 1]
-    v = yb[drive.speed_index(car)]
-    band = p.static_friction_coefficient * n
-    # A car that has just broken away (its speed exactly 0, as a transition sets it)
-    # has not stopped again: 1, not 0, so that the minimum over the cars starts
-    # positive and the other car's crossing in the phase's first step is seen.
-    sliding = jnp.where(code * v == 0, 1.0, code * v)
-    return jnp.where(code == model.STUCK, 1.0 - jnp.abs(f) / band, sliding)
+    forces = _car_forces(drive, p, st, v0, t, yb, phase)
+    out = []
+    for car in _free_cars(drive):
+        f, n = forces[car - 1]
+        code = phase[car - 1]
+        v = yb[drive.speed_index(car)]
+        band = p.static_friction_coefficient * n
+        # A car that has just broken away (its speed exactly 0, as a transition sets
+        # it) has not stopped again: 1, not 0, so that the minimum over the cars
+        # starts positive and the other car's crossing in the phase's first step is
+        # seen.
+        sliding = jnp.where(code * v == 0, 1.0, code * v)
+        out.append(jnp.where(code == model.STUCK, 1.0 - jnp.abs(f) / band, sliding))
+    return jnp.stack(out)
 
 
 def _transition(drive, p, st, v0, n_base: int, t, y, phase, fired):
@@ -195,9 +202,7 @@ def integrate_phases(drive, p, st, v0, field, y0, duration, grids, options, jump
     n_events = options.max_friction_events
 
     def conditions(t, y, phase):
-        return jnp.stack(
-            [_condition(drive, p, st, v0, n_base, car, t, y, phase) for car in cars]
-        )
+        return _conditions(drive, p, st, v0, n_base, t, y, phase)
 
     # One scalar condition, the least of the cars': it crosses zero at the first
     # car's transition, and a bracketing root finder (bisection on the step's

@@ -183,7 +183,7 @@ def _run_field(drive, p, st, v0, n_base: int, audit: bool):
 
     def field(t, y, args):
         # args: the stick-slip phase (friction.py), or None.
-        pp = p if args is None else with_phase(p, args)
+        pp = with_phase(p, args)
         if not audit:
             return drive.vector_field(t, y, pp, st, v0)
         yb = y[:n_base]
@@ -241,7 +241,7 @@ def _observe_samples(drive, p, st, v0, n_base: int, ts, ys, phases=None):
     ``phases``: each sample's stick-slip phase (n, 2), or None."""
 
     def observe(t, y, phase):
-        pp = p if phase is None else with_phase(p, phase)
+        pp = with_phase(p, phase)
         yb = y[:n_base]
         m, jerk = drive.observe(t, yb, pp, st, v0)
         return m, jerk, drive.law_followed(t, yb, pp, st, v0)
@@ -262,7 +262,7 @@ def _breakpoint_impulses(drive, p, st, v0, n_base: int, duration, breaks, ys_bre
     inertia = model.capstan_inertia(p)
 
     def impulse(tb, yb, phase):
-        pp = p if phase is None else with_phase(p, phase)
+        pp = with_phase(p, phase)
         eps = 1e-9 * (1.0 + jnp.abs(tb))
         left = drive.motion(tb - eps, yb[:n_base], pp, st, v0).vs
         right = drive.motion(tb + eps, yb[:n_base], pp, st, v0).vs
