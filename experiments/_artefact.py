@@ -7,6 +7,7 @@ Every figure the README quotes comes from one of these files under
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import importlib.metadata
 import os
@@ -57,3 +58,15 @@ def write_artefact(path, data: dict) -> dict:
     doc = {"provenance": provenance(), **data}
     df.write_json(path, doc)
     return doc
+
+
+def study_parser(doc: str, out_name: str) -> argparse.ArgumentParser:
+    """The arguments of a script that reads the tuning study's laws: ``--study`` (the
+    JSON of tune_deceleration.py) and ``--out`` (its own artefact, ``out_name`` under
+    experiments/results/). ``doc``: the script's docstring (its first line describes
+    it)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--study", default=os.path.join("experiments", "results",
+                                                    "tune_deceleration.json"))
+    ap.add_argument("--out", default=os.path.join("experiments", "results", out_name))
+    return ap

@@ -29,7 +29,6 @@ Usage: python experiments/friction_study.py
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -38,11 +37,10 @@ import time
 import diffrax
 import jax
 
-
 import difffun as df
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _artefact import write_artefact  # noqa: E402
+from _artefact import study_parser, write_artefact  # noqa: E402
 
 LOADS = (0.0, 75.0, 150.0)
 MODELS = {
@@ -105,12 +103,7 @@ def scenarios(which: str):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--study", default=os.path.join("experiments", "results",
-                                                    "tune_deceleration.json"))
-    ap.add_argument("--out", default=os.path.join("experiments", "results",
-                                                  "friction_study.json"))
-    args = ap.parse_args(argv)
+    args = study_parser(__doc__, "friction_study.json").parse_args(argv)
     with open(args.study) as f:
         study = json.load(f)
     laws = {c: study["per_case"][c]["law"] for c in df.CASES}

@@ -17,7 +17,6 @@ Usage: python experiments/shortest_stop_analysis.py
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -27,7 +26,7 @@ import numpy as np
 import difffun as df
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _artefact import write_artefact  # noqa: E402
+from _artefact import study_parser, write_artefact  # noqa: E402
 
 LOADS = (0.0, 75.0, 150.0)
 
@@ -57,12 +56,7 @@ def jerk_peaks(results, after: float = 0.0):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--study", default=os.path.join("experiments", "results",
-                                                    "tune_deceleration.json"))
-    ap.add_argument("--out", default=os.path.join("experiments", "results",
-                                                  "shortest_stop_analysis.json"))
-    args = ap.parse_args(argv)
+    args = study_parser(__doc__, "shortest_stop_analysis.json").parse_args(argv)
     with open(args.study) as f:
         table = json.load(f)["shortest_stop"]["law"]
     law, _ = df.law_from_table(table)
