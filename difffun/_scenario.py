@@ -34,9 +34,9 @@ from ._laws import (
 from ._plant.drivetrain import Gearbox, GearMesh
 from ._plant.params import (
     CASES,
-    FRICTION_MODELS,
     PARAM_UNITS,
     FunicularParams,
+    check_friction_model,
     check_names,
     paper,
     paper_case,
@@ -636,13 +636,7 @@ def _friction_options(ptable: dict) -> dict:
     out = {}
     if "friction_model" in ptable:
         model_name = ptable.pop("friction_model")
-        if not isinstance(model_name, str) or model_name not in FRICTION_MODELS:
-            hint = did_you_mean(str(model_name), FRICTION_MODELS)
-            raise DifffunInputError(
-                f"[params] friction_model must be one of "
-                f"{', '.join(repr(m) for m in FRICTION_MODELS)}; got "
-                f"{_toml(model_name)}{hint}"
-            )
+        check_friction_model(model_name, "[params] friction_model")
         out["friction_model"] = model_name
     if "static_friction" in ptable:
         out["static_friction"] = _number(

@@ -168,12 +168,7 @@ class FunicularParams(eqx.Module):
     friction_phase: Any = None
 
     def __check_init__(self):
-        if self.friction_model not in FRICTION_MODELS:
-            hint = did_you_mean(self.friction_model, FRICTION_MODELS)
-            raise DifffunInputError(
-                f"friction_model must be one of {', '.join(map(repr, FRICTION_MODELS))}; "
-                f"got {self.friction_model!r}{hint}"
-            )
+        check_friction_model(self.friction_model)
 
     @property
     def static_friction_coefficient(self):
@@ -312,6 +307,17 @@ class FunicularParams(eqx.Module):
                     f"{name!r}),))(params) (under jax.vmap, a batched field left out "
                     "of in_axes arrives here unbatched)"
                 )
+
+
+def check_friction_model(value, field: str = "friction_model") -> None:
+    """Raise a clear error unless ``value`` is one of :data:`FRICTION_MODELS`
+    (``field``: how the user gave it, e.g. ``"[params] friction_model"``)."""
+    if not isinstance(value, str) or value not in FRICTION_MODELS:
+        hint = did_you_mean(str(value), FRICTION_MODELS)
+        raise DifffunInputError(
+            f"{field} must be one of {', '.join(map(repr, FRICTION_MODELS))}; got "
+            f"{value!r}{hint}"
+        )
 
 
 def refuse_stick_slip(params, what: str) -> None:
