@@ -135,22 +135,40 @@ _SAMPLED = {  # metric: (signal, operand kind)
 }
 
 
+def operand_function(kind: str):
+    """The function of an operand kind of :func:`operand_spec`: |s|, −s or s."""
+    return _SIGNS[kind][0]
+
+
+def operand_spec(names=METRIC_NAMES) -> dict:
+    """How each operand of :func:`metric_operands` is built: ``key -> (signal, kind,
+    after_end)``. The operand is ``kind`` (``"abs"``: |s|, ``"neg"``: −s, ``"id"``: s)
+    of the signal ``signal``, over the samples with t ≥ end_time if ``after_end``
+    (the residual amplitudes: max x and max −x after the law's end), over all samples
+    otherwise. The one definition that :func:`metric_operands` (samples) and the
+    batch engine's peaks along the solver steps both read."""
+    spec = {}
+    for n in names:
+        if n in _SAMPLED:
+            spec[n] = (*_SAMPLED[n], False)
+        elif n.endswith("_residual_amplitude"):
+            x = n.replace("_residual_amplitude", "_position")
+            spec[n + ":hi"] = (x, "id", True)
+            spec[n + ":lo"] = (x, "neg", True)
+        elif n not in ("car1_stop_distance", "car2_stop_distance"):
+            raise ValueError(f"unknown metric {n!r}; the metrics: {METRIC_NAMES}")
+    return spec
+
+
 def metric_operands(signals, names=METRIC_NAMES) -> dict:
     """The arrays whose maxima over the last axis give the metrics ``names`` of
     ``signals`` (a :class:`~difffun.Solution` or any object with its sampled fields
     ``t``, ``car1_position``, ... and ``end_time``); see :func:`finish_metrics`."""
     ops = {}
     after = signals.t >= jnp.asarray(signals.end_time)[..., None]
-    for n in names:
-        if n in _SAMPLED:
-            signal, kind = _SAMPLED[n]
-            ops[n] = _SIGNS[kind][0](getattr(signals, signal))
-        elif n.endswith("_residual_amplitude"):
-            x = getattr(signals, n.replace("_residual_amplitude", "_position"))
-            ops[n + ":hi"] = jnp.where(after, x, -jnp.inf)
-            ops[n + ":lo"] = jnp.where(after, -x, -jnp.inf)
-        elif n not in ("car1_stop_distance", "car2_stop_distance"):
-            raise ValueError(f"unknown metric {n!r}; the metrics: {METRIC_NAMES}")
+    for key, (signal, kind, after_end) in operand_spec(names).items():
+        op = operand_function(kind)(getattr(signals, signal))
+        ops[key] = jnp.where(after, op, -jnp.inf) if after_end else op
     return ops
 
 

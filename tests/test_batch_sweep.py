@@ -57,18 +57,43 @@ def test_grid_table_and_kept_total_length(base, table):
     assert set(table.metrics) == set(df.METRIC_NAMES)
 
 
-def test_sweep_equals_simulate_metrics(base, table):
-    """The fast engine reproduces df.metrics(df.simulate(...)) point by point."""
-    for i in (3,):
-        sol = df.simulate(
-            _point_params(base, table, i), base.initial_speed, base.law, options=TOL
-        )
-        want = sol.metrics()
-        for name, value in want.items():
-            # positions to ~1e-9 m; forces, accelerations, jerks to ~1e-6 relative
-            np.testing.assert_allclose(
-                table[name][i], value, rtol=2e-6, atol=1e-8, err_msg=name
-            )
+def test_peaks_along_the_steps_are_closer_to_1ms_sampling_than_10ms_sampling(
+    base, table
+):
+    """The default sweep takes its peaks along the fast engine's steps (issue 14.1).
+    Against df.simulate sampled every 1 ms (same tolerance, 1e-9), every peak is at
+    least as close as 10 ms sampling is (or within 1e-8 relative where both are
+    exact), and a maximum is never below the 1 ms samples (it is the supremum along
+    the steps); stop distances are the simulate run's."""
+    assert table.info["peaks"] == "steps" and table.info["dt_save"] is None
+    i = 3
+    p = _point_params(base, table, i)
+    fine, coarse = (
+        df.simulate(p, base.initial_speed, base.law, options=TOL, dt_save=dt).metrics()
+        for dt in (0.001, 0.01)
+    )
+    for name, ref in fine.items():
+        got, ref, ten = float(table[name][i]), float(ref), float(coarse[name])
+        if name.endswith("_stop_distance"):
+            np.testing.assert_allclose(got, ref, rtol=2e-6, err_msg=name)
+            continue
+        floor = 1e-8 * abs(ref)
+        assert abs(got - ref) <= max(abs(ten - ref), floor), (name, got, ref, ten)
+        if name not in _batch.WORST_IS_MIN and not name.endswith("_amplitude"):
+            assert got >= ref - floor, (name, got, ref)
+
+
+def test_sampled_sweep_equals_simulate_metrics(base):
+    """With dt_save the fast engine samples as simulate does and reproduces
+    df.metrics(df.simulate(..., dt_save=0.01)) (the CLI's --dt-save 0.01)."""
+    out = sweep(base, {"passengers_1": [150.0]}, dt_save=0.01, chunk_size=CHUNK)
+    assert out.info["peaks"] == "samples" and out.info["dt_save"] == 0.01
+    sol = df.simulate(base.params.replace(passengers_1=150.0), base.initial_speed,
+                      base.law, options=TOL, dt_save=0.01)
+    for name, value in sol.metrics().items():
+        # positions to ~1e-9 m; forces, accelerations, jerks to ~1e-6 relative
+        np.testing.assert_allclose(out[name][0], value, rtol=2e-6, atol=1e-8,
+                                   err_msg=name)
 
 
 def test_vmapped_chunk_equals_a_loop_of_single_points(base, table):
@@ -283,12 +308,17 @@ SHARDING = textwrap.dedent(
                        options=df.SolverOptions(rtol=1e-6, atol=1e-6))
     pts = {"passengers_1": np.linspace(0, 150, 13)}
     metrics = df.METRIC_NAMES
-    # 4 devices x 4 points per call, by both dispatches; the unsharded reference runs
+    # 4 devices x 4 points per call, by both dispatches; the unsharded references run
     # 4-point chunks on one device, compiled afresh (the executables' cache emptied).
-    spmd = sweep(base, pts, metrics=metrics, chunk_size=16, dispatch="spmd")
+    # The SPMD one samples every 10 ms (its documented agreement, measured so).
+    spmd = sweep(base, pts, metrics=metrics, chunk_size=16, dispatch="spmd",
+                 dt_save=0.01)
     sharded = sweep(base, pts, metrics=metrics, chunk_size=16)
     _batch._COMPILED.clear()
-    single = sweep(base, pts, metrics=metrics, chunk_size=4, devices=jax.devices()[:1])
+    one = jax.devices()[:1]
+    single = sweep(base, pts, metrics=metrics, chunk_size=4, devices=one)
+    sampled = sweep(base, pts, metrics=metrics, chunk_size=4, devices=one,
+                    dt_save=0.01)
     keys = ("dispatch", "executables", "points_per_device", "chunks", "padded_points")
     print(json.dumps({
         "identical": {k: bool(np.array_equal(sharded[k], single[k]))
@@ -300,6 +330,8 @@ SHARDING = textwrap.dedent(
         "ok": int(sharded.ok.sum()),
         "single": {k: single[k].tolist() for k in (*metrics, "num_steps", "status")},
         "spmd": {k: spmd[k].tolist() for k in (*metrics, "num_steps", "status")},
+        "sampled": {k: sampled[k].tolist()
+                    for k in (*metrics, "num_steps", "status")},
     }))
     """
 )
@@ -346,7 +378,10 @@ def test_sharded_sweep_equals_unsharded_and_is_split_across_4_devices(four_devic
     assert ref["executables"] == 1
 
 
-# The SPMD dispatch's tolerance against the 1-device sweep. Not bit-identical: XLA's
+# The SPMD dispatch's tolerance against the 1-device sweep (metrics sampled every
+# 10 ms; with the default peaks along the steps the same points measured: peaks
+# within 2.1e-11, jerks 5.2e-10, car 2's stop distance 1.6e-10 relative, its 0.8 um
+# residual amplitude within 1.4e-8 m). Not bit-identical: XLA's
 # SPMD partitioner pipeline runs its clean-up passes before the algebraic simplifier,
 # whose re-associations then land elsewhere than in the single-device compile, so the
 # last bits differ. Measured (13 points, rtol = atol = 1e-6, 4 devices; 2 alike):
@@ -363,7 +398,7 @@ def test_spmd_sweep_is_split_across_4_devices_and_agrees_to_1e_10(four_devices):
     info = res["spmd_info"]
     assert info["dispatch"] == "spmd" and info["executables"] == 1  # one SPMD program
     _split_4_ways(info)
-    spmd, single = res["spmd"], res["single"]
+    spmd, single = res["spmd"], res["sampled"]
     assert spmd["status"] == single["status"] == ["ok"] * 13
     assert spmd["num_steps"] == single["num_steps"]
     for m in df.METRIC_NAMES:
@@ -383,9 +418,10 @@ def test_planner_sweep_equals_plan_at_one_point():
     params, v0 = df.paper_case("C")
     sc = df.Scenario(params, v0, df.ConstantDeceleration(0.25), on="car1", options=TOL,
                      duration=14.0)
-    out = sweep(sc, {"law.deceleration": [0.3], "passengers_1": [150.0]})
+    out = sweep(sc, {"law.deceleration": [0.3], "passengers_1": [150.0]},
+                dt_save=0.01)
     sol = df.plan(params.replace(passengers_1=150.0), v0, df.ConstantDeceleration(0.3),
-                  options=TOL, duration=14.0)
+                  options=TOL, duration=14.0, dt_save=0.01)
     for name, value in sol.metrics().items():
         np.testing.assert_allclose(out[name][0], value, rtol=2e-6, atol=1e-8,
                                    err_msg=name)
@@ -396,7 +432,7 @@ def test_planner_sweep_equals_plan(base):
     params, v0 = df.paper_case("C")
     sc = df.Scenario(params, v0, df.ConstantDeceleration(0.25), on="car1", options=TOL)
     pts = {"law.deceleration": [0.2, 0.3], "passengers_1": [0.0, 150.0]}
-    out = sweep(sc, pts)
+    out = sweep(sc, pts, dt_save=0.01)
     for i in range(2):
         sol = df.plan(
             params.replace(passengers_1=pts["passengers_1"][i]),

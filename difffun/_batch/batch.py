@@ -20,19 +20,30 @@ Dispatch (``sweep(..., dispatch=...)``): how the devices run their shards.
   differently from the single-device one, so floating-point re-associations land
   elsewhere: results agree with a one-device sweep to ~1e-11 relative (peak
   accelerations, differences of large tensions; jerks to ~4e-10, residual amplitudes
-  to a few ulp of the car position), not bit for bit. One compile, and on 2 CPU
-  devices 7-13% more sims/s than ``"per_device"`` (1024 points of the forward stop).
+  to a few ulp of the car position; measured with 10 ms samples), not bit for bit.
+  With the default peaks along the steps a last-bit difference also moves the next
+  steps: car 2's stop distance to 1.6e-10 relative and its 0.8 um residual amplitude
+  to 1.4e-8 m on the same 13 points (tests/test_batch_sweep.py). One compile, and on
+  2 CPU devices 7-13% more sims/s than ``"per_device"`` (1024 points of the forward
+  stop).
 
-Engines. Both compute :func:`difffun.metrics` of the run sampled every ``dt_save``:
+Engines. Peaks (every metric but the stop distances) are taken along the fast
+engine's steps by default (``dt_save=None``), or over samples every ``dt_save`` s,
+exactly as :func:`difffun.metrics` of a run with that ``dt_save``:
 
 * ``"fast"`` (the default for explicit FSAL Runge–Kutta solvers such as the default
   ``diffrax.Tsit5()``): a metrics-only loop over the chunk. It takes the solver's
   Butcher tableau, error estimate and dense interpolant from diffrax and calls the
   same ``drive.vector_field`` / ``drive.motion`` as :func:`~difffun.simulate`: no
-  model equation is written here. Per step it writes the interpolant at the sample
-  times into a small per-point buffer; after the loop the samples are observed as
-  ``simulate`` does and reduced in one pass. Asking only for stop distances skips
-  the samples. Why it is faster than ``vmap(simulate)``: the state is a tuple of
+  model equation is written here. Peaks along the steps (``peaks.py``): the loop
+  carries each operand's running maximum at the step ends and the step where its
+  interior extremum is estimated highest, which is evaluated exactly after the loop
+  (all 13 metrics at 0.8x the stop-distance-only throughput instead of 0.1x, and
+  10-1000x closer to 1 ms sampling than 10 ms sampling is). With ``dt_save``, per step
+  it writes the interpolant at the sample times into a small per-point buffer; after
+  the loop the samples are observed as ``simulate`` does and reduced in one pass.
+  Asking only for stop distances skips both. Why it is faster than
+  ``vmap(simulate)``: the state is a tuple of
   scalars, so XLA fuses each stage over the batch without the array-of-structs
   concatenations of a ``(batch, 4)`` state (4-6x per vector-field evaluation); the
   loop condition is "any point still running", so only the small state is selected
@@ -41,7 +52,8 @@ Engines. Both compute :func:`difffun.metrics` of the run sampled every ``dt_save
 * ``"core"``: ``jax.vmap`` of :func:`~difffun.simulate` / :func:`~difffun.plan` with
   ``throw=False``; for other solvers (implicit ones such as ``diffrax.Kvaerno5()``),
   for ``friction_model = "stick_slip"`` (its phases are separate solves) and as the
-  reference in tests.
+  reference in tests. It always samples: every :data:`CORE_DT_SAVE` s when
+  ``dt_save=None`` (``info["peaks"]`` says which).
 
 Fixed steps (``SolverOptions(fixed_dt=...)``): constant steps, clipped to the law's
 breakpoints, on a time grid shared by the chunk whenever no swept value moves the
@@ -97,7 +109,6 @@ import dataclasses
 import functools
 import math
 import os
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -122,6 +133,7 @@ from .._objectives import metrics as core_metrics
 from .._plant import model
 from .._plant.params import PARAM_UNITS, FunicularParams
 from .._scenario import Scenario
+from .peaks import StepPeaks, k_stack, signal_fields
 
 __all__ = [
     "sweep",
@@ -133,6 +145,7 @@ __all__ = [
     "sweep_names",
     "WORST_IS_MIN",
     "SAMPLES_PER_STEP",
+    "CORE_DT_SAVE",
     "DISPATCHES",
 ]
 
@@ -144,6 +157,10 @@ WORST_IS_MIN: tuple[str, ...] = ("wire1_min_tension", "wire2_min_tension")
 #: samples for every member, so K trades clipped steps against wasted slots; 16 was
 #: the fastest of 8/12/16/24/32 for dt_save = 0.01 s at rtol = 1e-6 on 2 CPU cores.
 SAMPLES_PER_STEP = 16
+
+#: The core engine's sample interval when :func:`sweep` is given ``dt_save=None``
+#: (the fast engine then takes its peaks along the steps instead), s.
+CORE_DT_SAVE = 0.01
 
 #: How :func:`sweep` runs a chunk on several devices: ``"per_device"`` (the default;
 #: every device runs the same single-device program, bit-identical across device
@@ -399,6 +416,7 @@ class _Plan(eqx.Module):
     law_names: tuple[str, ...] = eqx.field(static=True)
     speed: bool = eqx.field(static=True)
     samples_per_step: int = eqx.field(static=True)
+    along_steps: bool = eqx.field(static=True)  # peaks along the steps, no samples
 
 
 def _drive(plan: _Plan, p, v0, law) -> AbstractDrive:
@@ -578,7 +596,7 @@ def _shared_time(plan: _Plan) -> bool:
 
 def _slots(plan: _Plan) -> int:
     """Sample rows written per step (0: only the final state is needed)."""
-    if not _needs_samples(plan.metrics):
+    if plan.along_steps or not _needs_samples(plan.metrics):
         return 0
     if plan.options.fixed_dt is None:
         return plan.samples_per_step
@@ -666,6 +684,8 @@ class _FastLoop:
             self.error_order = self.solver.error_order(
                 diffrax.ODETerm(lambda t, y, args: y))
         self.fdt = None if self.adaptive else float(opts.fixed_dt)
+        # Peaks along the steps (plan.along_steps): their state and refinement.
+        self.peaks = StepPeaks(plan.metrics, self) if plan.along_steps else None
 
     # ---- the pieces of a step
 
@@ -687,25 +707,36 @@ class _FastLoop:
             ks.append(lane.field(ti, yi))
         return ks, _axpy(y, h, _lincomb(self.b_tab, ks))
 
-    def fresh_f(self, lane, fresh, t, y, f_prev):
-        """The FSAL derivative, evaluated again after a breakpoint (the left limit),
-        only on iterations where some member of the chunk needs it."""
+    def fresh_f(self, lane, fresh, t, y, S):
+        """The FSAL derivative and (peaks along the steps) the signals at the step's
+        start, evaluated again after a breakpoint (the right limit), only on
+        iterations where some member of the chunk needs it."""
         need = jax.lax.pmax(fresh.astype(jnp.int32), "lane") > 0
-        return jax.lax.cond(
-            need,
-            lambda: tuple(
+        kept = (S["f"], S.get("signals"))
+
+        def again():
+            f = tuple(
                 jnp.where(fresh, a, b)
-                for a, b in zip(lane.field(t, y), f_prev, strict=True)
-            ),
-            lambda: f_prev,
-        )
+                for a, b in zip(lane.field(t, y), S["f"], strict=True)
+            )
+            if self.peaks is None:
+                return f, None
+            return f, self.peaks.fresh(lane, fresh, t, y, f, S)
+
+        return jax.lax.cond(need, again, lambda: kept)
+
+    def advance_peaks(self, lane, S, sig0, times, step, accept) -> dict:
+        """The peaks' state entries after a step (none without peaks along steps)."""
+        if self.peaks is None:
+            return {}
+        return self.peaks.advance(lane, S, sig0, *times, *step, accept)
 
     def sample_rows(self, t0, t1, h, y, y1, ks, next_k):
         """The dense interpolant at ts[next_k], ..., ts[next_k + slots - 1] and how
         many of those lie in (t0, t1]."""
         n_s = self.n_s
-        k_stack = tuple(jnp.stack([h * k[i] for k in ks]) for i in range(len(y)))
-        interp = self.solver.interpolation_cls(t0=t0, t1=t1, y0=y, y1=y1, k=k_stack)
+        interp = self.solver.interpolation_cls(
+            t0=t0, t1=t1, y0=y, y1=y1, k=k_stack(h, ks))
         idx = next_k + jnp.arange(self.slots)
         tk = self.ts[jnp.minimum(idx, n_s - 1)]
         rows = jax.vmap(interp.evaluate)(tk)
@@ -725,6 +756,8 @@ class _FastLoop:
             "accepted": jnp.asarray(0, jnp.int32),
             "status": RESULTS.successful,
         }
+        if self.peaks is not None:
+            S.update(self.peaks.initial(lane, y0, f0))
         if self.adaptive:
             S["dt"] = (
                 self._first_step(lane, y0)
@@ -767,7 +800,7 @@ class _FastLoop:
         lane = _lane(self.plan, self.base, v)
         n_s, ts, slots, duration = self.n_s, self.ts, self.slots, self.duration
         t, y, dt, next_k = T["t"], S["y"], S["dt"], T["next_k"]
-        f_first = self.fresh_f(lane, T["fresh"], t, y, S["f"])
+        f_first, sig0 = self.fresh_f(lane, T["fresh"], t, y, S)
         seg = self.segment_end(self.ends_of(lane), t)
         lim = seg
         if slots:  # at most `slots` samples per step
@@ -804,6 +837,7 @@ class _FastLoop:
             "dt": dt_next,
             "accepted": S["accepted"] + accept.astype(jnp.int32),
             "status": status,
+            **self.advance_peaks(lane, S, sig0, (t, t1, seg), (y, y1, ks), accept),
         }
         T_new = {
             "t": jnp.where(accept, t1, t),
@@ -818,7 +852,7 @@ class _FastLoop:
         lane = _lane(self.plan, self.base, v)
         fdt, duration = self.fdt, self.duration
         t, y, next_k = T["t"], S["y"], T["next_k"]
-        f_first = self.fresh_f(lane, T["fresh"], t, y, S["f"])
+        f_first, sig0 = self.fresh_f(lane, T["fresh"], t, y, S)
         seg = self.segment_end(self.ends_of(lane), t)
         # Land on a breakpoint instead of leaving a sliver shorter than 1e-9 dt.
         clipped = fdt * (1 + 1e-9) >= seg - t
@@ -845,6 +879,8 @@ class _FastLoop:
             "status": status,
             "accepted": S["accepted"]
             + (status == RESULTS.successful).astype(jnp.int32),
+            **self.advance_peaks(
+                lane, S, sig0, (t, t1, seg), (y, y1, ks), jnp.asarray(True)),
         }
         T_new = {
             "t": t1,
@@ -908,9 +944,15 @@ class _FastLoop:
         if self.slots:
             ys = tuple(b[: self.n_s] for b in buf)
             sampled = _observe(lane.drive, lane.p, lane.st, lane.v0, self.ts, ys)
-        else:  # stop distances only: the state at the end of the run
+            ms = _reduce_metrics(sampled, self.plan.metrics)
+        else:  # peaks along the steps or stop distances only: the final state
             sampled = self._final_state(lane, S["y"])
-        ms = _reduce_metrics(sampled, self.plan.metrics)
+            ms = objectives.finish_metrics(
+                {} if self.peaks is None else self.peaks.refine(lane, S),
+                sampled,
+                self.plan.metrics,
+                (sampled.car1_final_speed, sampled.car2_final_speed),
+            )
         out = {k: jnp.where(ok, ms[k], jnp.nan) for k in self.plan.metrics}
         out["status"] = _status_code(S["status"])
         out["num_steps"] = S["accepted"]
@@ -948,18 +990,9 @@ def _observe(drive, p, st, v0, ts, ys) -> _Sampled:
     """
 
     m, jerk = jax.vmap(lambda t, *y: drive.observe(t, jnp.stack(y), p, st, v0))(ts, *ys)
-    j1, j2 = jerk[:, 0], jerk[:, 1]
     return _Sampled(
         t=ts,
-        car1_position=m.x1,
-        car2_position=m.x2,
-        car1_acceleration=m.a1,
-        car2_acceleration=m.a2,
-        car1_jerk=j1,
-        car2_jerk=j2,
-        wire1_tension=m.tension1,
-        wire2_tension=m.tension2,
-        motor_torque=m.torque,
+        **signal_fields(m, jerk),
         end_time=jnp.asarray(drive.end_time(v0), dtype=float),
         car1_final_speed=m.v1[-1],
         car2_final_speed=m.v2[-1],
@@ -1079,7 +1112,7 @@ def _estimate_point_bytes(plan: _Plan, n_state: int) -> int:
     """A-priori memory per point (bytes) before the compiled figure is known."""
     small = 8 * n_state * 24 + 4096  # state, FSAL derivative, stages, scalars
     if plan.engine == "fast":
-        if not _needs_samples(plan.metrics):
+        if plan.along_steps or not _needs_samples(plan.metrics):
             return small
         # the sample buffer, and ~16 observed signals over the samples afterwards
         rows = plan.n_samples + _slots(plan)
@@ -1157,7 +1190,7 @@ def sweep(
     points,
     *,
     metrics: Sequence[str] | None = None,
-    dt_save: float = 0.01,
+    dt_save: float | None = None,
     options: SolverOptions | None = None,
     keep_total_length: bool | None = None,
     engine: str = "auto",
@@ -1176,11 +1209,16 @@ def sweep(
             equal lengths (a list of points), or a list of ``{name: value}`` dicts.
             Names: any :class:`~difffun.FunicularParams` field, ``initial_speed``
             (m/s) and ``law.<field>`` (:func:`sweep_names`).
-        metrics: metric names (default: all of :data:`difffun.METRIC_NAMES`). Peaks
-            are over samples every ``dt_save`` s, exactly as :func:`difffun.metrics` of
-            a run with that ``dt_save``; asking only for stop distances skips the
-            sampling altogether.
-        dt_save: sample interval of the metrics, s.
+        metrics: metric names (default: all of :data:`difffun.METRIC_NAMES`).
+            Asking only for stop distances skips the peaks altogether.
+        dt_save: ``None`` (default): the fast engine takes the peaks along its steps,
+            the supremum of each signal over the run (its exact value at the step
+            ends and, in the step where it is estimated highest, at a refined
+            interior point; never above the numerical solution's true peak); the
+            core engine samples every :data:`CORE_DT_SAVE` s. A number: peaks over
+            samples every ``dt_save`` s, exactly as :func:`difffun.metrics` of a run
+            with that ``dt_save`` (both engines). ``info["peaks"]`` is ``"steps"`` or
+            ``"samples"``.
         options: solver options (default: the scenario's). ``fixed_dt`` selects
             constant steps (see :func:`fixed_step_deviation`).
         keep_total_length: keep wire_length_1 + wire_length_2 at the base's total, so
@@ -1203,7 +1241,8 @@ def sweep(
             ``"spmd"``: one SPMD program (``jax.shard_map`` over the mesh, compiled
             once by XLA's SPMD partitioner for all devices); results agree with a
             one-device sweep to ~1e-11 relative, not bit for bit.
-        samples_per_step: sample slots per adaptive step (:data:`SAMPLES_PER_STEP`).
+        samples_per_step: sample slots per adaptive step with ``dt_save``
+            (:data:`SAMPLES_PER_STEP`).
         progress: a progress bar on stderr (tqdm): ``True`` always, ``None`` when
             stderr is a terminal, ``False`` never; or ``f(chunks_done, points_done)``.
 
@@ -1306,8 +1345,9 @@ def _table_info(plan, options, columns, invalid, invalid_info, run, t_start) -> 
         **run,
         "wall_s": time.perf_counter() - t_start,
         "sims_per_s": n_points / run["run_s"] if run["run_s"] > 0 else float("inf"),
-        "dt_save": plan.duration / (plan.n_samples - 1),
-        "n_samples": plan.n_samples,
+        "peaks": "steps" if plan.along_steps else "samples",
+        "dt_save": None if plan.along_steps else plan.duration / (plan.n_samples - 1),
+        "n_samples": None if plan.along_steps else plan.n_samples,
         "rtol": options.rtol,
         "atol": options.atol,
         "fixed_dt": options.fixed_dt,
@@ -1355,11 +1395,12 @@ def _check_metrics(metrics) -> tuple[str, ...]:
 
 
 def _make_plan(base, cols, metric_names, dt_save, options, engine, samples_per_step):
+    along = dt_save is None
     try:
-        dt_save = float(dt_save)
+        dt_save = CORE_DT_SAVE if along else float(dt_save)
     except (TypeError, ValueError):
         raise DifffunInputError(
-            f"dt_save must be a number of seconds; got {dt_save!r}"
+            f"dt_save must be a number of seconds or None; got {dt_save!r}"
         ) from None
     if not (0 < dt_save <= base.duration):
         raise DifffunInputError(f"dt_save must be in (0, duration] s; got {dt_save}")
@@ -1405,6 +1446,7 @@ def _make_plan(base, cols, metric_names, dt_save, options, engine, samples_per_s
         law_names=tuple(n for n in cols if n.startswith("law.")),
         speed="initial_speed" in cols,
         samples_per_step=int(samples_per_step),
+        along_steps=along and engine == "fast" and _needs_samples(metric_names),
     )
 
 

@@ -74,7 +74,10 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--fixed-dt", type=float, default=None, help="constant step, s")
     p.add_argument(
-        "--dt-save", type=float, default=0.01, help="metric sample interval, s"
+        "--dt-save",
+        type=float,
+        default=None,
+        help="peaks over samples every DT_SAVE s (default: along the solver's steps)",
     )
     p.add_argument("--rtol", type=float, default=None, help="overrides [run] rtol")
     p.add_argument("--atol", type=float, default=None, help="overrides [run] atol")
@@ -311,6 +314,7 @@ def _summary(table, args, wall: float, note: str | None) -> dict:
         "rtol": info["rtol"],
         "atol": info["atol"],
         "fixed_dt": info["fixed_dt"],
+        "peaks": info["peaks"],
         "dt_save": info["dt_save"],
         "keep_total_length": info["keep_total_length"],
         "mean_steps": info["mean_steps"],

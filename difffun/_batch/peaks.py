@@ -1,0 +1,296 @@
+"""Peaks along the solver's steps: the fast engine's comfort metrics without samples.
+
+Every metric but the stop distances is a maximum over the run of one operand (|s|,
+−s or s of a signal s: accelerations, jerks, tensions, torque, positions after the
+law's end; ``difffun._objectives.operand_spec``). Sampling the run every 10 ms and
+observing 2,400 samples after the solve cost 10x the integration; here the loop
+carries, per member:
+
+* the signals and their exact rates along the flow at the current step end (one JVP
+  of ``drive.motion``: the jerks are the accelerations' rates, as in the observer);
+* each operand's exact running maximum over the step ends (left and right limits at a
+  breakpoint);
+* per operand, the step where an estimate of its interior extremum was highest: the
+  cubic Hermite interpolant of the signal from the values and rates at the step's
+  ends (:func:`step_estimates`), which only chooses the step and the point.
+
+After the loop :meth:`StepPeaks.refine` takes each operand's chosen step again (its
+start state was kept) and evaluates the signal exactly — the dense interpolant's
+state, observed as ``simulate`` observes a sample — at the estimated point, δ = 0.1
+of the step either side and the vertex of the parabola through those three. The
+result never exceeds the true supremum of the numerical solution's signal (every
+value is one of its values); against 1 ms sampling it is 10-1000x closer than 10 ms
+sampling (``experiments/bench_batch.py``).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from .. import _objectives as objectives
+from .._objectives import operand_function
+
+__all__ = ["StepPeaks", "motion_fields", "signal_fields", "k_stack", "step_estimates"]
+
+#: Where around the estimated point the refinement evaluates the signal exactly, as a
+#: fraction of the step (then at the parabola's vertex, within twice this).
+REFINE_DELTA = 0.1
+
+
+def motion_fields(m) -> dict:
+    """The signals the metrics read that a :class:`~difffun.Motion` holds (one point
+    or many): all but the jerks."""
+    return {
+        "car1_position": m.x1,
+        "car2_position": m.x2,
+        "car1_acceleration": m.a1,
+        "car2_acceleration": m.a2,
+        "wire1_tension": m.tension1,
+        "wire2_tension": m.tension2,
+        "motor_torque": m.torque,
+    }
+
+
+def signal_fields(m, jerk) -> dict:
+    """Every signal the metrics read, from the observer's motion and jerks."""
+    return {**motion_fields(m), "car1_jerk": jerk[..., 0], "car2_jerk": jerk[..., 1]}
+
+
+def _rate_of(signal: str) -> str | None:
+    """The signal whose rate ``signal`` is (a car's jerk: its acceleration's)."""
+    if signal.endswith("_jerk"):
+        return signal.replace("_jerk", "_acceleration")
+    return None
+
+
+def k_stack(h, ks):
+    """The stages as the dense interpolant takes them: per state component, the
+    (stages,) array of h·k."""
+    return tuple(jnp.stack([h * k[i] for k in ks]) for i in range(len(ks[0])))
+
+
+
+def _pick(thetas, values):
+    """(max, θ at the max, min, θ at the min) over candidate points (per signal),
+    by selects rather than an arg-max and a gather (cheaper inside the loop)."""
+    hi, th_hi, lo, th_lo = values[0], thetas[0], values[0], thetas[0]
+    for th, v in zip(thetas[1:], values[1:], strict=True):
+        up, down = v > hi, v < lo
+        hi, th_hi = jnp.where(up, v, hi), jnp.where(up, th, th_hi)
+        lo, th_lo = jnp.where(down, v, lo), jnp.where(down, th, th_lo)
+    return hi, th_hi, lo, th_lo
+
+
+def step_estimates(s0, d0, s1, d1, h, lo):
+    """Where each signal and its rate peak inside a step, estimated from the cubic
+    Hermite interpolant of the signal on θ ∈ [lo, 1] (values ``s0``, ``s1`` and rates
+    ``d0``, ``d1`` per second at the step's ends, step size ``h``).
+
+    Returns two ``(max, θ_max, min, θ_min)``: of the cubic p (its ends and the roots
+    of p'(θ) = Aθ² + Bθ + C, from the cancellation-free q = −(B + sign(B)·√(B² −
+    4AC))/2, θ = q/A and C/q, which also covers A = 0) and of its rate p'(θ)/h (its
+    ends, which are the exact rates, and the vertex −B/2A). Roots outside [lo, 1] or
+    complex ones are clipped into it, which adds nothing above the true extrema.
+    The estimates only choose the step and the point that
+    :meth:`StepPeaks.refine` then evaluates exactly.
+    """
+    m0, m1 = h * d0, h * d1
+    a = 6.0 * (s0 - s1) + 3.0 * (m0 + m1)
+    b = 6.0 * (s1 - s0) - 4.0 * m0 - 2.0 * m1
+    c = m0
+    q = -0.5 * (b + jnp.where(b >= 0, 1.0, -1.0) * jnp.sqrt(
+        jnp.maximum(b * b - 4.0 * a * c, 0.0)))
+    safe = functools.partial(jnp.where, a != 0)
+    roots = [
+        jnp.clip(r, lo, 1.0)
+        for r in (safe(q / safe(a, 1.0), lo),
+                  jnp.where(q != 0, c / jnp.where(q != 0, q, 1.0), lo))
+    ]
+    vertex = jnp.clip(safe(-b / (2.0 * safe(a, 1.0)), lo), lo, 1.0)
+    lo = jnp.broadcast_to(lo, s0.shape)
+    ones = jnp.ones_like(s0)
+
+    def cubic(th):  # p(θ) = s0 + Cθ + (B/2)θ² + (A/3)θ³
+        return s0 + th * (c + th * (0.5 * b + th * (a / 3.0)))
+
+    def rate(th):
+        return (c + th * (b + th * a)) / h
+
+    values = _pick([lo, ones, *roots], [cubic(lo), s1, *(cubic(r) for r in roots)])
+    rates = _pick([lo, ones, vertex], [rate(lo), d1, rate(vertex)])
+    return values, rates
+
+
+class StepPeaks:
+    """The peaks along the steps of one fast-engine chunk (used while tracing):
+    the loop state's entries ``signals``, ``peaks`` and ``best`` (:meth:`initial`,
+    :meth:`advance`, :meth:`fresh`) and the metrics' maxima (:meth:`refine`)."""
+
+    def __init__(self, names, loop):
+        self.loop = loop
+        self.spec = objectives.operand_spec(names)
+        # The motion signals whose values and rates the steps carry (a jerk is its
+        # car's acceleration's rate).
+        self.signal_names = tuple(
+            dict.fromkeys(_rate_of(v[0]) or v[0] for v in self.spec.values()))
+
+    def initial(self, lane, y0, f0) -> dict:
+        """The peaks' state at t = 0."""
+        n = len(self.spec)
+        zeros = jnp.zeros((n,))
+        return {
+            "signals": self.signals(lane, jnp.asarray(0.0), y0, f0),
+            "peaks": jnp.full((n,), -jnp.inf),
+            "best": {
+                "estimate": jnp.full((n,), -jnp.inf), "theta": zeros, "t0": zeros,
+                "t1": jnp.ones((n,)), "y0": tuple(zeros for _ in y0),
+            },
+        }
+
+    def fresh(self, lane, fresh, t, y, f, S):
+        """The signals at a step's start after a breakpoint (the right limit; ``f``
+        the FSAL derivative evaluated there), elsewhere the carried ones."""
+        sig = self.signals(lane, t, y, f)
+        return tuple(
+            jnp.where(fresh, a, b) for a, b in zip(sig, S["signals"], strict=True))
+
+    def signals(self, lane, t, y, f):
+        """The motion signals the peaks read at (t, y) and their exact rates along the
+        flow ``f`` (/s): one JVP of ``drive.motion`` in the direction (1, f), which
+        gives the jerks as the accelerations' rates, as the observer does."""
+
+        def values(tt, yy):
+            fields = motion_fields(lane.drive.motion(
+                tt, jnp.stack(yy), lane.p, lane.st, lane.v0))
+            return jnp.stack([fields[n] for n in self.signal_names])
+
+        return jax.jvp(values, (t, tuple(y)), (jnp.ones_like(t), tuple(f)))
+
+    def _operands(self):
+        """Per operand: (index of its motion signal, whether it reads the rate, kind,
+        after the law's end)."""
+        for signal, kind, after_end in self.spec.values():
+            base = _rate_of(signal)
+            j = self.signal_names.index(base or signal)
+            yield j, base is not None, kind, after_end
+
+    def step_peaks(self, lane, S, sig0, sig1, t0, t1, step, accept):
+        """The peaks' state after the step [t0, t1] (``step``: its initial state):
+        each operand's exact running maximum over the step ends, and the step and
+        point where the estimate of :func:`step_estimates` was highest so far, for
+        :meth:`refine` (which takes that step again: a few state components
+        per operand are carried, not the step's stages)."""
+        (s0, d0), (s1, d1) = sig0, sig1
+        h = t1 - t0
+        end = jnp.asarray(lane.drive.end_time(lane.v0), dtype=float)
+        theta_end = jnp.clip((end - t0) / jnp.where(h > 0, h, 1.0), 0.0, 1.0)
+        est = {after: step_estimates(s0, d0, s1, d1, h, theta_end if after else 0.0)
+               for after in {v[2] for v in self.spec.values()}}
+        ends, guess, theta = [], [], []
+        for j, is_rate, kind, after_end in self._operands():
+            hi, th_hi, lo, th_lo = (x[j] for x in est[after_end][int(is_rate)])
+            e0, e1 = (d0[j], d1[j]) if is_rate else (s0[j], s1[j])
+            op = operand_function(kind)
+            v_end = jnp.maximum(op(e0), op(e1))
+            if kind == "abs":
+                v_est, th = jnp.maximum(hi, -lo), jnp.where(hi >= -lo, th_hi, th_lo)
+            else:
+                v_est, th = (-lo, th_lo) if kind == "neg" else (hi, th_hi)
+            if after_end:
+                v_end = jnp.where(t0 >= end, v_end,
+                                  jnp.where(t1 >= end, op(e1), -jnp.inf))
+                v_est = jnp.where(t1 >= end, v_est, -jnp.inf)
+            ends.append(v_end)
+            guess.append(v_est)
+            theta.append(th)
+        guess = jnp.stack(guess)
+        best = S["best"]
+        better = accept & (guess > best["estimate"])
+        data = {"estimate": guess, "theta": jnp.stack(theta), "t0": t0, "t1": t1,
+                **step}
+
+        def choose(new, old):
+            return jnp.where(better.reshape(better.shape + (1,) * (old.ndim - 1)),
+                             new, old)
+
+        return (jnp.where(accept, jnp.maximum(S["peaks"], jnp.stack(ends)), S["peaks"]),
+                jax.tree_util.tree_map(
+                    lambda new, old: choose(jnp.broadcast_to(new, old.shape), old),
+                    data, best))
+
+    def advance(self, lane, S, sig0, t, t1, seg, y, y1, ks, accept):
+        """The state entries of the peaks after a step to t1 (``accept``: whether
+        the step was accepted)."""
+        # At a breakpoint the signals' left limit (the stages' own time clip); the
+        # next step starts from the right limit (fresh_f).
+        t_obs = jnp.minimum(t1, jnp.nextafter(seg, -jnp.inf))
+        sig1 = self.signals(lane, t_obs, y1, ks[-1])
+        peaks, best = self.step_peaks(
+            lane, S, sig0, sig1, t, t1, {"y0": tuple(y)}, accept)
+        keep = functools.partial(jnp.where, accept)
+        return {
+            "signals": jax.tree_util.tree_map(keep, sig1, sig0),
+            "peaks": peaks,
+            "best": best,
+        }
+
+    def step_again(self, lane, t0, t1, y0):
+        """The dense interpolant of the accepted step [t0, t1] from state ``y0``: the
+        step of ``_FastLoop.adaptive_step`` / ``fixed_step`` taken again (the FSAL
+        derivative at (t0, y0) is the right limit there, as after a breakpoint)."""
+        seg = self.loop.segment_end(self.loop.ends_of(lane), t0)
+        h = t1 - t0
+        ks, y1 = self.loop.stages(lane, t0, y0, lane.field(t0, y0), h,
+                             jnp.nextafter(seg, -jnp.inf))
+        return self.loop.solver.interpolation_cls(t0=t0, t1=t1, y0=y0, y1=y1,
+                                             k=k_stack(h, ks))
+
+    def refine(self, lane, S):
+        """The operands' maxima: the exact running maxima at the step ends, and the
+        exact signals inside the step where each operand's estimate was highest, at
+        the estimate's point and δ = 0.1 of the step either side, then at the vertex
+        of the parabola through those three (the dense interpolant's state, observed
+        as ``simulate`` observes a sample). Every value is an exact signal value of
+        the numerical solution, so a peak is never overestimated."""
+        best, n = S["best"], len(self.spec)
+        end = jnp.asarray(lane.drive.end_time(lane.v0), dtype=float)
+        h = best["t1"] - best["t0"]
+        lo = jnp.stack([
+            jnp.clip((end - best["t0"][i]) / jnp.where(h[i] > 0, h[i], 1.0), 0.0, 1.0)
+            if after else jnp.asarray(0.0)
+            for i, (_, _, _, after) in enumerate(self._operands())])
+        interps = [self.step_again(lane, best["t0"][i], best["t1"][i],
+                                   tuple(c[i] for c in best["y0"])) for i in range(n)]
+        names = [v[0] for v in self.spec.values()]
+        kinds = [v[1] for v in self.spec.values()]
+
+        def exact(thetas):  # (n, m) points -> (n, m) operand values
+            th = jnp.clip(thetas, lo[:, None], 1.0)
+            t = jnp.minimum(best["t0"][:, None] + th * h[:, None],
+                            jnp.nextafter(best["t1"][:, None], -jnp.inf))
+            ys = [jax.vmap(interps[i].evaluate)(t[i]) for i in range(n)]
+            y = tuple(jnp.stack([yi[c] for yi in ys]) for c in range(len(ys[0])))
+            m, jerk = jax.vmap(jax.vmap(
+                lambda tt, *yy: lane.drive.observe(
+                    tt, jnp.stack(yy), lane.p, lane.st, lane.v0)))(t, *y)
+            fields = signal_fields(m, jerk)
+            return th, jnp.stack([operand_function(kinds[i])(fields[names[i]][i])
+                                  for i in range(n)])
+
+        delta = 0.1
+        th, v = exact(best["theta"][:, None] + delta * jnp.asarray([-1.0, 0.0, 1.0]))
+        # Vertex of the parabola through the three (clipped) points.
+        (x0, x1, x2), (f0, f1, f2) = th.T, v.T
+        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+        num_a = x2 * (f1 - f0) + x1 * (f0 - f2) + x0 * (f2 - f1)
+        num_b = x2 * x2 * (f0 - f1) + x1 * x1 * (f2 - f0) + x0 * x0 * (f1 - f2)
+        ok = (den != 0) & (num_a != 0)
+        vertex = jnp.where(ok, -num_b / (2.0 * jnp.where(ok, num_a, 1.0)), x1)
+        vertex = jnp.clip(vertex, x1 - 2 * delta, x1 + 2 * delta)
+        _, fv = exact(vertex[:, None])
+        inside = jnp.max(jnp.concatenate([v, fv], axis=1), axis=1)
+        inside = jnp.where(best["estimate"] > -jnp.inf, inside, -jnp.inf)
+        return dict(zip(self.spec, jnp.maximum(S["peaks"], inside), strict=True))
