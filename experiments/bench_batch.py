@@ -12,7 +12,12 @@ several repeats (the machine may be shared: treat single figures loosely):
 * ``core``: ``jax.jit(jax.vmap(simulate))`` (the batch helpers of the core);
 * ``sweep``: :func:`difffun.sweep`, the metrics-only fast engine, sharded over
   every device (adaptive steps, and constant steps of ``--fixed-dt``);
-* for 1024 points also every metric at dt_save = 0.01 s;
+* for 1024 points also every metric (peaks along the steps, the default);
+* issue 14.1's table: 1024 points of case C (cycloidal 12 s) with the stop distances
+  only, one peak, all 13 metrics along the steps and all 13 sampled every 10 ms,
+  interleaved, as ratios to the stop-distance-only rate of the same run; and the
+  accuracy of the peaks along the steps and of 10 ms sampling against 1 ms sampling
+  (:func:`metric_accuracy`);
 * for 1024 points the two multi-device dispatches of the sweep, interleaved:
   ``per_device`` (the default: the same single-device program on every device,
   bit-identical across device counts, one compile per device) and ``spmd`` (one
@@ -179,6 +184,110 @@ def sweep_batch(
         "ok": fastest["ok"],
         "peak_rss_mb": peak_rss_mb(),
     }
+
+
+# ----------------------------------------------------------------------------------
+# Comfort metrics along the steps (issue 14.1): their cost and their accuracy
+
+#: The metric sets of the cost table, on issue 14's workload.
+METRIC_SETS = {
+    "stop_distances": FINAL,
+    "one_peak": ("car2_peak_acceleration",),
+    "all_13_steps": None,
+    "all_13_sampled_10ms": None,
+}
+
+
+def metric_costs(quick: bool) -> dict:
+    """Sims/s of 1024 points (case C, cycloidal 12 s, rtol = atol = 1e-6, the
+    load swept) for each metric set, interleaved round by round (best of 3 runs per
+    round) so that the machine's noise hits every set alike; ratios to the
+    stop-distance-only rate of the same run."""
+    params, v0 = df.paper_case("C")
+    base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan", options=OPTS)
+    n = 256 if quick else 1024
+    best, compile_s, steps = {}, {}, {}
+    for r in range(2 if quick else 5):
+        for name, metrics in METRIC_SETS.items():
+            dt = 0.01 if name.endswith("sampled_10ms") else None
+            for k in range(3):
+                pts = {"passengers_1": np.linspace(0.0, 150.0, n) + 1e-3 * (3 * r + k)}
+                tab = sweep(base, pts, metrics=metrics, dt_save=dt)
+                if tab.info["compile_s"] > 0:
+                    compile_s[name] = tab.info["compile_s"]
+                    continue
+                best[name] = min(best.get(name, np.inf), tab.info["run_s"])
+                steps[name] = tab.info["mean_steps"]
+    rows = {
+        name: {
+            "sims_per_s": n / best[name],
+            "ratio_to_stop_distances": best["stop_distances"] / best[name],
+            "compile_s": compile_s.get(name),
+            "steps_per_sim": steps[name],
+        }
+        for name in METRIC_SETS
+    }
+    return {"workload": "case C, Cycloidal(12.0) on the capstan, rtol = atol = 1e-6, "
+                        f"{n} points over passengers_1 = 0...150",
+            "points": n, "rows": rows}
+
+
+#: Relative deviations below this are not an estimator's (see metric_accuracy).
+FLOOR = 1e-9
+
+
+def _max_rel(a, b, names) -> dict:
+    return {m: float(np.max(np.abs(a[m] - b[m]) / np.maximum(np.abs(b[m]), 1e-300)))
+            for m in names}
+
+
+def metric_accuracy(quick: bool) -> dict:
+    """The peaks along the steps and 10 ms sampling against 1 ms sampling.
+
+    ``estimator``: every run at rtol = atol = 1e-10, so that the runs' numerical
+    solutions agree to far below the estimators' errors: the sweep's peaks along the
+    steps and ``df.simulate`` sampled every 10 ms (the core engine, the same solution
+    as its 1 ms reference), against ``df.simulate`` sampled every 1 ms. ``total``: at
+    the workload tolerance 1e-6 (peaks along the steps, and the fast engine sampling
+    every 10 ms as before, whose sample clipping changes its steps) against the 1 ms
+    reference at 1e-10. Max relative deviation over a 3 x 3 grid (wire_length_1 =
+    300/800/1283 m, passengers_1 = 0/75/150) of case C, for the capstan stop and the
+    planner (0.25 m/s^2 on car 1). Stop distances are not peaks: listed for scale.
+    """
+    tight = df.SolverOptions(rtol=1e-10, atol=1e-10, max_steps=100_000)
+    pts = grid(wire_length_1=[300.0, 800.0, 1283.0], passengers_1=[0.0, 75.0, 150.0])
+    if quick:
+        pts = {"wire_length_1": [300.0, 1283.0], "passengers_1": [0.0, 150.0]}
+    params, v0 = df.paper_case("C")
+    out = {}
+    for kind, law, on in (("forward", df.Cycloidal(12.0), "capstan"),
+                          ("planner", df.ConstantDeceleration(0.25), "car1")):
+        base = df.Scenario(params, v0, law, on=on, options=tight)
+        ref = sweep(base, pts, dt_save=0.001, engine="core")
+        names = list(df.METRIC_NAMES)
+        est = {
+            "steps": _max_rel(sweep(base, pts), ref, names),
+            "sampled_10ms": _max_rel(sweep(base, pts, dt_save=0.01, engine="core"), ref,
+                                     names),
+        }
+        total = {
+            "steps": _max_rel(sweep(base, pts, options=OPTS), ref, names),
+            "sampled_10ms_fast_engine": _max_rel(
+                sweep(base, pts, options=OPTS, dt_save=0.01), ref, names),
+        }
+        peaks = [m for m in names if not m.endswith("_stop_distance")]
+        out[kind] = {
+            "estimator_rtol_1e-10": est,
+            "total_rtol_1e-6": total,
+            # Below 1e-9 relative a deviation is the two engines' solutions (their
+            # stop distances differ by up to 4e-13), not an estimator's error.
+            "steps_at_least_as_close_as_10ms": all(
+                est["steps"][m] <= max(est["sampled_10ms"][m], FLOOR) for m in peaks),
+            "worst_ratio_10ms_over_steps": min(
+                est["sampled_10ms"][m] / max(est["steps"][m], FLOOR) for m in peaks
+                if est["sampled_10ms"][m] > FLOOR),
+        }
+    return out
 
 
 def rhs_cost(kind: str) -> dict:
@@ -370,6 +479,26 @@ def main(argv=None) -> int:
             f"{v['sims_per_s']:8.0f}/s, compile {v['compile_s']:.1f} s"
         )
 
+    costs = metric_costs(args.quick)
+    print(f"  metrics cost ({costs['workload']}):")
+    for k, v in costs["rows"].items():
+        print(f"    {k:22s} {v['sims_per_s']:9.0f} sims/s = "
+              f"{v['ratio_to_stop_distances']:.2f} x stop distances only "
+              f"({v['steps_per_sim']:.0f} steps)")
+    acc_steps = metric_accuracy(args.quick)
+    for kind, v in acc_steps.items():
+        print(f"  peaks along the steps vs 1 ms sampling, {kind}:")
+        for m in df.METRIC_NAMES:
+            e = v["estimator_rtol_1e-10"]
+            t = v["total_rtol_1e-6"]
+            print(f"    {m:26s} steps {e['steps'][m]:8.1e}  10 ms "
+                  f"{e['sampled_10ms'][m]:8.1e}   | at 1e-6: steps "
+                  f"{t['steps'][m]:8.1e}  10 ms "
+                  f"{t['sampled_10ms_fast_engine'][m]:8.1e}")
+        print(f"    steps at least as close as 10 ms: "
+              f"{v['steps_at_least_as_close_as_10ms']}; 10 ms error / steps error >= "
+              f"{v['worst_ratio_10ms_over_steps']:.1f}")
+
     # The two dispatches on the same workload, interleaved round by round (the machine
     # may be shared), each compiled afresh once.
     dispatch_rows: dict = {}
@@ -500,6 +629,13 @@ def main(argv=None) -> int:
                 "forward_1024_sweep_vs_scipy_RK45_loop"
             ]
             >= 300,
+            "all_13_metrics_ge_50pct_of_stop_distances": costs["rows"]["all_13_steps"][
+                "ratio_to_stop_distances"
+            ]
+            >= 0.5,
+            "peaks_along_steps_at_least_as_close_as_10ms": all(
+                v["steps_at_least_as_close_as_10ms"] for v in acc_steps.values()
+            ),
             "compile_le_5_s": max(
                 table["forward"][str(n)]["sweep"]["compile_s"] for n in batches
             )
@@ -528,6 +664,8 @@ def main(argv=None) -> int:
         "fixed_dt": args.fixed_dt,
         "batches": table,
         "all_metrics_1024": metrics_rows,
+        "metrics_cost": costs,
+        "metrics_accuracy": acc_steps,
         "dispatch_1024": dispatch_rows,
         "accuracy": accuracy,
         "peak_flops": peak,

@@ -124,6 +124,19 @@ def step_estimates(s0, d0, s1, d1, h, lo):
     return values, rates
 
 
+def _vertex(th, v, delta):
+    """Per row: the vertex θ of the parabola through the points (th[:, k], v[:, k]),
+    k = 0, 1, 2 (the middle point where they are degenerate), within 2δ of the
+    middle point."""
+    (x0, x1, x2), (f0, f1, f2) = th.T, v.T
+    den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+    num_a = x2 * (f1 - f0) + x1 * (f0 - f2) + x0 * (f2 - f1)
+    num_b = x2 * x2 * (f0 - f1) + x1 * x1 * (f2 - f0) + x0 * x0 * (f1 - f2)
+    ok = (den != 0) & (num_a != 0)
+    vertex = jnp.where(ok, -num_b / (2.0 * jnp.where(ok, num_a, 1.0)), x1)
+    return jnp.clip(vertex, x1 - 2 * delta, x1 + 2 * delta)
+
+
 class StepPeaks:
     """The peaks along the steps of one fast-engine chunk (used while tracing):
     the loop state's entries ``signals``, ``peaks`` and ``best`` (:meth:`initial`,
@@ -262,35 +275,41 @@ class StepPeaks:
             jnp.clip((end - best["t0"][i]) / jnp.where(h[i] > 0, h[i], 1.0), 0.0, 1.0)
             if after else jnp.asarray(0.0)
             for i, (_, _, _, after) in enumerate(self._operands())])
-        interps = [self.step_again(lane, best["t0"][i], best["t1"][i],
-                                   tuple(c[i] for c in best["y0"])) for i in range(n)]
+        # Each operand's chosen step taken again, batched over the operands (one
+        # traced copy of the step, not one per operand).
+        interp = jax.vmap(self.step_again, in_axes=(None, 0, 0, 0))(
+            lane, best["t0"], best["t1"], best["y0"])
         names = [v[0] for v in self.spec.values()]
         kinds = [v[1] for v in self.spec.values()]
+
+        def observe(tt, *yy):
+            return lane.drive.observe(tt, jnp.stack(yy), lane.p, lane.st, lane.v0)
 
         def exact(thetas):  # (n, m) points -> (n, m) operand values
             th = jnp.clip(thetas, lo[:, None], 1.0)
             t = jnp.minimum(best["t0"][:, None] + th * h[:, None],
                             jnp.nextafter(best["t1"][:, None], -jnp.inf))
-            ys = [jax.vmap(interps[i].evaluate)(t[i]) for i in range(n)]
-            y = tuple(jnp.stack([yi[c] for yi in ys]) for c in range(len(ys[0])))
-            m, jerk = jax.vmap(jax.vmap(
-                lambda tt, *yy: lane.drive.observe(
-                    tt, jnp.stack(yy), lane.p, lane.st, lane.v0)))(t, *y)
+            y = jax.vmap(lambda f, tr: jax.vmap(f.evaluate)(tr))(interp, t)
+            m, jerk = jax.vmap(jax.vmap(observe))(t, *y)
             fields = signal_fields(m, jerk)
             return th, jnp.stack([operand_function(kinds[i])(fields[names[i]][i])
                                   for i in range(n)])
 
-        delta = 0.1
-        th, v = exact(best["theta"][:, None] + delta * jnp.asarray([-1.0, 0.0, 1.0]))
-        # Vertex of the parabola through the three (clipped) points.
-        (x0, x1, x2), (f0, f1, f2) = th.T, v.T
-        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
-        num_a = x2 * (f1 - f0) + x1 * (f0 - f2) + x0 * (f2 - f1)
-        num_b = x2 * x2 * (f0 - f1) + x1 * x1 * (f2 - f0) + x0 * x0 * (f1 - f2)
-        ok = (den != 0) & (num_a != 0)
-        vertex = jnp.where(ok, -num_b / (2.0 * jnp.where(ok, num_a, 1.0)), x1)
-        vertex = jnp.clip(vertex, x1 - 2 * delta, x1 + 2 * delta)
-        _, fv = exact(vertex[:, None])
+        delta = REFINE_DELTA
+        first = best["theta"][:, None] + delta * jnp.asarray([-1.0, 0.0, 1.0])
+
+        def refine_round(i, carry):
+            # Round 0: the estimate and δ either side; round 1: the vertex of the
+            # parabola through those three. One traced copy of the observer for both.
+            th, v, fv = carry
+            points = jnp.where(i == 0, first, _vertex(th, v, delta)[:, None])
+            th_i, v_i = exact(points)
+            return (jnp.where(i == 0, th_i, th), jnp.where(i == 0, v_i, v),
+                    jnp.where(i == 0, fv, v_i[:, :1]))
+
+        zeros = jnp.zeros_like(first)
+        _, v, fv = jax.lax.fori_loop(
+            0, 2, refine_round, (first, zeros, jnp.zeros_like(first[:, :1])))
         inside = jnp.max(jnp.concatenate([v, fv], axis=1), axis=1)
         inside = jnp.where(best["estimate"] > -jnp.inf, inside, -jnp.inf)
         return dict(zip(self.spec, jnp.maximum(S["peaks"], inside), strict=True))
