@@ -265,11 +265,12 @@ def metric_accuracy(quick: bool) -> dict:
         base = df.Scenario(params, v0, law, on=on, options=tight)
         ref = sweep(base, pts, dt_save=0.001, engine="core")
         names = list(df.METRIC_NAMES)
-        est = {
-            "steps": _max_rel(sweep(base, pts), ref, names),
-            "sampled_10ms": _max_rel(sweep(base, pts, dt_save=0.01, engine="core"), ref,
-                                     names),
-        }
+        runs = {"steps": sweep(base, pts),
+                "sampled_10ms": sweep(base, pts, dt_save=0.01, engine="core")}
+        est = {k: _max_rel(v, ref, names) for k, v in runs.items()}
+        amps = [m for m in names if m.endswith("_amplitude")]
+        est_abs = {k: {m: float(np.max(np.abs(v[m] - ref[m]))) for m in amps}
+                   for k, v in runs.items()}
         total = {
             "steps": _max_rel(sweep(base, pts, options=OPTS), ref, names),
             "sampled_10ms_fast_engine": _max_rel(
@@ -278,11 +279,16 @@ def metric_accuracy(quick: bool) -> dict:
         peaks = [m for m in names if not m.endswith("_stop_distance")]
         out[kind] = {
             "estimator_rtol_1e-10": est,
+            "estimator_rtol_1e-10_amplitudes_abs_m": est_abs,
             "total_rtol_1e-6": total,
-            # Below 1e-9 relative a deviation is the two engines' solutions (their
-            # stop distances differ by up to 4e-13), not an estimator's error.
+            # Below 1e-9 relative (for the residual amplitudes, of um to mm, 1e-10 m)
+            # a deviation is the two engines' solutions (their stop distances differ
+            # by up to 4e-13), not an estimator's error.
             "steps_at_least_as_close_as_10ms": all(
-                est["steps"][m] <= max(est["sampled_10ms"][m], FLOOR) for m in peaks),
+                est["steps"][m] <= max(est["sampled_10ms"][m], FLOOR)
+                or (m in amps and est_abs["steps"][m]
+                    <= max(est_abs["sampled_10ms"][m], 1e-10))
+                for m in peaks),
             "worst_ratio_10ms_over_steps": min(
                 est["sampled_10ms"][m] / max(est["steps"][m], FLOOR) for m in peaks
                 if est["sampled_10ms"][m] > FLOOR),

@@ -281,35 +281,39 @@ class StepPeaks:
             lane, best["t0"], best["t1"], best["y0"])
         names = [v[0] for v in self.spec.values()]
         kinds = [v[1] for v in self.spec.values()]
+        # The operands reading a jerk need the observer (a JVP); the others only
+        # drive.motion: two groups, so that each point computes what its operand reads.
+        groups = {rate: [i for i, op in enumerate(self._operands()) if op[1] == rate]
+                  for rate in (False, True)}
+
+        def motion(tt, *yy):
+            m = lane.drive.motion(tt, jnp.stack(yy), lane.p, lane.st, lane.v0)
+            return motion_fields(m)
 
         def observe(tt, *yy):
-            return lane.drive.observe(tt, jnp.stack(yy), lane.p, lane.st, lane.v0)
+            return signal_fields(*lane.drive.observe(
+                tt, jnp.stack(yy), lane.p, lane.st, lane.v0))
 
         def exact(thetas):  # (n, m) points -> (n, m) operand values
             th = jnp.clip(thetas, lo[:, None], 1.0)
             t = jnp.minimum(best["t0"][:, None] + th * h[:, None],
                             jnp.nextafter(best["t1"][:, None], -jnp.inf))
             y = jax.vmap(lambda f, tr: jax.vmap(f.evaluate)(tr))(interp, t)
-            m, jerk = jax.vmap(jax.vmap(observe))(t, *y)
-            fields = signal_fields(m, jerk)
-            return th, jnp.stack([operand_function(kinds[i])(fields[names[i]][i])
-                                  for i in range(n)])
+            rows = [None] * n
+            for rate, idx in groups.items():
+                if not idx:
+                    continue
+                sel = jnp.asarray(idx)
+                fields = jax.vmap(jax.vmap(observe if rate else motion))(
+                    t[sel], *(c[sel] for c in y))
+                for k, i in enumerate(idx):
+                    rows[i] = operand_function(kinds[i])(fields[names[i]][k])
+            return th, jnp.stack(rows)
 
         delta = REFINE_DELTA
-        first = best["theta"][:, None] + delta * jnp.asarray([-1.0, 0.0, 1.0])
-
-        def refine_round(i, carry):
-            # Round 0: the estimate and δ either side; round 1: the vertex of the
-            # parabola through those three. One traced copy of the observer for both.
-            th, v, fv = carry
-            points = jnp.where(i == 0, first, _vertex(th, v, delta)[:, None])
-            th_i, v_i = exact(points)
-            return (jnp.where(i == 0, th_i, th), jnp.where(i == 0, v_i, v),
-                    jnp.where(i == 0, fv, v_i[:, :1]))
-
-        zeros = jnp.zeros_like(first)
-        _, v, fv = jax.lax.fori_loop(
-            0, 2, refine_round, (first, zeros, jnp.zeros_like(first[:, :1])))
+        # The estimate and δ either side, then the vertex of the parabola through them.
+        th, v = exact(best["theta"][:, None] + delta * jnp.asarray([-1.0, 0.0, 1.0]))
+        _, fv = exact(_vertex(th, v, delta)[:, None])
         inside = jnp.max(jnp.concatenate([v, fv], axis=1), axis=1)
         inside = jnp.where(best["estimate"] > -jnp.inf, inside, -jnp.inf)
         return dict(zip(self.spec, jnp.maximum(S["peaks"], inside), strict=True))
