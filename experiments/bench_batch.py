@@ -481,7 +481,7 @@ def main(argv=None) -> int:
     }
     for k, v in metrics_rows.items():
         print(
-            f"  all 13 metrics (dt_save 0.01 s), {k:8s} batch {n_all}: "
+            f"  all 13 metrics (along the steps), {k:8s} batch {n_all}: "
             f"{v['sims_per_s']:8.0f}/s, compile {v['compile_s']:.1f} s"
         )
 

@@ -416,3 +416,59 @@ def test_friction_model_table_matches_its_artefact():
     m = re.search(r"regular jerk ([\d.]+) / ([\d.]+) / ([\d.]+) m/s³", text)
     for got, key in zip(m.groups(), ("tanh_0.005", "tanh_0.01", "tanh_0.02"), strict=True):
         assert _same(got, doc["one_law"][key]["peak_jerk"])
+
+
+#: The README's groups of peaks in the accuracy table of the peaks along the steps.
+_PEAK_GROUPS = {
+    "car accelerations": ("car1_peak_acceleration", "car2_peak_acceleration"),
+    "car jerks": ("car1_peak_jerk", "car2_peak_jerk"),
+    "wire tensions (min and max)": ("wire1_min_tension", "wire2_min_tension",
+                                    "wire1_max_tension", "wire2_max_tension"),
+    "motor torque": ("motor_peak_torque",),
+    "residual amplitudes": ("car1_residual_amplitude", "car2_residual_amplitude"),
+}
+
+
+def test_peaks_along_the_steps_figures_match_their_artefact():
+    doc = _artefact("bench_batch.json")
+    text = _section("## Sweeps at scale")
+    flat = " ".join(text.split())
+    rows = doc["metrics_cost"]["rows"]
+    found = re.findall(r"^\| ([a-z0-9 ,()/]+?) \| ([\d,]+) \| ([\d.]+) \|$", text,
+                       flags=re.M)
+    labels = {
+        "stop distances only": "stop_distances",
+        "one peak (car 2 acceleration)": "one_peak",
+        "all 13, peaks along the steps (default)": "all_13_steps",
+        "all 13, sampled every 10 ms (before)": "all_13_sampled_10ms",
+    }
+    assert [f[0] for f in found] == list(labels), found
+    for label, rate, ratio in found:
+        row = rows[labels[label]]
+        assert _same_int(rate, row["sims_per_s"]), label
+        assert _same(ratio, row["ratio_to_stop_distances"]), label
+    m = re.search(r"costs ([\d.]+)× the integration's time instead of ([\d.]+)× .*? "
+                  r"not met: (\d+)%; .*? compiles in ([\d.]+) s instead of ([\d.]+) s",
+                  flat)
+    assert m, "the cost sentence changed: update this test"
+    assert _same(m[1], 1 / rows["all_13_steps"]["ratio_to_stop_distances"] - 1)
+    assert _same(m[2], 1 / rows["all_13_sampled_10ms"]["ratio_to_stop_distances"] - 1)
+    assert _same(m[3], 100 * rows["all_13_steps"]["ratio_to_stop_distances"])
+    assert _same(m[4], doc["all_metrics_1024"]["adaptive"]["compile_s"])
+    assert _same(m[5], rows["all_13_sampled_10ms"]["compile_s"])
+    acc = doc["metrics_accuracy"]
+    m = re.search(r"at least ([\d.]+)× closer than 10 ms sampling \(([\d.]+)× on the "
+                  r"capstan stop alone\)", flat)
+    assert m, "the accuracy sentence changed: update this test"
+    assert _same(m[1], min(v["worst_ratio_10ms_over_steps"] for v in acc.values()))
+    assert _same(m[2], acc["forward"]["worst_ratio_10ms_over_steps"])
+    found = re.findall(r"^\| ([a-z ()]+?) \| ([\d.e−-]+) \| ([\d.e−-]+) \|$", text,
+                       flags=re.M)
+    assert [f[0] for f in found] == list(_PEAK_GROUPS), found
+    for label, steps, sampled in found:
+        for key, printed in (("steps", steps), ("sampled_10ms", sampled)):
+            worst = max(acc[kind]["estimator_rtol_1e-10"][key][m]
+                        for kind in acc for m in _PEAK_GROUPS[label])
+            assert float(printed.replace("−", "-")) == float(f"{worst:.1e}"), (
+                label, key)
+    assert all(v["steps_at_least_as_close_as_10ms"] for v in acc.values())

@@ -1841,13 +1841,13 @@ def fixed_step_deviation(
         point) and both sweeps' sims/s.
 
     Measured (experiments/bench_batch.py: case A, cycloidal capstan stop, a 16 x 4
-    grid over wire_length_1 = 39...1283 m and passengers_1 = 0...150, all 13 metrics at
-    dt_save = 0.01 s, against adaptive Tsit5 at rtol = atol = 1e-9):
+    grid over wire_length_1 = 39...1283 m and passengers_1 = 0...150, all 13 metrics
+    with the peaks along the steps, against adaptive Tsit5 at rtol = atol = 1e-9):
 
-    * fixed_dt = 0.05 s: every metric within 1.2e-4 (relative);
-    * fixed_dt = 0.1 s: peaks, tensions, torque and jerks within 3.3e-3, residual
-      amplitudes within 1.4e-2, stop distances within 3e-10, i.e. as close as the
-      adaptive solve at rtol = 1e-6 is (jerks 2.6e-2, residuals 0.39 of a 0.3 um
+    * fixed_dt = 0.05 s: every metric within 1.4e-4 (relative);
+    * fixed_dt = 0.1 s: peaks, tensions, torque and jerks within 3.4e-3, residual
+      amplitudes within 1.6e-2, stop distances within 2.7e-10, i.e. as close as the
+      adaptive solve at rtol = 1e-6 is (jerks 7.3e-2, residuals 0.82 of a sub-um
       amplitude) at 3x its speed;
     * fixed_dt = 0.2 s: unstable for the 39 m wire (deviations ~1e12) while staying
       finite, so check the deviation, not only ``ok``.

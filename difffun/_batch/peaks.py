@@ -17,10 +17,14 @@ carries, per member:
 After the loop :meth:`StepPeaks.refine` takes each operand's chosen step again (its
 start state was kept) and evaluates the signal exactly — the dense interpolant's
 state, observed as ``simulate`` observes a sample — at the estimated point, δ = 0.1
-of the step either side and the vertex of the parabola through those three. The
-result never exceeds the true supremum of the numerical solution's signal (every
-value is one of its values); against 1 ms sampling it is 10-1000x closer than 10 ms
-sampling (``experiments/bench_batch.py``).
+of the step either side and the vertex of the parabola through those three. Every
+value is the signal at a point of the dense output (as a sample is), so a peak is
+never above the supremum along it. Measured (``experiments/bench_batch.py``): at
+rtol 1e-10, where only the estimators differ, 5-1000x closer to 1 ms sampling than
+10 ms sampling; all 13 metrics at about 0.3x the stop-distance-only throughput (10
+ms sampling: 0.07-0.1x). The cost is in the loop: ``drive.motion`` and its JVP at
+every step end (about 1.0x the integration's own time), the estimates and the kept
+steps (0.2x); the refinement adds about 0.3x.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import _objectives as objectives
 from .._objectives import operand_function
@@ -149,6 +154,12 @@ class StepPeaks:
         # car's acceleration's rate).
         self.signal_names = tuple(
             dict.fromkeys(_rate_of(v[0]) or v[0] for v in self.spec.values()))
+        ops = list(self._operands())
+        kinds = {"abs": 0, "neg": 1, "id": 2}
+        # Per operand: signal index, reads the rate, kind code, after the law's end.
+        self._index = tuple(np.asarray(c) for c in (
+            [o[0] for o in ops], [int(o[1]) for o in ops], [kinds[o[2]] for o in ops],
+            [o[3] for o in ops]))
 
     def initial(self, lane, y0, f0) -> dict:
         """The peaks' state at t = 0."""
@@ -200,36 +211,41 @@ class StepPeaks:
         h = t1 - t0
         end = jnp.asarray(lane.drive.end_time(lane.v0), dtype=float)
         theta_end = jnp.clip((end - t0) / jnp.where(h > 0, h, 1.0), 0.0, 1.0)
-        est = {after: step_estimates(s0, d0, s1, d1, h, theta_end if after else 0.0)
-               for after in {v[2] for v in self.spec.values()}}
-        ends, guess, theta = [], [], []
-        for j, is_rate, kind, after_end in self._operands():
-            hi, th_hi, lo, th_lo = (x[j] for x in est[after_end][int(is_rate)])
-            e0, e1 = (d0[j], d1[j]) if is_rate else (s0[j], s1[j])
-            op = operand_function(kind)
-            v_end = jnp.maximum(op(e0), op(e1))
-            if kind == "abs":
-                v_est, th = jnp.maximum(hi, -lo), jnp.where(hi >= -lo, th_hi, th_lo)
-            else:
-                v_est, th = (-lo, th_lo) if kind == "neg" else (hi, th_hi)
-            if after_end:
-                v_end = jnp.where(t0 >= end, v_end,
-                                  jnp.where(t1 >= end, op(e1), -jnp.inf))
-                v_est = jnp.where(t1 >= end, v_est, -jnp.inf)
-            ends.append(v_end)
-            guess.append(v_est)
-            theta.append(th)
-        guess = jnp.stack(guess)
+        windows = sorted({v[2] for v in self.spec.values()})
+        est = jnp.stack([  # (windows, value/rate, max/θ/min/θ, signals)
+            jnp.stack([jnp.stack(x) for x in step_estimates(
+                s0, d0, s1, d1, h, theta_end if after else 0.0)])
+            for after in windows])
+        # Every operand at once (one gather; the kinds as constant masks): a few
+        # vector operations instead of a dozen scalar ones per operand.
+        j, rate, kind, after = self._index
+        window = after.astype(np.int32) if len(windows) > 1 else 0
+        hi, th_hi, lo, th_lo = est[window, rate, :, j].T
+        e0, e1 = jnp.stack([jnp.stack([s0, d0]), jnp.stack([s1, d1])])[:, rate, j]
+
+        def op(x):
+            return jnp.where(kind == 0, jnp.abs(x), jnp.where(kind == 1, -x, x))
+
+        v_end = jnp.maximum(op(e0), op(e1))
+        guess = jnp.where(kind == 0, jnp.maximum(hi, -lo),
+                          jnp.where(kind == 1, -lo, hi))
+        theta = jnp.where(kind == 0, jnp.where(hi >= -lo, th_hi, th_lo),
+                          jnp.where(kind == 1, th_lo, th_hi))
+        if after.any():
+            v_end = jnp.where(after & (t0 < end),
+                              jnp.where(t1 >= end, op(e1), -jnp.inf), v_end)
+            guess = jnp.where(after & (t1 < end), -jnp.inf, guess)
+        ends = v_end
         best = S["best"]
         better = accept & (guess > best["estimate"])
-        data = {"estimate": guess, "theta": jnp.stack(theta), "t0": t0, "t1": t1,
+        data = {"estimate": guess, "theta": theta, "t0": t0, "t1": t1,
                 **step}
 
         def choose(new, old):
             return jnp.where(better.reshape(better.shape + (1,) * (old.ndim - 1)),
                              new, old)
 
-        return (jnp.where(accept, jnp.maximum(S["peaks"], jnp.stack(ends)), S["peaks"]),
+        return (jnp.where(accept, jnp.maximum(S["peaks"], ends), S["peaks"]),
                 jax.tree_util.tree_map(
                     lambda new, old: choose(jnp.broadcast_to(new, old.shape), old),
                     data, best))
