@@ -206,8 +206,8 @@ def test_fixed_step_accuracy_check(base):
     }
     dev = fixed_step_deviation(base, pts, 0.05, chunk_size=CHUNK)
     assert dev["ok_mismatch"] == 0 and dev["fixed_steps"] == 480
-    # README: 0.05 s steps are within 1.2e-4 of the adaptive solve (achieved
-    # 2026-12-16: 1.20e-4, car 2's residual amplitude; the stop distance 4.4e-12).
+    # README: 0.05 s steps are within 1.4e-4 of the adaptive solve on bench_batch's
+    # 16 x 4 grid (here, 4 points, peaks along the steps).
     # Limits ~4x and ~20x that: a lower-order or mis-staged step fails them.
     assert dev["max_rel"] < 5e-4, dev["metrics"]
     assert dev["metrics"]["car1_stop_distance"]["max_rel"] < 1e-10
@@ -308,17 +308,17 @@ SHARDING = textwrap.dedent(
                        options=df.SolverOptions(rtol=1e-6, atol=1e-6))
     pts = {"passengers_1": np.linspace(0, 150, 13)}
     metrics = df.METRIC_NAMES
-    # 4 devices x 4 points per call, by both dispatches; the unsharded references run
+    # 4 devices x 4 points per call, by both dispatches; the unsharded reference runs
     # 4-point chunks on one device, compiled afresh (the executables' cache emptied).
-    # The SPMD one samples every 10 ms (its documented agreement, measured so).
-    spmd = sweep(base, pts, metrics=metrics, chunk_size=16, dispatch="spmd",
-                 dt_save=0.01)
-    sharded = sweep(base, pts, metrics=metrics, chunk_size=16)
+    # Metrics sampled every 10 ms: the SPMD agreement below was measured so, and the
+    # per-device identity is the dispatch's (the same program on every device),
+    # whatever the program; its sampled form compiles 2x faster than the one with
+    # the peaks along the steps.
+    kw = dict(metrics=metrics, dt_save=0.01)
+    spmd = sweep(base, pts, chunk_size=16, dispatch="spmd", **kw)
+    sharded = sweep(base, pts, chunk_size=16, **kw)
     _batch._COMPILED.clear()
-    one = jax.devices()[:1]
-    single = sweep(base, pts, metrics=metrics, chunk_size=4, devices=one)
-    sampled = sweep(base, pts, metrics=metrics, chunk_size=4, devices=one,
-                    dt_save=0.01)
+    single = sweep(base, pts, chunk_size=4, devices=jax.devices()[:1], **kw)
     keys = ("dispatch", "executables", "points_per_device", "chunks", "padded_points")
     print(json.dumps({
         "identical": {k: bool(np.array_equal(sharded[k], single[k]))
@@ -330,8 +330,6 @@ SHARDING = textwrap.dedent(
         "ok": int(sharded.ok.sum()),
         "single": {k: single[k].tolist() for k in (*metrics, "num_steps", "status")},
         "spmd": {k: spmd[k].tolist() for k in (*metrics, "num_steps", "status")},
-        "sampled": {k: sampled[k].tolist()
-                    for k in (*metrics, "num_steps", "status")},
     }))
     """
 )
@@ -398,7 +396,7 @@ def test_spmd_sweep_is_split_across_4_devices_and_agrees_to_1e_10(four_devices):
     info = res["spmd_info"]
     assert info["dispatch"] == "spmd" and info["executables"] == 1  # one SPMD program
     _split_4_ways(info)
-    spmd, single = res["spmd"], res["sampled"]
+    spmd, single = res["spmd"], res["single"]
     assert spmd["status"] == single["status"] == ["ok"] * 13
     assert spmd["num_steps"] == single["num_steps"]
     for m in df.METRIC_NAMES:
@@ -569,8 +567,10 @@ def test_sweep_figures_draw_one_metric_into_a_given_axes(tmp_path, base, table):
 
     from difffun import plotting
 
+    # dt_save and CHUNK as in test_sampled_sweep_equals_simulate_metrics: the same
+    # compiled program (the figures do not depend on how peaks are taken).
     sub = sweep(base, grid({"passengers_1": [0.0, 50.0, 100.0, 150.0]}),
-                chunk_size=CHUNK)
+                chunk_size=CHUNK, dt_save=0.01)
     fig, axes = plt.subplots(1, 2)
     assert plotting.plot_sweep_metric(sub, "car1_stop_distance", ax=axes[1]) is fig
     assert len(axes[1].lines) == 1 and len(axes[0].lines) == 0
