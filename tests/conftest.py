@@ -14,3 +14,24 @@ import difffun  # noqa: E402,F401  (also enables float64)
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: long-running; excluded from the default run")
+
+
+#: The longest files (seconds of one worker, measured 2026-12-16) run first: with
+#: ``--dist loadfile`` the workers take whole files in collection order, so a long
+#: file collected last (alphabetically, test_tune.py) ran alone at the end of the run.
+_LONGEST_FIRST = (
+    "test_tune.py",  # ~170 s
+    "test_stick_slip.py",  # ~80 s
+    "test_drive.py",  # ~75 s
+    "test_batch_sweep.py",  # ~65 s
+    "test_tune_slp.py",  # ~50 s
+    "test_transforms.py",
+    "test_gradients.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Put the longest files first (a stable sort: the order within a file and of
+    the other files is kept)."""
+    rank = {name: i for i, name in enumerate(_LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
