@@ -20,11 +20,12 @@ state, observed as ``simulate`` observes a sample — at the estimated point, δ
 of the step either side and the vertex of the parabola through those three. Every
 value is the signal at a point of the dense output (as a sample is), so a peak is
 never above the supremum along it. Measured (``experiments/bench_batch.py``): at
-rtol 1e-10, where only the estimators differ, 5-1000x closer to 1 ms sampling than
-10 ms sampling; all 13 metrics at about 0.3x the stop-distance-only throughput (10
-ms sampling: 0.07-0.1x). The cost is in the loop: ``drive.motion`` and its JVP at
-every step end (about 1.0x the integration's own time), the estimates and the kept
-steps (0.2x); the refinement adds about 0.3x.
+rtol 1e-10, where only the estimators differ, at least 4.6x closer to 1 ms sampling
+than 10 ms sampling; all 13 metrics at 0.27x the stop-distance-only throughput (10 ms
+sampling: 0.07x). Where it goes (one device, 1024 points, each addition measured in
+its own process): the carried state alone 0.84x, with ``drive.motion`` at every step
+end 0.56x, with its JVP 0.45x, with the estimates and kept steps 0.41x, with the
+refinement 0.25-0.30x.
 """
 
 from __future__ import annotations
