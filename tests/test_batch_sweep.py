@@ -266,6 +266,7 @@ def test_cli_sweep_writes_csv_summary_and_heatmaps(tmp_path, table):
     assert summary["devices_used"] >= 1 and summary["sims_per_s"] > 0
     assert summary["dispatch"] == "per_device" and summary["executables"] >= 1
     assert summary["shape"] == [2, 2] and summary["keep_total_length"] is True
+    assert summary["peaks"] == "steps" and summary["dt_save"] is None
     worst = summary["worst"]["wire2_min_tension"]
     assert worst["value"] == pytest.approx(float(np.min(table["wire2_min_tension"])))
     assert (out / "heatmap.png").stat().st_size > 10_000

@@ -148,7 +148,9 @@ def test_a_car_still_moving_after_its_law_ended_is_not_stopped():
 def test_sweep_reports_nan_stop_metrics_for_unstopped_points():
     p, v0 = df.paper_case("C")
     base = df.Scenario(p, v0, df.ConstantDeceleration(0.25), on="capstan")
-    table = df.sweep(base, df.grid(**{"law.deceleration": np.array([0.001, 0.25])}))
+    # Only the metrics asserted on (a smaller program to compile than all 13).
+    table = df.sweep(base, df.grid(**{"law.deceleration": np.array([0.001, 0.25])}),
+                     metrics=("car1_stop_distance", "car2_residual_amplitude"))
     c = table.columns
     assert np.isnan(c["car1_stop_distance"][0]) and np.isnan(
         c["car2_residual_amplitude"][0])
