@@ -40,16 +40,16 @@ exactly as :func:`difffun.metrics` of a run with that ``dt_save``:
   interior extremum is estimated highest, which is evaluated exactly after the loop
   (all 13 metrics at 0.27x the stop-distance-only throughput instead of 0.07x, and
   at rtol 1e-10 at least 4.6x closer to 1 ms sampling than 10 ms sampling is; it
-  compiles about twice as long). With ``dt_save``, per step
-  it writes the interpolant at the sample times into a small per-point buffer; after
-  the loop the samples are observed as ``simulate`` does and reduced in one pass.
-  Asking only for stop distances skips both. Why it is faster than
-  ``vmap(simulate)``: the state is a tuple of
-  scalars, so XLA fuses each stage over the batch without the array-of-structs
-  concatenations of a ``(batch, 4)`` state (4-6x per vector-field evaluation); the
-  loop condition is "any point still running", so only the small state is selected
-  per iteration, not diffrax's save buffers; the stages are unrolled instead of
-  diffrax's inner stage loop; samples are observed once, vectorised, after the loop.
+  compiles about twice as long). With ``dt_save``, per step it writes the
+  interpolant at the sample times into a small per-point buffer; after the loop the
+  samples are observed as ``simulate`` does and reduced in one pass. Asking only for
+  stop distances skips both. Why it is faster than ``vmap(simulate)``: the state is
+  a tuple of scalars, so XLA fuses each stage over the batch without the
+  array-of-structs concatenations of a ``(batch, 4)`` state (4-6x per vector-field
+  evaluation); the loop condition is "any point still running", so only the small
+  state is selected per iteration, not diffrax's save buffers; the stages are
+  unrolled instead of diffrax's inner stage loop; samples are observed once,
+  vectorised, after the loop.
 * ``"core"``: ``jax.vmap`` of :func:`~difffun.simulate` / :func:`~difffun.plan` with
   ``throw=False``; for other solvers (implicit ones such as ``diffrax.Kvaerno5()``),
   for ``friction_model = "stick_slip"`` (its phases are separate solves) and as the
@@ -506,12 +506,12 @@ class _Sampled(eqx.Module):
     car2_final_speed: jax.Array
 
 
-def _reduce_metrics(s: _Sampled, names) -> dict:
-    """:func:`difffun.metrics` of the samples (the same operands and finish,
-    ``difffun._objectives.metric_operands`` / ``finish_metrics``), with every maximum
-    taken in one variadic ``lax.reduce`` so that XLA computes the observed signals
-    once for every metric instead of once per metric: 2.3x less work for all 13
-    (measured on CPU)."""
+def _sample_maxima(s: _Sampled, names) -> dict:
+    """The maxima of :func:`difffun.metrics`' operands over the samples
+    (``difffun._objectives.metric_operands``; ``finish_metrics`` makes the metrics of
+    them), every maximum taken in one variadic ``lax.reduce`` so that XLA computes the
+    observed signals once for every metric instead of once per metric: 2.3x less work
+    for all 13 (measured on CPU)."""
     ops = objectives.metric_operands(s, names)
     keys = list(ops)
     maxima = {}
@@ -523,8 +523,7 @@ def _reduce_metrics(s: _Sampled, names) -> dict:
             (ops[keys[0]].ndim - 1,),
         )
         maxima = dict(zip(keys, vals, strict=True))
-    return objectives.finish_metrics(
-        maxima, s, names, (s.car1_final_speed, s.car2_final_speed))
+    return maxima
 
 
 # ------------------------------------------------------------------------------------
@@ -945,15 +944,16 @@ class _FastLoop:
         if self.slots:
             ys = tuple(b[: self.n_s] for b in buf)
             sampled = _observe(lane.drive, lane.p, lane.st, lane.v0, self.ts, ys)
-            ms = _reduce_metrics(sampled, self.plan.metrics)
+            maxima = _sample_maxima(sampled, self.plan.metrics)
         else:  # peaks along the steps or stop distances only: the final state
             sampled = self._final_state(lane, S["y"])
-            ms = objectives.finish_metrics(
-                {} if self.peaks is None else self.peaks.refine(lane, S),
-                sampled,
-                self.plan.metrics,
-                (sampled.car1_final_speed, sampled.car2_final_speed),
-            )
+            maxima = {} if self.peaks is None else self.peaks.refine(lane, S)
+        ms = objectives.finish_metrics(
+            maxima,
+            sampled,
+            self.plan.metrics,
+            (sampled.car1_final_speed, sampled.car2_final_speed),
+        )
         out = {k: jnp.where(ok, ms[k], jnp.nan) for k in self.plan.metrics}
         out["status"] = _status_code(S["status"])
         out["num_steps"] = S["accepted"]

@@ -130,6 +130,17 @@ def step_estimates(s0, d0, s1, d1, h, lo):
     return values, rates
 
 
+def _window_start(end, t0, h):
+    """Where in the step [t0, t0 + h] the law's end falls, as θ in [0, 1] (the
+    operands measured after it look at θ ≥ this)."""
+    return jnp.clip((end - t0) / jnp.where(h > 0, h, 1.0), 0.0, 1.0)
+
+
+def _end_time(lane):
+    """When the lane's manoeuvre ends, s."""
+    return jnp.asarray(lane.drive.end_time(lane.v0), dtype=float)
+
+
 def _vertex(th, v, delta):
     """Per row: the vertex θ of the parabola through the points (th[:, k], v[:, k]),
     k = 0, 1, 2 (the middle point where they are degenerate), within 2δ of the
@@ -210,8 +221,8 @@ class StepPeaks:
         per operand are carried, not the step's stages)."""
         (s0, d0), (s1, d1) = sig0, sig1
         h = t1 - t0
-        end = jnp.asarray(lane.drive.end_time(lane.v0), dtype=float)
-        theta_end = jnp.clip((end - t0) / jnp.where(h > 0, h, 1.0), 0.0, 1.0)
+        end = _end_time(lane)
+        theta_end = _window_start(end, t0, h)
         windows = sorted({v[2] for v in self.spec.values()})
         est = jnp.stack([  # (windows, value/rate, max/θ/min/θ, signals)
             jnp.stack([jnp.stack(x) for x in step_estimates(
@@ -236,7 +247,6 @@ class StepPeaks:
             v_end = jnp.where(after & (t0 < end),
                               jnp.where(t1 >= end, op(e1), -jnp.inf), v_end)
             guess = jnp.where(after & (t1 < end), -jnp.inf, guess)
-        ends = v_end
         best = S["best"]
         better = accept & (guess > best["estimate"])
         data = {"estimate": guess, "theta": theta, "t0": t0, "t1": t1,
@@ -246,7 +256,7 @@ class StepPeaks:
             return jnp.where(better.reshape(better.shape + (1,) * (old.ndim - 1)),
                              new, old)
 
-        return (jnp.where(accept, jnp.maximum(S["peaks"], ends), S["peaks"]),
+        return (jnp.where(accept, jnp.maximum(S["peaks"], v_end), S["peaks"]),
                 jax.tree_util.tree_map(
                     lambda new, old: choose(jnp.broadcast_to(new, old.shape), old),
                     data, best))
@@ -274,24 +284,21 @@ class StepPeaks:
         seg = self.loop.segment_end(self.loop.ends_of(lane), t0)
         h = t1 - t0
         ks, y1 = self.loop.stages(lane, t0, y0, lane.field(t0, y0), h,
-                             jnp.nextafter(seg, -jnp.inf))
+                                  jnp.nextafter(seg, -jnp.inf))
         return self.loop.solver.interpolation_cls(t0=t0, t1=t1, y0=y0, y1=y1,
-                                             k=k_stack(h, ks))
+                                                  k=k_stack(h, ks))
 
     def refine(self, lane, S):
         """The operands' maxima: the exact running maxima at the step ends, and the
         exact signals inside the step where each operand's estimate was highest, at
         the estimate's point and δ = 0.1 of the step either side, then at the vertex
         of the parabola through those three (the dense interpolant's state, observed
-        as ``simulate`` observes a sample). Every value is an exact signal value of
-        the numerical solution, so a peak is never overestimated."""
+        as ``simulate`` observes a sample). Every value is the signal at a point of
+        the dense output, so a peak is never above the supremum along it."""
         best, n = S["best"], len(self.spec)
-        end = jnp.asarray(lane.drive.end_time(lane.v0), dtype=float)
+        _, rate, _, after = self._index
         h = best["t1"] - best["t0"]
-        lo = jnp.stack([
-            jnp.clip((end - best["t0"][i]) / jnp.where(h[i] > 0, h[i], 1.0), 0.0, 1.0)
-            if after else jnp.asarray(0.0)
-            for i, (_, _, _, after) in enumerate(self._operands())])
+        lo = jnp.where(after, _window_start(_end_time(lane), best["t0"], h), 0.0)
         # Each operand's chosen step taken again, batched over the operands (one
         # traced copy of the step, not one per operand).
         interp = jax.vmap(self.step_again, in_axes=(None, 0, 0, 0))(
@@ -300,8 +307,7 @@ class StepPeaks:
         kinds = [v[1] for v in self.spec.values()]
         # The operands reading a jerk need the observer (a JVP); the others only
         # drive.motion: two groups, so that each point computes what its operand reads.
-        groups = {rate: [i for i, op in enumerate(self._operands()) if op[1] == rate]
-                  for rate in (False, True)}
+        groups = {r: np.flatnonzero(rate == r).tolist() for r in (0, 1)}
 
         def motion(tt, *yy):
             m = lane.drive.motion(tt, jnp.stack(yy), lane.p, lane.st, lane.v0)
@@ -317,11 +323,11 @@ class StepPeaks:
                             jnp.nextafter(best["t1"][:, None], -jnp.inf))
             y = jax.vmap(lambda f, tr: jax.vmap(f.evaluate)(tr))(interp, t)
             rows = [None] * n
-            for rate, idx in groups.items():
+            for r, idx in groups.items():
                 if not idx:
                     continue
                 sel = jnp.asarray(idx)
-                fields = jax.vmap(jax.vmap(observe if rate else motion))(
+                fields = jax.vmap(jax.vmap(observe if r else motion))(
                     t[sel], *(c[sel] for c in y))
                 for k, i in enumerate(idx):
                     rows[i] = operand_function(kinds[i])(fields[names[i]][k])
