@@ -9,6 +9,7 @@ imposed on car 1 through the paper's planner; metrics over the whole 24 s run.
 2. One law for all nine scenarios, same problem.
 3. The shortest comfortable stop: peak car acceleration ≤ 0.5 m/s² and peak jerk
    ≤ 1 m/s³ in all nine scenarios.
+4. The same with the law imposed on the capstan instead of car 1.
 
 Method, parts 1 and 2: a forward-only search over a small family of designed
 deceleration shapes (a fast start, optionally ZV-shaped at a wire-span frequency and
@@ -34,7 +35,15 @@ duration T, then sequential linear programming on the N B-spline weights: every 
 sample of both cars' acceleration and jerk and of both tensions in all nine scenarios
 is linearised through the solve (forward mode) and the LP shortens the stop within a
 trust region; each step is re-simulated and kept only if measured better. Run at
-T = 12 and 13 s; the shortest feasible result is kept.
+T = 12 and 13 s; the shortest feasible result is kept. The LP minimises the worst
+stop of both cars in all nine scenarios (linearised), and a point that meets the true
+limits but not the LP's margins is asked only to get no worse there.
+
+Method, part 4: the same SLP with the law on the capstan's rim (``on="capstan"``), a
+3.5 s ramp-in and 8.5 s ramp-down start, 150 weights (``--capstan-coefficients``), at
+T = 12 s. Imposing the law on car 1 fixes car 1's jerk but hands car 2 the capstan's
+jerk; on the capstan both cars are shaped through their wires, and the fine weights
+let the law cancel the ring of the start.
 
 Every figure is measured by simulation at a 10 ms grid.
 
@@ -43,7 +52,7 @@ Parts 1-2 use 30 coefficients (``--coefficients``), part 3 uses 20
 ``difffun tune``), part 3 is ``df.shortest_stop`` (``difffun tune --problem
 shortest-stop``); the LPs use SciPy's HiGHS (SciPy comes with jax).
 
-Usage: python experiments/tune_deceleration.py [--parts 1,2,3] [--cases ABC]
+Usage: python experiments/tune_deceleration.py [--parts 1,2,3,4] [--cases ABC]
        [--steps N] [--coefficients N] [--slp-polish N] [--out DIR]
 Writes DIR/study.json, the before/after figure for case A and convergence plots.
 """
@@ -75,9 +84,9 @@ def scenarios(cases):
 _run_batch = eqx.filter_jit(run_batch)
 
 
-def worst_metrics(law, scen, dt=0.01, tol=1e-7):
+def worst_metrics(law, scen, dt=0.01, tol=1e-7, on="car1"):
     params, v0 = stack_scenarios(scen)
-    sols = _run_batch(law, params, v0, dt_save=dt,
+    sols = _run_batch(law, params, v0, on=on, dt_save=dt,
                       options=df.SolverOptions(rtol=tol, atol=tol))
     per = [jax.tree_util.tree_map(lambda x, i=i: x[i], sols).metrics() for i in range(len(scen))]
     worst = {}
@@ -107,10 +116,14 @@ def main(argv=None) -> int:
     ap.add_argument("--artefact", default=os.path.join("experiments", "results",
                                                        "tune_deceleration.json"),
                     help="the committed result JSON (with provenance) the README quotes")
-    ap.add_argument("--parts", default="1,2,3")
+    ap.add_argument("--parts", default="1,2,3,4")
     ap.add_argument("--stop-durations", type=float, nargs="+", default=[12.0, 13.0],
                     help="part 3: the fixed law durations T (s) the SLP is run at")
     ap.add_argument("--slp-iterations", type=int, default=40)
+    ap.add_argument("--capstan-coefficients", type=int, default=150,
+                    help="part 4: B-spline coefficients of the capstan law")
+    ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[12.0],
+                    help="part 4: the fixed law durations T (s) the SLP is run at")
     ap.add_argument("--cases", default="ABC", help="part 1: the cases, e.g. C or ABC")
     ap.add_argument("--slp-polish", type=int, default=15,
                     help="minimax SLP iterations after the gradient tuning (parts 1-2)")
@@ -121,7 +134,7 @@ def main(argv=None) -> int:
     study = {"steps": args.steps, "coefficients": n, "learning_rate": args.learning_rate,
              "law": "free_form_stop", "per_case": {}, "one_law": None, "shortest_stop": None}
     path = os.path.join(args.out, "study.json")
-    if parts != {1, 2, 3} and os.path.exists(args.artefact):  # keep the parts not run now
+    if parts != {1, 2, 3, 4} and os.path.exists(args.artefact):  # keep the parts not run now
         import json
 
         with open(args.artefact) as f:
@@ -189,12 +202,14 @@ def main(argv=None) -> int:
                                   title="case A, 150 passengers: paper's law vs tuned")
     if 2 in parts:
         study["one_law"], _, _ = min_peak("ABC", "one law")
-    if 3 in parts:
+    def shortest(on, coefficients, durations):
+        """Part 3 (law on car 1) or 4 (law on the capstan): df.shortest_stop at each
+        duration, the shortest feasible kept."""
         scen = scenarios("ABC")
         t0 = time.perf_counter()
         runs = []
-        for T in args.stop_durations:
-            res3 = df.shortest_stop(scen, coefficients=args.comfort_coefficients,
+        for T in durations:
+            res3 = df.shortest_stop(scen, on=on, coefficients=coefficients,
                                     durations=(T,), iterations=args.slp_iterations)
             last = [h for h in res3.history if h["accepted"]][-1]
             runs.append({"law": res3.law, "start_law": res3.start, "T": T,
@@ -202,7 +217,8 @@ def main(argv=None) -> int:
                          "start_distance": float(res3.start.distance),
                          "feasible": res3.feasible, "violation": last["violation"],
                          "history": res3.history})
-            print(f"  SLP T = {T:.1f} s: start {runs[-1]['start_distance']:.3f} m -> "
+            print(f"  SLP on {on}, T = {T:.1f} s: start law "
+                  f"{runs[-1]['start_distance']:.3f} m -> "
                   f"{'feasible' if res3.feasible else 'NOT feasible'} "
                   f"{res3.value:.3f} m", flush=True)
         wall = time.perf_counter() - t0
@@ -210,19 +226,32 @@ def main(argv=None) -> int:
         pick = min(feas, key=lambda r: r["distance"]) if feas else min(
             runs, key=lambda r: r["violation"])
         law = pick["law"]
-        w, _ = worst_metrics(law, scen)
-        d_w, _ = worst_metrics(pick["start_law"], scen)
+        w, _ = worst_metrics(law, scen, on=on)
+        d_w, _ = worst_metrics(pick["start_law"], scen, on=on)
+        fine, _ = worst_metrics(law, scen, on=on, dt=0.001, tol=1e-9)
         ok = comfort_w(w)
-        study["shortest_stop"] = {
+        print(f"shortest comfortable stop, law on {on}: start {d_w['stop_distance']:.3f} "
+              f"m -> SLP {w['stop_distance']:.3f} m (floor 9 m), peak "
+              f"{w['peak_car_acceleration']:.4f} m/s^2, jerk {w['peak_jerk']:.4f} m/s^3, "
+              f"min T {w['min_tension']:.0f} N, feasible {ok}, {wall:.0f} s; at 1 ms / "
+              f"1e-9: {fine['stop_distance']:.3f} m, {fine['peak_car_acceleration']:.4f} "
+              f"m/s^2, {fine['peak_jerk']:.4f} m/s^3, feasible {comfort_w(fine)}",
+              flush=True)
+        return {
             "wall_time_s": wall, "feasible": ok, "method": "designed start + SLP",
-            "law": df.law_to_table(law, "car1"), "stop_duration_s": pick["T"],
-            "design_worst": d_w, "tuned_worst": w,
+            "on": on, "coefficients": coefficients,
+            "law": df.law_to_table(law, on), "stop_duration_s": pick["T"],
+            "design_worst": d_w, "tuned_worst": w, "fine_check": fine,
+            "fine_check_feasible": comfort_w(fine),
             "slp_runs": [{k: v for k, v in r.items() if k not in ("law", "start_law")}
                          for r in runs]}
-        print(f"shortest comfortable stop: start {d_w['stop_distance']:.3f} m -> SLP "
-              f"{w['stop_distance']:.3f} m (floor 9 m), peak "
-              f"{w['peak_car_acceleration']:.4f} m/s^2, jerk {w['peak_jerk']:.4f} m/s^3, "
-              f"min T {w['min_tension']:.0f} N, feasible {ok}, {wall:.0f} s", flush=True)
+
+    if 3 in parts:
+        study["shortest_stop"] = shortest("car1", args.comfort_coefficients,
+                                          args.stop_durations)
+    if 4 in parts:
+        study["shortest_stop_capstan"] = shortest(
+            "capstan", args.capstan_coefficients, args.capstan_stop_durations)
     write_json(path, study)
     write_artefact(args.artefact, study)
     print(f"wrote {args.out} and {args.artefact}")

@@ -158,11 +158,15 @@ def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(
         np.testing.assert_allclose(sim[k], tuned[k], rtol=1e-6, err_msg=k)
 
 
-def test_tune_cli_falls_back_to_the_design_when_tuning_makes_it_worse(
+def test_tune_cli_falls_back_to_the_design_and_the_polish_is_never_worse(
         tmp_path, capsys, designed_start_C):
-    """The other path: one Adam step of 0.5 (the coefficients are B-spline weights of
-    order 1) spoils the designed stop, so the CLI reports chosen = "design" and writes
-    the design's law and metrics, not the optimiser's."""
+    """Two paths in one run (each CLI run compiles the design search, Adam and the
+    SLP): one Adam step of 0.5 (the coefficients are B-spline weights of order 1)
+    spoils the designed stop, so the CLI keeps the design (chosen starts with
+    "design"); then two minimax SLP iterations polish it, and a step is kept only if
+    measured feasible and lower, so the written worst peak is at most the design's,
+    lower when the polish took a step, and the design's own law and metrics when it
+    did not."""
     import json
 
     import numpy as np
@@ -170,17 +174,23 @@ def test_tune_cli_falls_back_to_the_design_when_tuning_makes_it_worse(
     law0, m0 = designed_start_C
     out = tmp_path / "tune"
     rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "1",
-                       "--learning-rate", "0.5", "--polish", "0", "--out", str(out)],
+                       "--learning-rate", "0.5", "--polish", "2", "--out", str(out)],
                       capsys)
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["chosen"] == {"C": "design"} and summary["feasible"] == {"C": True}
+    assert summary["chosen"]["C"] in ("design", "design + SLP")
+    assert summary["feasible"] == {"C": True}
     w = summary["worst"]["tuned"]
     peak = max(w["car1_peak_acceleration"], w["car2_peak_acceleration"])
-    # the same runs as the design's own evaluation (both 24 s at dt_save 0.01)
-    assert peak == pytest.approx(m0[0], rel=1e-9)
-    np.testing.assert_allclose(summary["parameters"]["C"]["coefficients"],
-                               np.asarray(law0.coefficients), rtol=1e-12)
+    if summary["chosen"]["C"] == "design":
+        # the same runs as the design's own evaluation (both 24 s at dt_save 0.01)
+        assert peak == pytest.approx(m0[0], rel=1e-9)
+        np.testing.assert_allclose(summary["parameters"]["C"]["coefficients"],
+                                   np.asarray(law0.coefficients), rtol=1e-12)
+    else:
+        assert peak < m0[0] - 1e-4
+    assert max(w["car1_stop_distance"], w["car2_stop_distance"]) <= 18.0
+    assert min(w["wire1_min_tension"], w["wire2_min_tension"]) >= 5e3
 
 
 @pytest.mark.parametrize("argv, field", [
@@ -197,6 +207,7 @@ def test_tune_cli_falls_back_to_the_design_when_tuning_makes_it_worse(
     # An option the problem would ignore is refused, naming it and its problem.
     (["--problem", "shortest-stop", "--max-distance", "17"], "--max-distance"),
     (["--problem", "shortest-stop", "--no-design"], "--no-design"),
+    (["--on", "capstan"], "--on"),  # min-peak imposes its law on car 1
     (["--max-jerk", "2"], "--max-jerk"),
 ])
 def test_tune_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, field):
@@ -284,28 +295,6 @@ def test_the_engine_does_not_import_the_tuner():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):
                 assert "_tune" not in (node.module or ""), (path.name, node.module)
-
-
-def test_min_peak_polish_never_returns_a_worse_law(tmp_path, capsys, designed_start_C):
-    """`difffun tune --polish 2` from the designed start with no Adam step: the minimax
-    SLP keeps a step only if it is measured feasible and lower, so the written worst
-    peak is at most the design's, and lower when the polish took a step."""
-    import json
-
-    _, m0 = designed_start_C
-    out = tmp_path / "tune"
-    rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "0",
-                       "--polish", "2", "--out", str(out)], capsys)
-    assert rc == 0, err
-    summary = json.loads((out / "summary.json").read_text())
-    w = summary["worst"]["tuned"]
-    peak = max(w["car1_peak_acceleration"], w["car2_peak_acceleration"])
-    assert summary["feasible"] == {"C": True}
-    assert peak <= m0[0] * (1 + 1e-9)
-    if "SLP" in summary["chosen"]["C"]:
-        assert peak < m0[0] - 1e-4
-    assert max(w["car1_stop_distance"], w["car2_stop_distance"]) <= 18.0
-    assert min(w["wire1_min_tension"], w["wire2_min_tension"]) >= 5e3
 
 
 def test_gradient_mode_is_chosen_by_the_parameter_count():

@@ -42,7 +42,8 @@ def test_shortest_stop_meets_its_limits_and_shortens_the_start():
         assert res.feasible or last["violation"] < start["violation"]
     assert len(res.history) == 4
     stop = float(jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])))
-    assert abs(stop - res.value) < 0.05  # the law's distance is the cars' (±creep)
+    assert res.value == pytest.approx(stop, rel=1e-9)  # the worst of both cars' stops
+    assert res.on == "car1"
 
 
 def test_slp_routines_refuse_bad_input():
@@ -54,17 +55,24 @@ def test_slp_routines_refuse_bad_input():
         df.polish_min_peak(df.Cycloidal(12.0), scen[:1])
     with pytest.raises(df.DifffunInputError, match="durations must be > 0"):
         df.shortest_stop(scen[:1], durations=(0.0,))
+    with pytest.raises(df.DifffunInputError, match="on must be one of"):
+        df.shortest_stop(scen[:1], on="car2")
+    with pytest.raises(df.DifffunInputError, match="on must be 'car1' or 'capstan'"):
+        df.polish_min_peak(df.FreeFormStop(jnp.ones(6), 17.0), scen[:1], on="car2")
 
 
 def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
-    """`difffun tune --problem shortest-stop`: the summary schema of min-peak (with
-    the problem named and the worst case under `worst`) and a law TOML that runs."""
+    """`difffun tune --problem shortest-stop --on capstan`: the summary schema of
+    min-peak (with the problem named and the worst case under `worst`), the law on
+    the capstan in the summary and the TOML (the library test above runs car 1), and
+    the worst stop as re-simulated on the capstan."""
     import json
 
     out = tmp_path / "short"
     rc, stdout, err = _cli(["tune", "--problem", "shortest-stop", "--cases", "C",
                             "--loads", "150", "--coefficients", "8", "--polish", "3",
-                            "--stop-durations", "12", "--out", str(out)], capsys)
+                            "--stop-durations", "12", "--on", "capstan",
+                            "--out", str(out)], capsys)
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["problem"] == "shortest-stop" and summary["start"] == "tail shape"
@@ -74,5 +82,14 @@ def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
         assert max(w["car1_peak_acceleration"], w["car2_peak_acceleration"]) <= 0.5
         assert max(w["car1_peak_jerk"], w["car2_peak_jerk"]) <= 1.0
     assert "worst stop distance" in stdout
-    assert df.load_scenario(str(out / "law_C.toml")).on == "car1"
+    assert summary["parameters"]["C"]["on"] == "capstan"
+    scen = df.load_scenario(str(out / "law_C.toml"))
+    assert scen.on == "capstan"
+    sol = df.run_batch(scen.law, *df.stack_scenarios(
+        [df.Scenario(*df.paper_case("C", passengers_1=150.0))]), on="capstan",
+        dt_save=0.01)
+    m = df.metrics(sol)
+    stop = float(jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])))
+    assert max(w["car1_stop_distance"], w["car2_stop_distance"]) == pytest.approx(
+        stop, rel=1e-9)
     assert (out / "convergence_C.png").stat().st_size > 10_000

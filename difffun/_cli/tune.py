@@ -47,7 +47,8 @@ def add_parser(sub) -> None:
                    "--stop-durations)")
     p.add_argument("--coefficients", type=int, default=None,
                    help="B-spline coefficients of free_form_stop / free_form laws "
-                   "(default 30 for min-peak, 20 for shortest-stop)")
+                   "(default 30 for min-peak; for shortest-stop 100 on the capstan, "
+                   "20 on car 1)")
     p.add_argument("--polish", type=int, default=None, metavar="N",
                    help="SLP iterations: the minimax polish after Adam (min-peak, "
                    "default 15; 0 for none) or the shortest-stop search (default 40)")
@@ -57,7 +58,11 @@ def add_parser(sub) -> None:
     p.add_argument("--max-jerk", type=float, default=argparse.SUPPRESS,
                    help="shortest-stop: peak car jerk limit, m/s^3 (default: 1.0)")
     p.add_argument("--stop-durations", default=argparse.SUPPRESS, metavar="T,...",
-                   help="shortest-stop: the law durations tried, s (default: 12,13)")
+                   help="shortest-stop: the law durations tried, s (default: 12 on "
+                   "the capstan, 12,13 on car 1)")
+    p.add_argument("--on", choices=("car1", "capstan"), default=argparse.SUPPRESS,
+                   help="shortest-stop: where the law is imposed, car 1 (through the "
+                   "planner) or the capstan (default: capstan)")
     p.add_argument("--no-design", dest="design", action="store_false",
                    default=argparse.SUPPRESS,
                    help="min-peak with free_form_stop: start from a flat shape instead "
@@ -98,7 +103,8 @@ def _worst(metric_dicts: list[dict]) -> dict:
 #: them: an option that would be ignored is an error, not a silent no-op).
 _MIN_PEAK_ONLY = {"max_distance": 18.0, "max_residual": 5e-3, "steps": 60,
                   "learning_rate": 0.01, "design": True}
-_SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": "12,13"}
+_SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
+                  "on": "capstan"}
 
 
 def _problem_options(args) -> None:
@@ -124,7 +130,9 @@ def _check_options(args) -> None:
     _problem_options(args)
     shortest = args.problem == "shortest-stop"
     if args.coefficients is None:
-        args.coefficients = 20 if shortest else 30
+        args.coefficients = (100 if args.on == "capstan" else 20) if shortest else 30
+    if shortest and args.stop_durations is None:
+        args.stop_durations = "12" if args.on == "capstan" else "12,13"
     if args.polish is None:
         args.polish = 40 if shortest else 15
     if args.polish < 0:
@@ -171,14 +179,14 @@ def main(args) -> int:
         run = _run_problem(args, scen)
         params, v0 = stack_scenarios(scen)
         base = run_batch(ConstantDeceleration(0.25), params, v0, dt_save=0.01)
-        tuned = run_batch(run.law, params, v0, dt_save=0.01)
+        tuned = run_batch(run.law, params, v0, on=run.on, dt_save=0.01)
         results[name] = (group, run, base, tuned)
     wall = time.perf_counter() - t0
 
     # Everything computed: render and write together (all files or none).
     outputs, scenarios_out, all_base, all_tuned, parameters = OutputSet(), [], [], [], {}
     for name, (group, run, base, tuned) in results.items():
-        parameters[name] = law_to_table(run.law, "car1")
+        parameters[name] = law_to_table(run.law, run.on)
         for i in range(len(group) * len(loads)):
             b = jax.tree_util.tree_map(lambda x, i=i: x[i], base)
             t = jax.tree_util.tree_map(lambda x, i=i: x[i], tuned)
@@ -197,7 +205,7 @@ def main(args) -> int:
                     lambda tmp, h=run.history, n=name: plot_convergence(
                         h, tmp, title=f"{args.law}, {args.problem}, {n}"), "--out")
         outputs.text(os.path.join(args.out, f"law_{name}.toml"), law_to_toml(
-            run.law, "car1", case=group[0] if len(group) == 1 else None,
+            run.law, run.on, case=group[0] if len(group) == 1 else None,
             comment="tuned by `difffun tune`; run with `difffun simulate` this file"),
             "--out")
     summary = {
@@ -244,12 +252,13 @@ class _Run:
     feasible: bool
     chosen: str
     history: dict  # for plot_convergence: step, objective, max_violation
+    on: str = "car1"
 
 
 def _run_problem(args, scen) -> _Run:
     """Call the library for the chosen problem (no decisions of its own)."""
     if args.problem == "shortest-stop":
-        res = shortest_stop(scen, coefficients=args.coefficients,
+        res = shortest_stop(scen, on=args.on, coefficients=args.coefficients,
                             durations=args.stop_durations, iterations=args.polish,
                             max_acceleration=args.max_acceleration,
                             max_jerk=args.max_jerk, min_tension=args.min_tension)
@@ -257,7 +266,7 @@ def _run_problem(args, scen) -> _Run:
         return _Run(res.law, res.feasible, f"SLP at T = {res.duration:g} s", {
             "step": [r["iteration"] for r in h],
             "objective": [r["distance"] for r in h],
-            "max_violation": [r["violation"] - 1.0 for r in h]})
+            "max_violation": [r["violation"] - 1.0 for r in h]}, res.on)
     run = tune_stop(scen, law=args.law, max_distance=args.max_distance,
                     min_tension=args.min_tension, max_residual=args.max_residual,
                     design=args.design, coefficients=args.coefficients,

@@ -14,10 +14,11 @@ radius halves on a rejection and grows by 1.5 on an acceptance.
 
 * :func:`polish_min_peak`: "min the worst peak car acceleration s.t. stop distances,
   tensions and residuals within their limits" for a tuned ``FreeFormStop``.
-* :func:`shortest_stop`: "min the stop distance s.t. peak car acceleration, peak car
-  jerk and tensions within their limits", from a designed start shape with a slow
-  ramp-in and a long ramp-down (:func:`tail_shape`), at each of a few fixed law
-  durations; the shortest feasible result is kept.
+* :func:`shortest_stop`: "min the worst stop distance s.t. peak car acceleration, peak
+  car jerk and tensions within their limits", for a law on car 1 or on the capstan,
+  from a designed start shape with a slow ramp-in and a long ramp-down
+  (:func:`tail_shape`), at each of a few fixed law durations; the shortest feasible
+  result is kept.
 """
 
 from __future__ import annotations
@@ -47,13 +48,14 @@ class PolishResult:
     Attributes:
         law: a :class:`~difffun.FreeFormStop` with the reached weights.
         value: the objective measured at the end: the worst peak car acceleration
-            (m/s², :func:`polish_min_peak`) or the stop distance (m,
-            :func:`shortest_stop`).
+            (m/s², :func:`polish_min_peak`) or the worst stop distance of both cars
+            over the scenarios (m, :func:`shortest_stop`).
         feasible: whether the measured limits hold.
         duration: the law's duration T, s (fixed during the run).
         start: the law the run started from.
         history: one dict per iteration (value, feasible / violation, accepted, the
             trust radius).
+        on: where the law is imposed: ``"car1"`` or ``"capstan"``.
     """
 
     law: object
@@ -62,6 +64,7 @@ class PolishResult:
     duration: float
     start: object
     history: list
+    on: str = "car1"
 
 
 def _common_speed(scenarios) -> tuple:
@@ -139,20 +142,24 @@ def _weights_law(w):
 
 
 def polish_min_peak(
-    law, scenarios: Sequence[Scenario], *, iterations: int = 15, radius: float = 0.05,
-    dt_save: float = 0.01, max_distance: float = 18.0, min_tension: float = 5e3,
-    max_residual: float = 5e-3, margins=(0.005, 500.0, 3e-4),
+    law, scenarios: Sequence[Scenario], *, on: str = "car1", iterations: int = 15,
+    radius: float = 0.05, dt_save: float = 0.01, max_distance: float = 18.0,
+    min_tension: float = 5e3, max_residual: float = 5e-3, margins=(0.005, 500.0, 3e-4),
 ) -> PolishResult:
     """Lower the worst peak car acceleration of a ``FreeFormStop`` over ``scenarios``
-    (law on car 1) by SLP, keeping its duration: every ``dt_save`` sample of both cars'
-    acceleration is a row, the stop distances (≤ ``max_distance`` − margins[0], m),
-    tensions (≥ ``min_tension`` + margins[1], N) and residual amplitudes
-    (≤ ``max_residual`` − margins[2], m) are linearised constraints; a step is kept
-    only if measured feasible on the true limits and lower. Stops early when the trust
-    radius falls below 1e-3."""
+    (the law on car 1 or, ``on="capstan"``, on the capstan's rim) by SLP, keeping its
+    duration: every ``dt_save`` sample of both cars' acceleration is a row, the stop
+    distances (≤ ``max_distance`` − margins[0], m), tensions (≥ ``min_tension`` +
+    margins[1], N) and residual amplitudes (≤ ``max_residual`` − margins[2], m) are
+    linearised constraints (a feasible point inside a margin is only asked to get no
+    worse there); a step is kept only if measured feasible on the true limits and
+    lower. Stops early when the trust radius falls below 1e-3."""
     if not isinstance(law, _laws.FreeFormStop):
         raise DifffunInputError("polish_min_peak polishes a FreeFormStop law; got "
                                 f"{type(law).__name__}")
+    if on not in ("car1", "capstan"):
+        raise DifffunInputError(f"polish_min_peak: on must be 'car1' or 'capstan'; "
+                                f"got {on!r}")
     params, v0, speed = _common_speed(scenarios)
     opts = SolverOptions(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
     duration = float(law.end_time(speed))
@@ -160,7 +167,8 @@ def polish_min_peak(
 
     def outputs(w):
         s = run_batch(_laws.FreeFormDeceleration(_weights_law(w), duration), params,
-                      v0, dt_save=dt_save, options=opts, duration=run_length(duration))
+                      v0, on=on, dt_save=dt_save, options=opts,
+                      duration=run_length(duration))
         m = metrics(s)
         acc = jnp.stack([s.car1_acceleration, s.car2_acceleration]).reshape(-1)
         ten = jnp.minimum(s.wire1_tension, s.wire2_tension).reshape(-1)
@@ -186,9 +194,16 @@ def polish_min_peak(
         rows = [np.hstack([G[0][sel], -np.ones((sel.sum(), 1))]),
                 np.hstack([-G[0][sel], -np.ones((sel.sum(), 1))])]
         rhs = [-acc[sel], acc[sel]]
-        limited = [(-G[1], ten - (min_tension + margins[1]), ten < 3 * min_tension),
-                   (G[2], (max_distance - margins[0]) - dist, np.ones(dist.size, bool)),
-                   (G[3], (max_residual - margins[2]) - res, np.ones(res.size, bool))]
+        t_ten, t_dist, t_res = (min_tension + margins[1], max_distance - margins[0],
+                                max_residual - margins[2])
+        if ten.min() >= min_tension and dist.max() <= max_distance and (
+                res.max() <= max_residual):  # feasible: inside a margin, no worse
+            t_ten = max(min_tension, min(t_ten, ten.min()))
+            t_dist = min(max_distance, max(t_dist, dist.max()))
+            t_res = min(max_residual, max(t_res, res.max()))
+        limited = [(-G[1], ten - t_ten, ten < 3 * min_tension),
+                   (G[2], t_dist - dist, np.ones(dist.size, bool)),
+                   (G[3], t_res - res, np.ones(res.size, bool))]
         elastic = []
         for g, b, keep in limited:
             rows.append(np.hstack([g[keep], np.zeros((keep.sum(), 1))]))
@@ -216,7 +231,7 @@ def polish_min_peak(
     c = _weights_law(w)
     distance = float(_laws.FreeFormDeceleration(c, duration).travel(speed))
     return PolishResult(_laws.FreeFormStop(c, distance), peak, feas, duration, law,
-                        history)
+                        history, on)
 
 
 def tail_shape(eps: float, plateau: float, tau: float, k: float, v0: float,
@@ -235,7 +250,19 @@ def tail_shape(eps: float, plateau: float, tau: float, k: float, v0: float,
     return t, a, float(np.trapezoid(t * a, t))
 
 
-def _stop_slp(params, v0, speed, n, duration, *, iterations, limits, margins, radius,
+def _lp_targets(targets, limits, current):
+    """The limits the LP asks for: the tightened ``targets`` (limit ∓ margin), except
+    where the current point already meets a true limit but not its margin: there the
+    LP asks only that it get no worse (the current value), so that a feasible point
+    inside a margin is not forced to trade its objective for the margin. Each triple
+    is (peak acceleration, peak jerk: upper limits; tension: a lower limit)."""
+    (ta, tj, tt), (la, lj, lt), (ca, cj, ct) = targets, limits, current
+    if not (ca <= la and cj <= lj and ct >= lt):
+        return targets
+    return min(la, max(ta, ca)), min(lj, max(tj, cj)), max(lt, min(tt, ct))
+
+
+def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins, radius,
               dt_save, start):
     """One :func:`shortest_stop` run at a fixed law duration T."""
     max_acc, max_jerk, min_tension = limits
@@ -243,45 +270,51 @@ def _stop_slp(params, v0, speed, n, duration, *, iterations, limits, margins, ra
 
     def outputs(w):
         s = run_batch(_laws.FreeFormDeceleration(_weights_law(w), duration), params,
-                      v0, dt_save=dt_save, options=opts, duration=run_length(duration))
+                      v0, on=on, dt_save=dt_save, options=opts,
+                      duration=run_length(duration))
+        m = metrics(s)
         y = jnp.stack([s.car1_acceleration, s.car2_acceleration, s.car1_jerk,
                        s.car2_jerk, jnp.minimum(s.wire1_tension, s.wire2_tension)])
-        return y, jnp.all(s.ok)
+        d = jnp.stack([m["car1_stop_distance"], m["car2_stop_distance"]]).reshape(-1)
+        return (y, d), jnp.all(s.ok)
 
     fwd = jax.jit(outputs)
     jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
-    centres = (np.arange(n) + 2) * duration / (n + 3)
-
-    def distance(w):
-        return speed * float(np.sum(w * centres) / np.sum(w))
 
     def measure(w):
-        y, ok = fwd(jnp.asarray(w))
-        y = np.asarray(y)
+        (y, d), ok = fwd(jnp.asarray(w))
+        y, d = np.asarray(y), np.asarray(d)
         acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
         viol = max(acc / max_acc, jerk / max_jerk, min_tension / max(ten, 1.0))
-        return y, {"ok": bool(ok), "feasible": bool(ok) and viol <= 1.0,
-                   "distance": distance(w), "violation": viol,
-                   "values": (float(acc), float(jerk), float(ten))}
+        return (y, d), {"ok": bool(ok), "feasible": bool(ok) and viol <= 1.0,
+                        "distance": float(d.max()), "violation": viol,
+                        "values": (float(acc), float(jerk), float(ten))}
 
     targets = (max_acc - margins[0], max_jerk - margins[1], min_tension + margins[2])
 
-    def step_of(y, G, w, r):
-        G = np.asarray(G)
+    def step_of(yd, G, w, r):
+        (y, d), (G, Gd) = yd, (np.asarray(g) for g in G)
+        tg = _lp_targets(targets, limits, (np.abs(y[:2]).max(), np.abs(y[2:4]).max(),
+                                           y[4].min()))
         rows, rhs = [], []
-        for q, lim in ((slice(0, 2), targets[0]), (slice(2, 4), targets[1])):
+        for q, lim in ((slice(0, 2), tg[0]), (slice(2, 4), tg[1])):
             yy, gg = y[q].reshape(-1), G[q].reshape(-1, n)
             sel = np.abs(yy) > 0.5 * lim  # the rows that can become active
             rows += [gg[sel], -gg[sel]]
             rhs += [lim - yy[sel], lim + yy[sel]]
         yy, gg = y[4].reshape(-1), G[4].reshape(-1, n)
-        sel = yy < 3 * targets[2]
+        sel = yy < 3 * tg[2]
         rows.append(-gg[sel])
-        rhs.append(yy[sel] - targets[2])
+        rhs.append(yy[sel] - tg[2])
         a_ub = np.concatenate(rows)
-        a_ub = np.hstack([a_ub, -np.ones((a_ub.shape[0], 1))])
-        return _trust_lp(np.concatenate([speed * centres / total, [1e3]]), a_ub,
-                         np.concatenate(rhs), w, r, 1)
+        # Variables (Δw, z, e): z ≥ every car's linearised stop distance − (max d − 1 m)
+        # (the epigraph of the worst stop; z ≥ 0), e the elastic slack of the limits.
+        a_ub = np.hstack([a_ub, np.zeros((a_ub.shape[0], 1)),
+                          -np.ones((a_ub.shape[0], 1))])
+        a_ub = np.vstack([a_ub, np.hstack([Gd, -np.ones((d.size, 1)),
+                                           np.zeros((d.size, 1))])])
+        b_ub = np.concatenate([*rhs, (d.max() - 1.0) - d])
+        return _trust_lp(np.concatenate([np.zeros(n), [1.0, 1e3]]), a_ub, b_ub, w, r, 2)
 
     def better(cur, new):  # feasible and shorter, or (both infeasible) less violating
         return new["ok"] and (
@@ -303,42 +336,61 @@ def _stop_slp(params, v0, speed, n, duration, *, iterations, limits, margins, ra
     stretch = duration / t[-1]
     start_law = fit_free_form_stop(t * stretch, a, n, d * stretch)
     w = np.asarray(jax.nn.softplus(start_law.coefficients))
-    total = w.sum()  # fixed: every step keeps Σw
     y, state = measure(w)
     w, y, state, history = _trust_region(
         w, y, state, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
         measure=measure, better=better, grows=lambda new: new["feasible"],
         record=record, early_stop=False)
-    cur = (state["feasible"], state["distance"], state["violation"])
-    law = _laws.FreeFormStop(_weights_law(w), cur[1])
-    return PolishResult(law, cur[1], cur[0], duration, start_law, history), cur[2]
+    law = _laws.FreeFormStop(_weights_law(w), float(
+        _laws.FreeFormDeceleration(_weights_law(w), duration).travel(speed)))
+    return (PolishResult(law, state["distance"], state["feasible"], duration, start_law,
+                         history, on), state["violation"])
+
+
+#: The start shapes of :func:`shortest_stop` (ramp-in s, plateau s, ramp-down s,
+#: exponent): a law on car 1 starts faster; a law on the capstan ramps in over 3.5 s,
+#: since the capstan's start is what sets the cars ringing.
+_STOP_STARTS = {"car1": (2.5, 0.5, 8.0, 3), "capstan": (3.5, 0.0, 8.5, 3)}
 
 
 def shortest_stop(
-    scenarios: Sequence[Scenario], *, coefficients: int = 20,
+    scenarios: Sequence[Scenario], *, on: str = "car1", coefficients: int = 20,
     durations: Sequence[float] = (12.0, 13.0), iterations: int = 40,
     max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3,
-    margins=(0.01, 0.03, 500.0), radius: float = 0.1, dt_save: float = 0.01,
-    start=(2.5, 0.5, 8.0, 3),
+    margins=(0.003, 0.01, 200.0), radius: float = 0.1, dt_save: float = 0.01,
+    start=None,
 ) -> PolishResult:
-    """The shortest comfortable stop over ``scenarios`` (law on car 1): the least stop
-    distance (m) with every car's peak acceleration ≤ ``max_acceleration`` (m/s²),
-    peak jerk ≤ ``max_jerk`` (m/s³) and both tensions ≥ ``min_tension`` (N).
+    """The shortest comfortable stop over ``scenarios``: the least worst stop distance
+    of both cars (m) with every car's peak acceleration ≤ ``max_acceleration``
+    (m/s²), peak jerk ≤ ``max_jerk`` (m/s³) and both tensions ≥ ``min_tension`` (N).
+
+    The law is imposed where ``on`` says: ``"car1"`` (through the planner: car 1
+    follows it exactly, car 2 gets the capstan's motion through its wire) or
+    ``"capstan"`` (the capstan's rim follows it, both cars through their wires; with
+    enough weights, 60–100, this gives the shorter stops).
 
     For each law duration T in ``durations`` (s): start from :func:`tail_shape`
-    (``start`` = ramp-in s, plateau s, ramp-down s, exponent) stretched to T and fitted
-    by ``coefficients`` B-spline weights, then ``iterations`` SLP steps on every
-    ``dt_save`` sample of both cars' acceleration and jerk and both tensions, with the
-    limits tightened by ``margins`` (m/s², m/s³, N) for the LP; each step re-simulated
-    and kept only if measured better (feasible and shorter, or less violating). The
-    shortest feasible result is returned (the least violating if none is feasible).
+    (``start`` = ramp-in s, plateau s, ramp-down s, exponent; default per ``on``)
+    stretched to T and fitted by ``coefficients`` B-spline weights, then
+    ``iterations`` SLP steps on every ``dt_save`` sample of both cars' acceleration
+    and jerk and both tensions, and on both cars' stop distances (the LP minimises
+    the worst of them, linearised), with the limits tightened by ``margins`` (m/s²,
+    m/s³, N) for the LP, except that a point which meets the true limits but not a
+    margin is only asked to get no worse there. Each step is re-simulated and kept
+    only if measured better (feasible and shorter, or less violating). The shortest
+    feasible result is returned (the least violating if none is feasible).
     """
+    if on not in _STOP_STARTS:
+        raise DifffunInputError(f"shortest_stop: on must be one of "
+                                f"{sorted(_STOP_STARTS)}; got {on!r}")
     if not durations or any(not T > 0 for T in durations):
         raise DifffunInputError("shortest_stop: durations must be > 0 s")
     if coefficients < 4 or iterations < 0:
         raise DifffunInputError("shortest_stop: coefficients >= 4 and iterations >= 0")
     params, v0, speed = _common_speed(scenarios)
-    runs = [_stop_slp(params, v0, speed, coefficients, float(T), iterations=iterations,
+    start = _STOP_STARTS[on] if start is None else start
+    runs = [_stop_slp(params, v0, speed, coefficients, float(T), on=on,
+                      iterations=iterations,
                       limits=(max_acceleration, max_jerk, min_tension), margins=margins,
                       radius=radius, dt_save=dt_save, start=start) for T in durations]
     feasible = [r for r, _ in runs if r.feasible]
