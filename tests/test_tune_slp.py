@@ -35,7 +35,9 @@ def test_shortest_stop_meets_its_limits_and_shortens_the_start():
     tension = float(jnp.min(jnp.minimum(m["wire1_min_tension"],
                                         m["wire2_min_tension"])))
     start, last = res.history[0], [h for h in res.history if h["accepted"]][-1]
-    assert res.feasible == (peak <= 0.5 and jerk <= 1.0 and tension >= 5e3)
+    g = 0.01  # the default guard: the limits the SLP holds sampled peaks to
+    assert res.feasible == (peak <= 0.5 * (1 - g) and jerk <= 1.0 * (1 - g)
+                            and tension >= 5e3)
     if start["violation"] <= 1.0:  # a feasible start: only shorter steps are kept
         assert res.value <= start["distance"] + 1e-12
     else:  # an infeasible start: only less violating steps are kept
@@ -55,6 +57,8 @@ def test_slp_routines_refuse_bad_input():
         df.polish_min_peak(df.Cycloidal(12.0), scen[:1])
     with pytest.raises(df.DifffunInputError, match="durations must be > 0"):
         df.shortest_stop(scen[:1], durations=(0.0,))
+    with pytest.raises(df.DifffunInputError, match="guard is a fraction"):
+        df.shortest_stop(scen[:1], guard=1.0)
     with pytest.raises(df.DifffunInputError, match="on must be one of"):
         df.shortest_stop(scen[:1], on="car2")
     with pytest.raises(df.DifffunInputError, match="on must be 'car1' or 'capstan'"):

@@ -50,7 +50,8 @@ class PolishResult:
         value: the objective measured at the end: the worst peak car acceleration
             (m/s², :func:`polish_min_peak`) or the worst stop distance of both cars
             over the scenarios (m, :func:`shortest_stop`).
-        feasible: whether the measured limits hold.
+        feasible: whether the measured limits hold (for :func:`shortest_stop`, the
+            acceleration and jerk limits tightened by its ``guard``).
         duration: the law's duration T, s (fixed during the run).
         start: the law the run started from.
         history: one dict per iteration (value, feasible / violation, accepted, the
@@ -264,7 +265,8 @@ def _lp_targets(targets, limits, current):
 
 def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins, radius,
               dt_save, start):
-    """One :func:`shortest_stop` run at a fixed law duration T."""
+    """One :func:`shortest_stop` run at a fixed law duration T (``limits`` already
+    guarded)."""
     max_acc, max_jerk, min_tension = limits
     opts = SolverOptions(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
 
@@ -357,8 +359,8 @@ def shortest_stop(
     scenarios: Sequence[Scenario], *, on: str = "car1", coefficients: int = 20,
     durations: Sequence[float] = (12.0, 13.0), iterations: int = 40,
     max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3,
-    margins=(0.003, 0.01, 200.0), radius: float = 0.1, dt_save: float = 0.01,
-    start=None,
+    margins=(0.003, 0.01, 200.0), guard: float = 0.01, radius: float = 0.1,
+    dt_save: float = 0.01, start=None,
 ) -> PolishResult:
     """The shortest comfortable stop over ``scenarios``: the least worst stop distance
     of both cars (m) with every car's peak acceleration ≤ ``max_acceleration``
@@ -379,6 +381,13 @@ def shortest_stop(
     margin is only asked to get no worse there. Each step is re-simulated and kept
     only if measured better (feasible and shorter, or less violating). The shortest
     feasible result is returned (the least violating if none is feasible).
+
+    The SLP sees the signals only every ``dt_save`` s, and the optimum pushes many
+    sampled peaks to the limit at once, so a peak between two samples can be a little
+    higher (re-simulated at 1 ms and rtol 1e-9, the laws of the tuning study were up
+    to 0.8% above their 10 ms jerk peak). ``guard`` tightens the acceleration and jerk
+    limits by that fraction for the whole run, ``feasible`` included, so that a
+    feasible result meets the true limits when it is sampled finer.
     """
     if on not in _STOP_STARTS:
         raise DifffunInputError(f"shortest_stop: on must be one of "
@@ -387,11 +396,15 @@ def shortest_stop(
         raise DifffunInputError("shortest_stop: durations must be > 0 s")
     if coefficients < 4 or iterations < 0:
         raise DifffunInputError("shortest_stop: coefficients >= 4 and iterations >= 0")
+    if not 0.0 <= guard < 1.0:
+        raise DifffunInputError(f"shortest_stop: guard is a fraction in [0, 1); got "
+                                f"{guard}")
     params, v0, speed = _common_speed(scenarios)
     start = _STOP_STARTS[on] if start is None else start
+    limits = (max_acceleration * (1 - guard), max_jerk * (1 - guard), min_tension)
     runs = [_stop_slp(params, v0, speed, coefficients, float(T), on=on,
                       iterations=iterations,
-                      limits=(max_acceleration, max_jerk, min_tension), margins=margins,
+                      limits=limits, margins=margins,
                       radius=radius, dt_save=dt_save, start=start) for T in durations]
     feasible = [r for r, _ in runs if r.feasible]
     if feasible:
