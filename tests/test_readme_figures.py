@@ -121,32 +121,47 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     fine.append(doc["one_law"]["tuned_worst_1ms_rtol1e-9"])
     for got, f in zip(m.groups(), fine, strict=True):
         assert _same(got, f["peak_car_acceleration"]), got
-    s = doc["shortest_stop"]
-    w = s["tuned_worst"]
-    m = re.search(r"met at ([\d.]+) m\*\* \(worst stop of both cars; car 1 stops in "
-                  r"([\d.]+) m in ([\d.]+) s;.*?worst peak car acceleration ([\d.]+) m/s², "
-                  r"peak jerk ([\d.]+) m/s³ and minimum tension ([\d.]+) kN \((\d+) s for "
-                  r"two runs", text)
-    assert m, "the shortest stop sentence changed: update this test"
-    stop, car1, dur, acc, jerk, tmin, wall = m.groups()
+    rows = re.findall(
+        r"^\| (car 1|the capstan) \(`--parts (\d)`\) \| (\d+) \| \*\*([\d.]+) m\*\* \| "
+        r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) kN \| ([\d.]+) m, ([\d.]+) m/s² / "
+        r"([\d.]+) m/s³ \| (\d+) s \(T = ([\d ands.]+) s\) \|$", _section("## Tuning"),
+        flags=re.M)
+    assert [r[0] for r in rows] == ["car 1", "the capstan"], rows
+    for (on, part, n, stop, acc, jerk, tmin, f_stop, f_acc, f_jerk, wall, durs), key in zip(
+            rows, ("shortest_stop", "shortest_stop_capstan"), strict=True):
+        s = doc[key]
+        w, f = s["tuned_worst"], s["fine_check"]
+        assert s["feasible"] and s["fine_check_feasible"], key
+        assert s["on"] == {"car 1": "car1", "the capstan": "capstan"}[on]
+        assert int(n) == s["coefficients"]
+        assert _same(stop, w["stop_distance"]) and _same(acc, w["peak_car_acceleration"])
+        assert _same(jerk, w["peak_jerk"]) and _same(tmin, w["min_tension"], 1e3)
+        assert _same(f_stop, f["stop_distance"]) and _same(f_acc, f["peak_car_acceleration"])
+        assert _same(f_jerk, f["peak_jerk"]) and _same(wall, s["wall_time_s"])
+        tried = [float(x) for x in re.findall(r"[\d.]+", durs)]
+        assert tried == [r["T"] for r in s["slp_runs"]]
+    assert re.search(r"goal is ≤ 13\.0 m: \*\*not met, ([\d.]+) m\*\*", text)[1] == (
+        f'{doc["shortest_stop_capstan"]["tuned_worst"]["stop_distance"]:.3f}')
     an = _artefact("shortest_stop_analysis.json")
-    assert s["feasible"]
-    assert _same(stop, w["stop_distance"]) and _same(acc, w["peak_car_acceleration"])
-    assert _same(jerk, w["peak_jerk"]) and _same(tmin, w["min_tension"], 1e3)
-    assert _same(dur, s["stop_duration_s"]) and _same(wall, s["wall_time_s"])
-    assert _same(car1, an["car1_stop_distance_max"])
-    assert _same(dur, an["law_duration_s"])
+    m = re.search(r"The car-1 law stops car 1 in ([\d.]+) m in ([\d.]+) s\.", text)
+    assert m, "the car-1 stop sentence changed: update this test"
+    assert _same(m[1], an["car1_stop_distance_max"]) and _same(m[2], an["law_duration_s"])
+    assert _same(m[2], doc["shortest_stop"]["stop_duration_s"])
 
 
 def test_shortest_stop_mechanism_matches_its_artefact():
     an = _artefact("shortest_stop_analysis.json")
     text = _flat("## Tuning")
-    m = re.search(r"\(binding: ([\d.]+) m/s³ at t = ([\d.]+) s\)", text)
-    assert m and _same(m[1], an["worst_jerk"]["peak_jerk"]) and _same(
-        m[2], an["worst_jerk"]["t"])
+    w = an["worst_jerk"]
+    m = re.search(r"\(binding: ([\d.]+) m/s³ at t = ([\d.]+) s, case ([ABC]);", text)
+    assert m and _same(m[1], w["peak_jerk"]) and _same(m[2], w["t"]) and m[3] == w["case"]
     b = an["worst_jerk_after_5s"]["B"]
-    m = re.search(r"\(case B: ([\d.]+) m/s³ at t = ([\d.]+) s\)", text)
+    m = re.search(r"case B: ([\d.]+) m/s³ at t = ([\d.]+) s\)", text)
     assert m and _same(m[1], b["peak_jerk"]) and _same(m[2], b["t"])
+    hi = an["friction_speed_sensitivity"]["2"]
+    m = re.search(r"car 2 on its 39 m wire follows \(([\d.]+) m/s³ at t = ([\d.]+) s, "
+                  r"case ([ABC]), the worst jerk with v_ε = 0\.02", text)
+    assert m and _same(m[1], hi["peak_jerk"]) and _same(m[2], hi["t"]) and m[3] == hi["case"]
     lo, hi = (an["friction_speed_sensitivity"][k] for k in ("0.5", "2"))
     m = re.search(r"with v_ε = ([\d.]+) m/s the same law reaches ([\d.]+) m/s³ \(case "
                   r"([ABC]), (\d+) passengers, car (\d) at t = ([\d.]+) s, the friction "
@@ -411,8 +426,8 @@ def test_friction_model_table_matches_its_artefact():
             (ss["jacfwd_run_s"], 1e-3), (th["jacfwd_run_s"], 1e-3)]
     for got, (value, scale) in zip(m.groups(), want, strict=True):
         assert _same(got, value, scale), (got, value)
-    assert "reaches 0.5765 m/s²" in text
-    assert _same("0.5765", doc["one_law"]["tanh_0.005"]["peak_acceleration"])
+    assert "reaches 0.5852 m/s²" in text
+    assert _same("0.5852", doc["one_law"]["tanh_0.005"]["peak_acceleration"])
     m = re.search(r"regular jerk ([\d.]+) / ([\d.]+) / ([\d.]+) m/s³", text)
     for got, key in zip(m.groups(), ("tanh_0.005", "tanh_0.01", "tanh_0.02"), strict=True):
         assert _same(got, doc["one_law"][key]["peak_jerk"])
