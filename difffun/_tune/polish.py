@@ -263,8 +263,8 @@ def _lp_targets(targets, limits, current):
     return min(la, max(ta, ca)), min(lj, max(tj, cj)), max(lt, min(tt, ct))
 
 
-def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins, radius,
-              dt_save, start):
+def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins,
+              radius, dt_save, start):
     """One :func:`shortest_stop` run at a fixed law duration T (``limits`` already
     guarded)."""
     max_acc, max_jerk, min_tension = limits
