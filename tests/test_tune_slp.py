@@ -68,9 +68,11 @@ def test_slp_routines_refuse_bad_input():
 def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
     """`difffun tune --problem shortest-stop --on capstan`: the summary schema of
     min-peak (with the problem named and the worst case under `worst`), the law on
-    the capstan in the summary and the TOML (the library test above runs car 1), and
-    the worst stop as re-simulated on the capstan."""
+    the capstan in the summary, the TOML and the written run (the library test above
+    runs car 1)."""
     import json
+
+    import numpy as np
 
     out = tmp_path / "short"
     rc, stdout, err = _cli(["tune", "--problem", "shortest-stop", "--cases", "C",
@@ -89,11 +91,11 @@ def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
     assert summary["parameters"]["C"]["on"] == "capstan"
     scen = df.load_scenario(str(out / "law_C.toml"))
     assert scen.on == "capstan"
-    sol = df.run_batch(scen.law, *df.stack_scenarios(
-        [df.Scenario(*df.paper_case("C", passengers_1=150.0))]), on="capstan",
-        dt_save=0.01)
-    m = df.metrics(sol)
-    stop = float(jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])))
-    assert max(w["car1_stop_distance"], w["car2_stop_distance"]) == pytest.approx(
-        stop, rel=1e-9)
+    np.testing.assert_array_equal(np.asarray(scen.law.coefficients),
+                                  summary["parameters"]["C"]["coefficients"])
+    # the written run (on the capstan) is the one the summary measured
+    log = df.read_log(str(out / "tuned_C_150.csv"))
+    for car in (1, 2):
+        x = np.asarray(log[f"car{car}_position"])
+        assert abs(x[-1]) == pytest.approx(w[f"car{car}_stop_distance"], rel=1e-12)
     assert (out / "convergence_C.png").stat().st_size > 10_000

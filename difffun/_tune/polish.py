@@ -34,7 +34,7 @@ import numpy as np
 from .. import _laws
 from .._engine.solve import SolverOptions
 from .._errors import DifffunInputError
-from .._objectives import metrics
+from .._objectives import finish_metrics, metrics
 from .._scenario import Scenario
 from .tune import _smoothstep, fit_free_form_stop, run_batch, stack_scenarios
 
@@ -251,6 +251,9 @@ def tail_shape(eps: float, plateau: float, tau: float, k: float, v0: float,
     return t, a, float(np.trapezoid(t * a, t))
 
 
+_STOPS = ("car1_stop_distance", "car2_stop_distance")
+
+
 def _lp_targets(targets, limits, current):
     """The limits the LP asks for: the tightened ``targets`` (limit ∓ margin), except
     where the current point already meets a true limit but not its margin: there the
@@ -274,11 +277,12 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         s = run_batch(_laws.FreeFormDeceleration(_weights_law(w), duration), params,
                       v0, on=on, dt_save=dt_save, options=opts,
                       duration=run_length(duration))
-        m = metrics(s)
+        # the two stop metrics alone (NaN for a car that has not stopped), not all 13
+        m = finish_metrics({}, s, _STOPS, (s.car1_speed[..., -1], s.car2_speed[..., -1]))
         y = jnp.stack([s.car1_acceleration, s.car2_acceleration, s.car1_jerk,
                        s.car2_jerk, jnp.minimum(s.wire1_tension, s.wire2_tension)])
-        d = jnp.stack([m["car1_stop_distance"], m["car2_stop_distance"]]).reshape(-1)
-        return (y, d), jnp.all(s.ok)
+        d = jnp.stack([m[k] for k in _STOPS]).reshape(-1)
+        return (y, d), jnp.all(s.ok) & jnp.all(jnp.isfinite(d))
 
     fwd = jax.jit(outputs)
     jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
