@@ -20,13 +20,16 @@ def pytest_configure(config):
 #: ``--dist loadfile`` the workers take whole files in collection order, so a long
 #: file collected last (alphabetically, test_tune.py) ran alone at the end of the run.
 _LONGEST_FIRST = (
-    "test_tune.py",  # ~170 s
-    "test_stick_slip.py",  # ~80 s
-    "test_drive.py",  # ~75 s
-    "test_batch_sweep.py",  # ~65 s
-    "test_tune_slp.py",  # ~50 s
-    "test_transforms.py",
-    "test_gradients.py",
+    "test_tune.py",  # ~140 s
+    "test_drive.py",  # ~110 s
+    "test_stick_slip.py",  # ~105 s
+    "test_identify.py",  # ~75 s
+    "test_batch_sweep.py",  # ~70 s
+    "test_tune_slp.py",  # ~55 s
+    "test_physics.py",  # ~55 s
+    "test_transforms.py",  # ~50 s
+    "test_crane.py",  # ~50 s
+    "test_errors.py",  # ~45 s
 )
 
 
