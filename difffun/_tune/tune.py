@@ -264,14 +264,18 @@ def worst_of_batch(sols):
     ])
 
 
+@eqx.filter_jit
+def _worst_of(law, params, v0, dt_save):
+    return worst_of_batch(run_batch(law, params, v0, dt_save=dt_save))
+
+
 def _worst_evaluator(scenarios, dt_save):
+    """``law -> worst_of_batch`` over ``scenarios``; the scenarios are arguments of one
+    module-level program, not constants of a new one, so every design search and
+    measurement of the same structure (the study's parts, repeated ``tune_stop``
+    calls, the CLI) compiles it once per process."""
     params, v0 = stack_scenarios(scenarios)
-
-    @eqx.filter_jit
-    def evaluate(law):
-        return worst_of_batch(run_batch(law, params, v0, dt_save=dt_save))
-
-    return evaluate
+    return lambda law: _worst_of(law, params, v0, dt_save)
 
 
 def design_free_form_stop(scenarios: Sequence[Scenario], n_coefficients: int = 30, *,
