@@ -142,6 +142,14 @@ def _weights_law(w):
     return jnp.log(jnp.expm1(jnp.asarray(w)))
 
 
+def _stop_law(w, duration, speed):
+    """The :class:`~difffun.FreeFormStop` of the weights ``w`` at the law duration
+    ``duration`` (s): its distance is the shape's own travel from ``speed`` (m/s)."""
+    c = _weights_law(w)
+    return _laws.FreeFormStop(
+        c, float(_laws.FreeFormDeceleration(c, duration).travel(speed)))
+
+
 def polish_min_peak(
     law, scenarios: Sequence[Scenario], *, on: str = "car1", iterations: int = 15,
     radius: float = 0.05, dt_save: float = 0.01, max_distance: float = 18.0,
@@ -195,13 +203,10 @@ def polish_min_peak(
         rows = [np.hstack([G[0][sel], -np.ones((sel.sum(), 1))]),
                 np.hstack([-G[0][sel], -np.ones((sel.sum(), 1))])]
         rhs = [-acc[sel], acc[sel]]
-        t_ten, t_dist, t_res = (min_tension + margins[1], max_distance - margins[0],
-                                max_residual - margins[2])
-        if ten.min() >= min_tension and dist.max() <= max_distance and (
-                res.max() <= max_residual):  # feasible: inside a margin, no worse
-            t_ten = max(min_tension, min(t_ten, ten.min()))
-            t_dist = min(max_distance, max(t_dist, dist.max()))
-            t_res = min(max_residual, max(t_res, res.max()))
+        t_ten, t_dist, t_res = _lp_targets(
+            (min_tension + margins[1], max_distance - margins[0],
+             max_residual - margins[2]), (min_tension, max_distance, max_residual),
+            (ten.min(), dist.max(), res.max()), (False, True, True))
         limited = [(-G[1], ten - t_ten, ten < 3 * min_tension),
                    (G[2], t_dist - dist, np.ones(dist.size, bool)),
                    (G[3], t_res - res, np.ones(res.size, bool))]
@@ -229,9 +234,7 @@ def polish_min_peak(
         w, y, cur, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
         measure=measure, grows=lambda new: True, record=record, early_stop=True,
         better=lambda cur, new: new[0] and (not cur[0] or new[1] < cur[1]))
-    c = _weights_law(w)
-    distance = float(_laws.FreeFormDeceleration(c, duration).travel(speed))
-    return PolishResult(_laws.FreeFormStop(c, distance), peak, feas, duration, law,
+    return PolishResult(_stop_law(w, duration, speed), peak, feas, duration, law,
                         history, on)
 
 
@@ -254,16 +257,18 @@ def tail_shape(eps: float, plateau: float, tau: float, k: float, v0: float,
 _STOPS = ("car1_stop_distance", "car2_stop_distance")
 
 
-def _lp_targets(targets, limits, current):
-    """The limits the LP asks for: the tightened ``targets`` (limit ∓ margin), except
-    where the current point already meets a true limit but not its margin: there the
-    LP asks only that it get no worse (the current value), so that a feasible point
-    inside a margin is not forced to trade its objective for the margin. Each triple
-    is (peak acceleration, peak jerk: upper limits; tension: a lower limit)."""
-    (ta, tj, tt), (la, lj, lt), (ca, cj, ct) = targets, limits, current
-    if not (ca <= la and cj <= lj and ct >= lt):
-        return targets
-    return min(la, max(ta, ca)), min(lj, max(tj, cj)), max(lt, min(tt, ct))
+def _lp_targets(targets, limits, current, upper):
+    """The limits the LP asks for, one per constrained quantity: the tightened
+    ``targets`` (limit ∓ margin), except that a point which meets every true limit
+    but sits inside a margin is asked there only to get no worse (its current worst
+    value), so that it is not forced to trade its objective for the margin.
+    ``upper[i]`` says whether quantity i has an upper limit (a peak, a distance, a
+    residual) or a lower one (a tension); ``current`` is its worst value now."""
+    quantities = list(zip(targets, limits, current, upper, strict=True))
+    if not all(c <= lim if up else c >= lim for _, lim, c, up in quantities):
+        return tuple(targets)
+    return tuple(min(lim, max(t, c)) if up else max(lim, min(t, c))
+                 for t, lim, c, up in quantities)
 
 
 def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins,
@@ -278,7 +283,8 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
                       v0, on=on, dt_save=dt_save, options=opts,
                       duration=run_length(duration))
         # the two stop metrics alone (NaN for a car that has not stopped), not all 13
-        m = finish_metrics({}, s, _STOPS, (s.car1_speed[..., -1], s.car2_speed[..., -1]))
+        m = finish_metrics({}, s, _STOPS,
+                           (s.car1_speed[..., -1], s.car2_speed[..., -1]))
         y = jnp.stack([s.car1_acceleration, s.car2_acceleration, s.car1_jerk,
                        s.car2_jerk, jnp.minimum(s.wire1_tension, s.wire2_tension)])
         d = jnp.stack([m[k] for k in _STOPS]).reshape(-1)
@@ -301,7 +307,7 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
     def step_of(yd, G, w, r):
         (y, d), (G, Gd) = yd, (np.asarray(g) for g in G)
         tg = _lp_targets(targets, limits, (np.abs(y[:2]).max(), np.abs(y[2:4]).max(),
-                                           y[4].min()))
+                                           y[4].min()), (True, True, False))
         rows, rhs = [], []
         for q, lim in ((slice(0, 2), tg[0]), (slice(2, 4), tg[1])):
             yy, gg = y[q].reshape(-1), G[q].reshape(-1, n)
@@ -347,10 +353,9 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         w, y, state, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
         measure=measure, better=better, grows=lambda new: new["feasible"],
         record=record, early_stop=False)
-    law = _laws.FreeFormStop(_weights_law(w), float(
-        _laws.FreeFormDeceleration(_weights_law(w), duration).travel(speed)))
-    return (PolishResult(law, state["distance"], state["feasible"], duration, start_law,
-                         history, on), state["violation"])
+    return (PolishResult(_stop_law(w, duration, speed), state["distance"],
+                         state["feasible"], duration, start_law, history, on),
+            state["violation"])
 
 
 #: The start shapes of :func:`shortest_stop` (ramp-in s, plateau s, ramp-down s,
