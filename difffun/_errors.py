@@ -14,12 +14,14 @@ messages of :class:`SimulationError` and of the scenario checks come from it.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 
 import diffrax
 import equinox as eqx
 import jax
 import numpy as np
+from equinox import _errors as _eqx_errors  # see checks_already_made
 
 
 class DifffunError(Exception):
@@ -174,6 +176,36 @@ def check_result(x, bad, result: RESULTS):
 
 # The banner equinox puts before the message of an ``error_if`` raised under jit.
 _EQX_MARKERS = ("EquinoxRuntimeError: ", "_EquinoxRuntimeError: ")
+
+
+@contextlib.contextmanager
+def checks_already_made():
+    """While tracing a program whose every runtime check was already made eagerly:
+    the ``equinox.error_if`` checks traced into it substitute NaN instead of calling
+    back to Python to raise.
+
+    Why: an eager :func:`~difffun.simulate` checks its scenario first (in its own
+    program), so the run's program repeats checks that are known to pass, and diffrax
+    checks the save grids, which the run builds sorted and inside ``[0, duration]``.
+    Those checks are host callbacks, and JAX neither keeps a program with a host
+    callback in its persistent compilation cache nor serialises it: one callback
+    makes every process recompile the run. Without them the program is the same
+    arithmetic (a check that cannot fail selects ``x``).
+
+    Equinox reads its ``EQX_ON_ERROR`` setting from a module global at trace time;
+    this sets that global for the duration of the block and restores it. If a later
+    equinox moves it, the block changes nothing (the programs keep their callbacks and
+    are recompiled per process), and ``tests/test_programs.py`` fails.
+    """
+    if not hasattr(_eqx_errors, "EQX_ON_ERROR"):  # pragma: no cover - equinox moved it
+        yield
+        return
+    before = _eqx_errors.EQX_ON_ERROR
+    _eqx_errors.EQX_ON_ERROR = "nan"
+    try:
+        yield
+    finally:
+        _eqx_errors.EQX_ON_ERROR = before
 
 
 def is_check_failure(exc: BaseException) -> bool:

@@ -1,8 +1,9 @@
-"""Figures (matplotlib, imported lazily, Agg backend)."""
+"""Figures (matplotlib, imported lazily; Agg unless the caller uses pyplot)."""
 
 from __future__ import annotations
 
 import os
+import sys
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -23,13 +24,36 @@ __all__ = ["plot_solution", "save_figure", "plot_audit", "plot_drive",
 # A function that draws one panel takes ``ax=`` (a matplotlib Axes) to draw into.
 
 
-def _plt():
-    import matplotlib
+class _Pyplot:
+    """The three pyplot calls of this module, without importing pyplot (0.4 s) unless
+    the caller already has: then the figures are pyplot's (``plt.show()``, notebooks);
+    else they are plain ``matplotlib.figure.Figure`` objects, drawn by Agg."""
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    @staticmethod
+    def subplots(*args, figsize=None, **kwargs):
+        plt = sys.modules.get("matplotlib.pyplot")
+        if plt is not None:
+            return plt.subplots(*args, figsize=figsize, **kwargs)
+        from matplotlib.figure import Figure
 
-    return plt
+        fig = Figure(figsize=figsize)
+        return fig, fig.subplots(*args, **kwargs)
+
+    @staticmethod
+    def close(fig) -> None:
+        plt = sys.modules.get("matplotlib.pyplot")
+        if plt is not None:
+            plt.close(fig)
+
+    @staticmethod
+    def get_cmap(name: str):
+        import matplotlib
+
+        return matplotlib.colormaps[name]
+
+
+def _plt() -> _Pyplot:
+    return _Pyplot()
 
 
 def save_figure(fig, path) -> None:

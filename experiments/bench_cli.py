@@ -15,9 +15,10 @@ Jobs:
 
 Each job is timed by wall clock and by the CPU time of the child (user + sys); on a
 shared 2-core machine the wall clock also counts other jobs' load, so the load average
-is recorded with each job. Each job also runs twice with the CLI's persistent
-compilation cache in a fresh folder (cold, then warm), and ``import difffun`` is timed
-alone. The figures are printed and written as JSON.
+is recorded with each job. Each job also runs three times with the CLI's persistent
+compilation cache in a fresh folder (cold, then warm: the faster of two runs; with the
+cache the CLI also keeps its compiled runs, ``kept_programs``), and ``import difffun``
+is timed alone. The figures are printed and written as JSON.
 
 Usage: python experiments/bench_cli.py [--out experiments/results/bench_cli.json]
        [--only reproduce,identify,sweep,drive] [--repeat N]
@@ -153,10 +154,16 @@ def main(argv=None) -> int:
             fastest = min(runs, key=lambda r: r["wall_s"])
             # With the CLI's persistent compilation cache: a first run into an empty
             # cache folder (cold), then the same command again (warm).
+            # Warm: the faster of two runs (the machine is shared and noisy).
             cache = os.path.join(root, f"cache_{job}")
-            cold, warm = cli(commands[job], cache), cli(commands[job], cache)
+            cold = cli(commands[job], cache)
+            warm_runs = [cli(commands[job], cache) for _ in range(2)]
+            warm = min(warm_runs, key=lambda r: r["wall_s"])
+            kept = sorted(os.listdir(os.path.join(cache, "programs"))) if os.path.isdir(
+                os.path.join(cache, "programs")) else []
             results[job] = {"runs": runs, **fastest, "cache_cold": cold,
-                            "cache_warm": warm}
+                            "cache_warm": warm, "cache_warm_runs": warm_runs,
+                            "kept_programs": [k.split("-")[0] for k in kept]}
             goal = GOALS_S.get(job)
             if goal is not None:
                 results[job]["goal_s"] = goal

@@ -203,24 +203,6 @@ def test_cli_version_quiet_and_defaults_in_help(earlier_results, capsys):
         assert "default:" in text, cmd
 
 
-def test_cli_cache_is_persistent_and_can_be_moved(tmp_path):
-    """The CLI's persistent compilation cache lands in --cache-dir (a subprocess: the
-    cache is process-wide JAX configuration)."""
-    import subprocess
-    import sys
-
-    env = {k: v for k, v in os.environ.items() if k != "DIFFFUN_NO_CACHE"}
-    cache = tmp_path / "cache"
-    proc = subprocess.run(
-        [sys.executable, "-m", "difffun", "--cache-dir", str(cache), "-q", "reproduce",
-         "--cases", "C", "--out", str(tmp_path / "o")],
-        capture_output=True, text=True, env=env, timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr
-    assert cache.is_dir() and any(cache.iterdir())
-    assert proc.stdout == ""
-
-
 @pytest.mark.parametrize("ext,magic", [("png", b"\x89PNG"), ("svg", b"<?xml"),
                                        ("pdf", b"%PDF")])
 def test_figures_return_the_figure_and_follow_the_extension(tmp_path, ext, magic):

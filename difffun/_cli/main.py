@@ -17,6 +17,7 @@ import warnings
 import jax
 import numpy as np
 
+from .._engine import programs
 from .._engine.solution import COLUMN_UNITS
 from .._errors import DifffunError, DifffunInputError, is_check_failure, one_line
 from .._identify.identify import WINDOW, identify
@@ -377,6 +378,8 @@ def _enable_cache(args) -> None:
         folder = os.path.join(base, "difffun", "jax")
     jax.config.update("jax_compilation_cache_dir", folder)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    # Beside it, the compiled runs themselves (no tracing on a warm start).
+    programs.use_folder(os.path.join(folder, "programs"))
 
 
 def main(argv: list[str] | None = None) -> int:

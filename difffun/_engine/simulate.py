@@ -18,10 +18,12 @@ from .._errors import (
     _is_concrete,
     as_results,
     check_result,
+    checks_already_made,
 )
-from .._laws import AbstractMotionLaw
+from .._laws import AbstractMotionLaw, ascending
 from .._plant import model
 from .._plant.params import FunicularParams
+from . import programs
 from .drives import AbstractDrive, CapstanKinematics, Motion, MotorTorque, Planner
 from .friction import integrate_phases, with_phase
 from .slack import slack_intervals
@@ -138,23 +140,38 @@ def _run(
     throw: bool,
     checked: bool = False,
 ) -> Solution:
-    """One run: check, integrate, observe at the samples, assemble the Solution.
+    """One run, compiled: :func:`_run_body`.
 
     ``checked``: the scenario was already checked eagerly (by ``simulate``), so the
-    compiled program carries no runtime checks. A program without them has no host
-    callbacks, which is what lets JAX's persistent cache keep it between processes.
+    program is traced under :func:`~difffun._errors.checks_already_made`: it carries no
+    host callback, which is what lets JAX's persistent cache (and
+    :mod:`~difffun._engine.programs`) keep it between processes.
     """
+    if checked:
+        return _run_checked(params, v0, drive, duration, n_samples, options, audit)
+    return _run_body(params, v0, drive, duration, n_samples, options, audit, throw,
+                     False)
+
+
+def _run_checked(params, v0, drive, duration, n_samples, options, audit) -> Solution:
+    """The run of checked inputs (no runtime checks; a failure is ``result``)."""
+    with checks_already_made():
+        return _run_body(params, v0, drive, duration, n_samples, options, audit, False,
+                         True)
+
+
+def _run_body(params, v0, drive, duration, n_samples, options, audit, throw, checked):
+    """One run: check (unless ``checked``), integrate, observe at the samples,
+    assemble the Solution."""
     if checked:
         p, v0, st = params, v0, model.initial_statics(params, v0)
     else:
         p, v0, st = check_scenario(params, v0, drive, duration)
     # The sample times are a constant of the program (duration and n_samples are
-    # static). (diffrax still checks the save grid at run time with a host callback,
-    # because it multiplies it by a traced direction; a program with a host callback
-    # is never kept by JAX's persistent compilation cache, so simulate's run is
-    # traced and compiled once per process.)
+    # static), sorted and inside [0, duration] by construction, and so are the
+    # breakpoints (clipped and sorted): diffrax's checks of the save grids hold.
     ts = np.linspace(0.0, duration, n_samples)
-    breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
+    breaks = ascending(jnp.clip(drive.breakpoints(v0), 0.0, duration))
     n_base = drive.initial_state(p, st, v0).shape[0]
     run = _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit)
     result, num_steps, ys, ys_breaks, phases, break_phases, events = run
@@ -456,7 +473,9 @@ def simulate(
         # Eager: raise the documented DifffunInputError before compiling anything, and
         # a SimulationError (not an equinox runtime error) if the solve fails.
         p, v0c, _ = check_scenario(params, v0, drive, duration)
-        sol = _run(p, v0c, drive, duration, n, options, audit, False, True)
+        sol = programs.call(
+            "simulate", _run_checked, p, v0c, drive, duration, n, options, audit
+        )
         if throw:
             raise_if_failed(None, sol.result)
         if not bool(np.all(np.asarray(sol.law_followed))):

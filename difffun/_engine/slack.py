@@ -27,6 +27,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array
 
+from .._laws import ascending
 from .._plant import model
 from .solve import integrate
 
@@ -86,7 +87,7 @@ def slack_intervals(drive, p, st, v0, duration, options, max_intervals: int = 32
             model.linear_tensions(p, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
         )
 
-    breaks = jnp.sort(jnp.clip(drive.breakpoints(v0), 0.0, duration))
+    breaks = ascending(jnp.clip(drive.breakpoints(v0), 0.0, duration))
 
     def left(t, t_end):
         """``t``, or just before the segment's end: the law may jump at a breakpoint,

@@ -11,8 +11,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .._engine import programs
 from .._engine.drives import CapstanKinematics, MotorTorque
 from .._engine.solve import SolverOptions, integrate
+from .._errors import checks_already_made
 from .._laws import AbstractMotionLaw, Kinematics
 from .._plant import model
 from .._plant.params import FunicularParams
@@ -222,12 +224,28 @@ def _residual_parts(theta, data: _Data, s: _Structure):
     return r, (r, ok, pred, ys)
 
 
-@eqx.filter_jit
 def _residuals_and_jacobian(theta, data: _Data, s: _Structure):
     """Residuals r_c (SI units, per channel), and per channel the Gauss–Newton pieces
     J_cᵀr_c and J_cᵀJ_c of the exact Jacobian (forward mode: one tangent per
     coordinate), validity, prediction. Weights are applied outside, so re-estimating
-    a noise level needs no new solve."""
+    a noise level needs no new solve.
+
+    One compiled program per experiment structure (:func:`programs.call`: kept
+    between processes by the command line). Its runtime checks are made before it:
+    the log's times are strictly increasing (``Log``), so diffrax's check of the save
+    grid holds, and a θ that makes the model fail gives ``ok`` False, not an error.
+    """
+    return programs.call(
+        "identify-residuals", _residuals_and_jacobian_of, theta, data, s
+    )
+
+
+def _residuals_and_jacobian_of(theta, data: _Data, s: _Structure):
+    with checks_already_made():
+        return _gauss_newton_pieces(theta, data, s)
+
+
+def _gauss_newton_pieces(theta, data: _Data, s: _Structure):
     jac, (r, ok, pred, ys) = jax.jacfwd(
         lambda th: _residual_parts(th, data, s), has_aux=True
     )(theta)

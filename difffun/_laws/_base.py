@@ -12,6 +12,19 @@ from jaxtyping import Array
 from .._errors import DifffunInputError
 
 
+def ascending(x):
+    """``x`` (a short vector: breakpoints, s) in ascending order, by ranks.
+
+    Not ``jnp.sort``: XLA's sort cannot be serialised on CPU, and the command line
+    keeps compiled runs between processes (``_engine/programs.py``). Quadratic in the
+    length, which is a law's handful of breakpoints."""
+    i = jnp.arange(x.shape[0])
+    earlier = x[None, :] < x[:, None]
+    tie = (x[None, :] == x[:, None]) & (i[None, :] < i[:, None])
+    before = earlier | tie
+    return jnp.zeros_like(x).at[jnp.sum(before, axis=1)].set(x)
+
+
 class Kinematics(NamedTuple):
     """Position (m), speed (m/s), acceleration (m/s²) and jerk (m/s³) at a time."""
 

@@ -9,7 +9,7 @@ import numpy as np
 from jaxtyping import Array
 
 from .._errors import DifffunInputError, _is_concrete, check
-from ._base import AbstractMotionLaw, Kinematics
+from ._base import AbstractMotionLaw, Kinematics, ascending
 
 #: Phase (rad of the damped oscillation) of each impulse of each shaper.
 SHAPER_PHASES: dict[str, tuple[float, ...]] = {
@@ -307,7 +307,7 @@ class InputShaped(AbstractMotionLaw):
         _, start, stretch, _, _ = self._shaping(v0)
         base = self.base.breakpoints(v0)
         # Sorted: the simulation saves the state at the breakpoints.
-        return jnp.sort((start[:, None] + stretch[:, None] * base[None, :]).ravel())
+        return ascending((start[:, None] + stretch[:, None] * base[None, :]).ravel())
 
     def profile(self, t, v0) -> Kinematics:
         v0 = jnp.asarray(v0, dtype=float)

@@ -1,0 +1,242 @@
+"""Compiled programs kept between processes: the command line's warm start.
+
+JAX's persistent compilation cache saves the compilation of a program, but every new
+process still traces and lowers it (for a funicular run, about 2 s of Python on a
+2-core machine, longer than the run). This module keeps the *compiled executable*
+itself, serialised with ``jax.experimental.serialize_executable``, in a folder, keyed
+by everything the program depends on:
+
+* the static part of the arguments (the drive's and law's types and static fields,
+  the run's duration and sample count, the solver options), pickled;
+* the shape and dtype of every array argument (their values are inputs);
+* the versions of difffun (and a hash of its source files), jax, jaxlib, equinox
+  and diffrax, the backend, its devices and the machine's CPU features.
+
+So a second ``difffun simulate`` of any scenario of the same structure (another
+passenger load, another stiffness, ...) loads the executable instead of tracing and
+compiling it. Only programs whose static part pickles to references into difffun
+and the libraries it is built on are kept (a user's own class could change its code
+under the same name); any other is compiled as usual, and so is one whose folder
+entry cannot be read (with a :class:`~difffun.DifffunWarning`; it is rewritten).
+
+The folder is off unless :func:`use_folder` names one; the command line does so with
+its compilation cache (``--no-cache``, ``--cache-dir``, ``DIFFFUN_NO_CACHE``,
+``DIFFFUN_CACHE_DIR``). The library leaves this global choice to the caller.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import pickletools
+import platform
+import warnings
+from collections.abc import Callable
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxlib
+import numpy as np
+from jax.experimental import serialize_executable
+
+from .._errors import DifffunWarning
+from .._io import atomic_write
+from .._version import __version__
+
+__all__ = ["use_folder", "folder", "call"]
+
+_FOLDER: str | None = None
+_JITTED: dict[Callable, Callable] = {}  # each fn's in-process program (folder off)
+_READY: dict[str, tuple] = {}  # path -> (executable, output tree) loaded or compiled
+
+#: Modules a kept program's static part may refer to (by pickle's global references).
+_TRUSTED = ("difffun", "diffrax", "equinox", "optimistix", "lineax", "jax", "jaxlib",
+            "numpy", "builtins", "copyreg", "collections", "functools", "_operator",
+            "operator", "types", "enum")
+
+
+def use_folder(path: str | None) -> None:
+    """Keep compiled programs in ``path`` (created on first use); ``None``: off."""
+    global _FOLDER
+    _FOLDER = None if path is None else os.fspath(path)
+
+
+def folder() -> str | None:
+    """The folder programs are kept in, or ``None`` (off)."""
+    return _FOLDER
+
+
+def call(name: str, fn: Callable, *args):
+    """``fn(*args)``, from the kept executable where there is one.
+
+    ``fn`` must be a pure function of ``args`` (a pytree; arrays are inputs, every
+    other leaf and the tree's structure are part of the program). With the folder off,
+    or a static part that cannot be kept, this is ``eqx.filter_jit(fn)(*args)``
+    compiled in this process.
+    """
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, in_tree = jax.tree_util.tree_flatten(dynamic)
+    key = None if _FOLDER is None else _key(name, static, leaves)
+    if key is None:
+        if fn not in _JITTED:
+            _JITTED[fn] = eqx.filter_jit(fn)
+        return _JITTED[fn](*args)
+
+    path = os.path.join(_FOLDER, f"{name}-{key}.program")
+    loaded = _READY.get(path) or _load(path)
+    if loaded is not None:
+        executable, out_tree = loaded
+        try:
+            outs = executable(*leaves)
+        except jax.errors.JaxRuntimeError as e:
+            _READY.pop(path, None)
+            _warn(path, e)
+        else:
+            _READY[path] = loaded
+            return jax.tree_util.tree_unflatten(out_tree, outs[:-1])
+    return _compile_and_keep(path, key, fn, static, in_tree, leaves)
+
+
+def _compile_and_keep(path, key, fn, static, in_tree, leaves):
+    """Compile ``fn`` for these arguments, run it, and keep the executable at ``path``
+    if it survives the round trip (serialise, load, run, same bits)."""
+    shape = []
+
+    def flat(*xs):
+        out = fn(*eqx.combine(jax.tree_util.tree_unflatten(in_tree, xs), static))
+        # The output's structure, with 0 for every array: pickled beside the program.
+        shape.append(jax.tree_util.tree_map(lambda _: 0, out))
+        # The key as an extra output makes the program's text unique to its key, so
+        # JAX's persistent cache holds no copy of it that this process would load
+        # instead of compiling (an executable loaded from that cache does not survive
+        # being serialised again on CPU: "Function ... not found" when run).
+        return [*jax.tree_util.tree_leaves(out), np.uint32(int(key[:8], 16))]
+
+    compiled = jax.jit(flat).lower(*leaves).compile()
+    # Serialised before its first run: on CPU, running an executable with a sort
+    # makes it unserialisable ("`LessThan` is not serializable").
+    payload = _serialised(compiled, shape[0], path)
+    outs = compiled(*leaves)
+    if payload is not None and _round_trips(payload, leaves, outs, path):
+        os.makedirs(_FOLDER, exist_ok=True)
+        atomic_write(path, lambda tmp: _write_bytes(tmp, payload))
+    out_tree = jax.tree_util.tree_structure(shape[0])
+    _READY[path] = (compiled, out_tree)
+    return jax.tree_util.tree_unflatten(out_tree, outs[:-1])
+
+
+def _serialised(compiled, skeleton, path: str) -> bytes | None:
+    """The bytes kept for an executable, or None (warned) if it cannot be kept."""
+    try:
+        return pickle.dumps((serialize_executable.serialize(compiled),
+                             pickle.dumps(skeleton, protocol=3)))
+    except Exception as e:  # noqa: BLE001 - not kept; compiled in every process
+        _warn(path, e, kept=False)
+        return None
+
+
+def _round_trips(payload: bytes, leaves, outs, path: str) -> bool:
+    """Whether the kept bytes load, run and give the same bits as the original."""
+    try:
+        (blob, in_tree, out_tree), _ = pickle.loads(payload)
+        load = serialize_executable.deserialize_and_load
+        again = load(blob, in_tree, out_tree)(*leaves)
+        if all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
+               for a, b in zip(outs, again, strict=True)):
+            return True
+        e = RuntimeError("its reloaded copy gave other results")
+    except Exception as err:  # noqa: BLE001 - not kept; this run's result stands
+        e = err
+    _warn(path, e, kept=False)
+    return False
+
+
+def _warn(path: str, e: BaseException, kept: bool = True) -> None:
+    what = ("could not be run; compiling it again" if kept
+            else "is not kept (this run's result is unaffected)")
+    warnings.warn(f"difffun: the compiled program {os.path.basename(path)} {what}: "
+                  f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}",
+                  DifffunWarning, stacklevel=4)
+
+
+def _write_bytes(tmp: str, data: bytes) -> None:
+    with open(tmp, "wb") as f:
+        f.write(data)
+
+
+def _load(path: str):
+    """(executable, output tree) from ``path``; None if absent or unreadable."""
+    try:
+        with open(path, "rb") as f:
+            (payload, in_tree, out_tree), skeleton = pickle.load(f)
+        load = serialize_executable.deserialize_and_load
+        executable = load(payload, in_tree, out_tree)
+        return executable, jax.tree_util.tree_structure(pickle.loads(skeleton))
+    except FileNotFoundError:
+        return None
+    except Exception as e:  # noqa: BLE001 - a damaged or foreign entry: recompile it
+        _warn(path, e)
+        return None
+
+
+def _key(name: str, static, leaves) -> str | None:
+    """The program's key, or None where its static part cannot be kept."""
+    try:
+        # Protocol 3 names every class and function it refers to in a GLOBAL opcode
+        # ("module qualname"), which is what the check below reads.
+        blob = pickle.dumps(static, protocol=3)
+    except Exception:  # noqa: BLE001 - a closure, a lambda, ...: compile as usual
+        return None
+    for op, arg, _ in pickletools.genops(blob):
+        module = str(arg).split(" ")[0]
+        if op.name in ("GLOBAL", "INST") and module.split(".")[0] not in _TRUSTED:
+            return None
+    h = hashlib.sha256()
+    h.update(name.encode())
+    h.update(blob)
+    for x in leaves:
+        weak = getattr(x, "weak_type", False)
+        h.update(f"{jnp.shape(x)}{jnp.result_type(x)}{weak};".encode())
+    h.update(_environment())
+    return h.hexdigest()[:32]
+
+
+_ENVIRONMENT: bytes | None = None
+
+
+def _environment() -> bytes:
+    """What every kept program also depends on: versions, source, backend, CPU."""
+    global _ENVIRONMENT
+    if _ENVIRONMENT is None:
+        h = hashlib.sha256()
+        for part in (__version__, jax.__version__, jaxlib.__version__,
+                     eqx.__version__ if hasattr(eqx, "__version__") else "",
+                     getattr(diffrax, "__version__", ""), platform.machine(),
+                     str(jax.config.jax_enable_x64), jax.default_backend(),
+                     repr([d.device_kind for d in jax.devices()]), _cpu_flags()):
+            h.update(f"{part};".encode())
+        package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        for root, dirs, files in sorted(os.walk(package)):
+            dirs.sort()
+            for file in sorted(files):
+                if file.endswith(".py"):
+                    with open(os.path.join(root, file), "rb") as f:
+                        h.update(file.encode())
+                        h.update(f.read())
+        _ENVIRONMENT = h.digest()
+    return _ENVIRONMENT
+
+
+def _cpu_flags() -> str:
+    """The CPU's feature flags (an executable is compiled for them), where readable."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    return line.strip()
+    except OSError:
+        pass
+    return platform.processor()
