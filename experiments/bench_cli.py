@@ -4,6 +4,8 @@ and compilation included), against the issues' time goals.
 Jobs:
 
 * ``simulate``: one scenario file (the identification bed's first plant);
+* ``simulate_A``: the paper preset (a file with ``case = "A"``: its 0.25 m/s² law on
+  car 1, the planner, 24 s);
 * ``reproduce``: the paper's cases A, B, C on the built-in preset;
 * ``identify``: the identification test bed of experiments/identify_wire.py (two 20 s
   logs at 100 Hz written by ``difffun simulate --log --noise --seed`` from a plant with
@@ -11,7 +13,11 @@ Jobs:
 * ``sweep``: case A, cycloidal capstan stop, rtol = atol = 1e-6, a 64 × 16 grid of
   ``wire_length_1`` (stop position) × ``passengers_1`` with the heatmap, goal ≤ 60 s
   (issue 5);
-* ``drive``: case C with a gearbox, the energy-shaping stop controller.
+* ``drive``: case C with a gearbox, the energy-shaping stop controller;
+* ``tune``: 10 gradient steps of the default min-peak problem, case C with 150
+  passengers, no design search, no polish;
+* ``crane``: the slides' first run;
+* ``export``: the paper preset's capstan set-points at a 10 ms cycle, Structured Text.
 
 Each job is timed by wall clock and by the CPU time of the child (user + sys); on a
 shared 2-core machine the wall clock also counts other jobs' load, so the load average
@@ -21,7 +27,7 @@ cache the CLI also keeps its compiled runs, ``kept_programs``), and ``import dif
 is timed alone. The figures are printed and written as JSON.
 
 Usage: python experiments/bench_cli.py [--out experiments/results/bench_cli.json]
-       [--only reproduce,identify,sweep,drive] [--repeat N]
+       [--only simulate,reproduce,identify,...] [--repeat N]
 """
 
 from __future__ import annotations
@@ -56,6 +62,8 @@ rtol = 1e-6
 atol = 1e-6
 max_steps = 100000
 """
+
+PAPER = 'case = "A"\n'  # the paper preset: its 0.25 m/s² law on car 1, 24 s
 
 DRIVE = """\
 case = "C"
@@ -118,8 +126,12 @@ def prepare(root: str) -> dict[str, list[str]]:
     drive_toml = os.path.join(root, "drive.toml")
     with open(drive_toml, "w") as f:
         f.write(DRIVE)
+    paper_toml = os.path.join(root, "paper_A.toml")
+    with open(paper_toml, "w") as f:
+        f.write(PAPER)
     return {
         "simulate": ["simulate", t_toml, "--out", os.path.join(root, "simulate")],
+        "simulate_A": ["simulate", paper_toml, "--out", os.path.join(root, "paper")],
         "reproduce": ["reproduce", "--out", os.path.join(root, "reproduce")],
         "identify": ["identify", *logs, "--scenario", *scen, "--fit", ",".join(FIT),
                      "--out", os.path.join(root, "fit")],
@@ -128,6 +140,11 @@ def prepare(root: str) -> dict[str, list[str]]:
                   os.path.join(root, "sweep"), "--no-progress"],
         "drive": ["drive", drive_toml, "--controller", "energy", "--out",
                   os.path.join(root, "drive")],
+        "tune": ["tune", "--cases", "C", "--loads", "150", "--steps", "10",
+                 "--no-design", "--polish", "0", "--out", os.path.join(root, "tune")],
+        "crane": ["crane", "--run", "1", "--out", os.path.join(root, "crane")],
+        "export": ["export", paper_toml, "--cycle", "0.01", "--format", "st", "--out",
+                   os.path.join(root, "paper_A.st")],
     }
 
 
@@ -135,7 +152,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join("experiments", "results",
                                                   "bench_cli.json"))
-    ap.add_argument("--only", default="simulate,reproduce,identify,sweep,drive")
+    ap.add_argument("--only", default="simulate,simulate_A,reproduce,identify,sweep,"
+                    "drive,tune,crane,export")
     ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args(argv)
     jobs = [j.strip() for j in args.only.split(",") if j.strip()]

@@ -381,7 +381,8 @@ def test_cli_times_match_their_artefact():
         assert _same(got, jobs[job]["wall_s"]), job
     rows = re.findall(r"^\| (\w+) \| ([\d.]+) s \| ([\d.]+) s \|$",
                       _section("## Performance"), flags=re.M)
-    assert [r[0] for r in rows] == ["simulate", "reproduce", "identify", "sweep", "drive"]
+    assert [r[0] for r in rows] == ["simulate", "simulate_A", "reproduce", "identify",
+                                    "sweep", "drive", "tune", "crane", "export"]
     for job, cold, warm in rows:
         assert _same(cold, jobs[job]["cache_cold"]["wall_s"]), job
         assert _same(warm, jobs[job]["cache_warm"]["wall_s"]), job
