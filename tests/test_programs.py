@@ -62,6 +62,17 @@ def test_the_key_holds_the_static_part_and_shapes(folder):
     assert out["n"].shape == (4,)
 
 
+def test_programs_of_other_environments_are_removed(folder):
+    folder.mkdir(parents=True)
+    stale = folder / "t-00000000-0123456789abcdef0123456789abcdef.program"
+    stale.write_bytes(b"a program of an older difffun")
+    other = folder / "notes.txt"
+    other.write_text("not ours")
+    programs.call("t", _scaled, jnp.ones(5), df.ConstantDeceleration(0.25), 3)
+    assert not stale.exists() and other.exists()
+    assert len(list(folder.glob("*.program"))) == 1
+
+
 def test_a_damaged_entry_warns_and_is_compiled_again(folder):
     law = df.ConstantDeceleration(0.25)
     programs.call("t", _scaled, jnp.ones(5), law, 3)

@@ -9,8 +9,10 @@ by everything the program depends on:
 * the static part of the arguments (the drive's and law's types and static fields,
   the run's duration and sample count, the solver options), pickled;
 * the shape and dtype of every array argument (their values are inputs);
-* the versions of difffun (and a hash of its source files), jax, jaxlib, equinox
-  and diffrax, the backend, its devices and the machine's CPU features.
+* the versions of difffun (and a hash of its source files), jax, jaxlib, equinox,
+  diffrax, optimistix, lineax and numpy, the backend, its devices and the machine's
+  CPU features (this "environment" is also in the file name: ``NAME-ENV-KEY.program``;
+  writing a program removes those of other environments, which can never load again).
 
 So a second ``difffun simulate`` of any scenario of the same structure (another
 passenger load, another stiffness, ...) loads the executable instead of tracing and
@@ -26,6 +28,7 @@ its compilation cache (``--no-cache``, ``--cache-dir``, ``DIFFFUN_NO_CACHE``,
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import pickle
@@ -33,12 +36,11 @@ import pickletools
 import platform
 import warnings
 from collections.abc import Callable
+from importlib import metadata
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jaxlib
 import numpy as np
 from jax.experimental import serialize_executable
 
@@ -49,6 +51,9 @@ from .._version import __version__
 __all__ = ["use_folder", "folder", "call"]
 
 _FOLDER: str | None = None
+#: The distributions whose versions every kept program is keyed by.
+_DISTRIBUTIONS = ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "lineax",
+                  "numpy")
 _JITTED: dict[Callable, Callable] = {}  # each fn's in-process program (folder off)
 _READY: dict[str, tuple] = {}  # path -> (executable, output tree) loaded or compiled
 
@@ -85,7 +90,7 @@ def call(name: str, fn: Callable, *args):
             _JITTED[fn] = eqx.filter_jit(fn)
         return _JITTED[fn](*args)
 
-    path = os.path.join(_FOLDER, f"{name}-{key}.program")
+    path = os.path.join(_FOLDER, f"{name}-{_environment().hex()[:8]}-{key}.program")
     loaded = _READY.get(path) or _load(path)
     if loaded is not None:
         executable, out_tree = loaded
@@ -123,6 +128,7 @@ def _compile_and_keep(path, key, fn, static, in_tree, leaves):
     if payload is not None and _round_trips(payload, leaves, outs, path):
         os.makedirs(_FOLDER, exist_ok=True)
         atomic_write(path, lambda tmp: _write_bytes(tmp, payload))
+        _prune()
     out_tree = jax.tree_util.tree_structure(shape[0])
     _READY[path] = (compiled, out_tree)
     return jax.tree_util.tree_unflatten(out_tree, outs[:-1])
@@ -160,6 +166,17 @@ def _warn(path: str, e: BaseException, kept: bool = True) -> None:
     warnings.warn(f"difffun: the compiled program {os.path.basename(path)} {what}: "
                   f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}",
                   DifffunWarning, stacklevel=4)
+
+
+def _prune() -> None:
+    """Remove the kept programs of other environments (an older difffun, JAX, ...):
+    they can never be loaded again, and the folder would only grow."""
+    current = _environment().hex()[:8]
+    for entry in os.listdir(_FOLDER):
+        parts = entry.split("-")
+        if entry.endswith(".program") and len(parts) == 3 and parts[1] != current:
+            with contextlib.suppress(OSError):  # another process may have removed it
+                os.remove(os.path.join(_FOLDER, entry))
 
 
 def _write_bytes(tmp: str, data: bytes) -> None:
@@ -212,9 +229,8 @@ def _environment() -> bytes:
     global _ENVIRONMENT
     if _ENVIRONMENT is None:
         h = hashlib.sha256()
-        for part in (__version__, jax.__version__, jaxlib.__version__,
-                     eqx.__version__ if hasattr(eqx, "__version__") else "",
-                     getattr(diffrax, "__version__", ""), platform.machine(),
+        versions = [metadata.version(d) for d in _DISTRIBUTIONS]
+        for part in (__version__, *versions, platform.machine(),
                      str(jax.config.jax_enable_x64), jax.default_backend(),
                      repr([d.device_kind for d in jax.devices()]), _cpu_flags()):
             h.update(f"{part};".encode())
