@@ -12,12 +12,12 @@ _jax.config.update("jax_enable_x64", True)
 from . import _objectives as objectives  # noqa: E402,F401  (df.objectives)
 from . import export as export  # noqa: E402  (df.export: set points, CasADi)
 from ._plant import model as model  # noqa: E402  (df.model)
-from ._batch.batch import Grid as Grid  # noqa: E402
-from ._batch.batch import SweepTable as SweepTable  # noqa: E402
-from ._batch.batch import compare_tables as compare_tables  # noqa: E402
 from ._batch.batch import fixed_step_deviation as fixed_step_deviation  # noqa: E402
-from ._batch.batch import grid as grid  # noqa: E402
 from ._batch.batch import sweep as sweep  # noqa: E402
+from ._batch.points import Grid as Grid  # noqa: E402
+from ._batch.points import grid as grid  # noqa: E402
+from ._batch.table import SweepTable as SweepTable  # noqa: E402
+from ._batch.table import compare_tables as compare_tables  # noqa: E402
 from ._drive import DriveRun as DriveRun  # noqa: E402
 from ._drive import run_drive as run_drive  # noqa: E402
 from ._engine.audit import Audit as Audit  # noqa: E402

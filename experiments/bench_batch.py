@@ -66,12 +66,17 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _artefact import write_artefact  # noqa: E402
 
 import difffun as df  # noqa: E402
-from _artefact import write_artefact  # noqa: E402
-from difffun._batch import batch as _batch  # noqa: E402  (compile cache, on purpose)
-from difffun import model  # noqa: E402
-from difffun import compare_tables, grid, sweep  # noqa: E402
+from difffun import (  # noqa: E402
+    compare_tables,
+    grid,
+    model,  # noqa: E402
+    sweep,
+)
+from difffun._batch import batch as _batch  # noqa: E402  (its names, on purpose)
+from difffun._batch import dispatch as _dispatch  # noqa: E402  (compile cache, on purpose)
 
 TOL = 1e-6
 OPTS = df.SolverOptions(rtol=TOL, atol=TOL)
@@ -511,7 +516,7 @@ def main(argv=None) -> int:
     if len(devices) > 1:
         n_d = 256 if args.quick else 1024
         for name in _batch.DISPATCHES:
-            _batch._COMPILED.clear()
+            _dispatch._COMPILED.clear()
             dispatch_rows[name] = [sweep_batch("forward", n_d, 1, dispatch=name)]
         for _ in range(1 if args.quick else 3):
             for name in _batch.DISPATCHES:

@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 import difffun as df
-from difffun._batch import batch as _batch  # the engine's internals, on purpose
 from difffun import fixed_step_deviation, grid, sweep
+from difffun._batch import batch as _batch  # the engine's internals, on purpose
+from difffun._batch import dispatch as _dispatch  # its compile caches, on purpose
 from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
 TOL = df.SolverOptions(rtol=1e-9, atol=1e-9, max_steps=20_000)
@@ -106,10 +107,10 @@ def test_vmapped_chunk_equals_a_loop_of_single_points(base, table):
 
 
 def test_new_values_do_not_retrace(base, table):
-    before = _batch._TRACES["count"]
+    before = _dispatch._TRACES["count"]
     shifted = {"wire_length_1": [400.0, 900.0], "passengers_1": [10.0, 75.0]}
     again = sweep(base, grid(shifted), chunk_size=CHUNK)
-    assert _batch._TRACES["count"] == before
+    assert _dispatch._TRACES["count"] == before
     assert again.info["compile_s"] == 0.0
     assert not np.array_equal(
         again["car1_peak_acceleration"], table["car1_peak_acceleration"]
@@ -300,7 +301,7 @@ SHARDING = textwrap.dedent(
     import json, sys
     import jax, numpy as np
     import difffun as df
-    from difffun._batch import batch as _batch  # the engine's internals, on purpose
+    from difffun._batch import dispatch as _dispatch  # its compile cache, on purpose
     from difffun import sweep
 
     assert len(jax.devices()) == 4, jax.devices()
@@ -318,7 +319,7 @@ SHARDING = textwrap.dedent(
     kw = dict(metrics=metrics, dt_save=0.01)
     spmd = sweep(base, pts, chunk_size=16, dispatch="spmd", **kw)
     sharded = sweep(base, pts, chunk_size=16, **kw)
-    _batch._COMPILED.clear()
+    _dispatch._COMPILED.clear()
     single = sweep(base, pts, chunk_size=4, devices=jax.devices()[:1], **kw)
     keys = ("dispatch", "executables", "points_per_device", "chunks", "padded_points")
     print(json.dumps({

@@ -43,7 +43,8 @@ import time
 import jax
 import numpy as np
 
-from .._batch.batch import grid, sweep, sweep_names
+from .._batch.batch import sweep
+from .._batch.points import grid, sweep_names
 from .._errors import DifffunInputError, did_you_mean
 from .._io import OutputSet
 from .._scenario import load_scenario
