@@ -146,3 +146,27 @@ def test_cli_warm_start_loads_the_kept_run(tmp_path):
     assert kept[0].stat().st_mtime_ns == stamp  # loaded, not written again
     for name in ("case_C.csv", "summary.json"):
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
+
+
+def test_the_kept_runs_can_be_turned_off_alone(tmp_path, monkeypatch):
+    """DIFFFUN_NO_PROGRAMS=1 keeps JAX's cache and no compiled runs (the CLI's switch,
+    read in-process; JAX's configuration is not touched)."""
+    import argparse
+    import importlib
+
+    cli_main = importlib.import_module("difffun._cli.main")  # internal: _enable_cache
+    settings = {}
+    monkeypatch.setattr(cli_main.jax.config, "update",
+                        lambda name, value: settings.__setitem__(name, value))
+    monkeypatch.delenv("DIFFFUN_NO_CACHE", raising=False)
+    args = argparse.Namespace(no_cache=False, cache_dir=str(tmp_path / "c"))
+    try:
+        monkeypatch.setenv("DIFFFUN_NO_PROGRAMS", "1")
+        cli_main._enable_cache(args)
+        assert programs.folder() is None
+        assert settings["jax_compilation_cache_dir"] == str(tmp_path / "c")
+        monkeypatch.setenv("DIFFFUN_NO_PROGRAMS", "0")
+        cli_main._enable_cache(args)
+        assert programs.folder() == str(tmp_path / "c" / "programs")
+    finally:
+        programs.use_folder(None)

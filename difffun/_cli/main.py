@@ -358,8 +358,9 @@ def _global_options(parser) -> None:
     parser.add_argument("--debug", action="store_true",
                         help="show the traceback of an unexpected error")
     parser.add_argument("--no-cache", action="store_true",
-                        help="do not use JAX's persistent compilation cache (also: "
-                        "DIFFFUN_NO_CACHE=1)")
+                        help="do not use JAX's persistent compilation cache nor the "
+                        "kept compiled runs (also: DIFFFUN_NO_CACHE=1; "
+                        "DIFFFUN_NO_PROGRAMS=1 turns off the kept runs alone)")
     parser.add_argument("--cache-dir", default=None, metavar="DIR",
                         help="the compilation cache folder (also: DIFFFUN_CACHE_DIR; "
                         "default: $XDG_CACHE_HOME/difffun/jax or ~/.cache/difffun/jax)")
@@ -378,8 +379,10 @@ def _enable_cache(args) -> None:
         folder = os.path.join(base, "difffun", "jax")
     jax.config.update("jax_compilation_cache_dir", folder)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    # Beside it, the compiled runs themselves (no tracing on a warm start).
-    programs.use_folder(os.path.join(folder, "programs"))
+    # Beside it, the compiled runs themselves (no tracing on a warm start), unless
+    # DIFFFUN_NO_PROGRAMS=1 (JAX's cache alone).
+    if os.environ.get("DIFFFUN_NO_PROGRAMS", "") in ("", "0"):
+        programs.use_folder(os.path.join(folder, "programs"))
 
 
 def main(argv: list[str] | None = None) -> int:
