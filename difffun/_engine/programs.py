@@ -34,6 +34,9 @@ import os
 import pickle
 import pickletools
 import platform
+import subprocess
+import sys
+import tempfile
 import warnings
 from collections.abc import Callable
 from importlib import metadata
@@ -107,7 +110,8 @@ def call(name: str, fn: Callable, *args):
 
 def _compile_and_keep(path, key, fn, static, in_tree, leaves):
     """Compile ``fn`` for these arguments, run it, and keep the executable at ``path``
-    if it survives the round trip (serialise, load, run, same bits)."""
+    if it survives the round trip (serialised, loaded and run in a fresh process: the
+    same bits). The check costs a Python start and a JAX import, once per program."""
     shape = []
 
     def flat(*xs):
@@ -125,8 +129,8 @@ def _compile_and_keep(path, key, fn, static, in_tree, leaves):
     # makes it unserialisable ("`LessThan` is not serializable").
     payload = _serialised(compiled, shape[0], path)
     outs = compiled(*leaves)
+    os.makedirs(_FOLDER, exist_ok=True)
     if payload is not None and _round_trips(payload, leaves, outs, path):
-        os.makedirs(_FOLDER, exist_ok=True)
         atomic_write(path, lambda tmp: _write_bytes(tmp, payload))
         _prune()
     out_tree = jax.tree_util.tree_structure(shape[0])
@@ -144,19 +148,48 @@ def _serialised(compiled, skeleton, path: str) -> bytes | None:
         return None
 
 
+#: What a fresh process runs to check a program before it is kept: load the
+#: serialised executable, run it on the same inputs, read back every output and compare
+#: bits. A fresh process, because a program can run in the process that compiled it
+#: and still crash (segfault) when loaded and run in another: seen with the crane's
+#: run, whose first output could not be read back in a new process.
+_CHECK = """
+import pickle, sys
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+from jax.experimental import serialize_executable
+with open(sys.argv[1], "rb") as f:
+    (blob, in_tree, out_tree), _ = pickle.loads(f.read())
+with open(sys.argv[2], "rb") as f:
+    inputs, expected = pickle.load(f)
+outs = serialize_executable.deserialize_and_load(blob, in_tree, out_tree)(*inputs)
+same = all(np.array_equal(np.asarray(a), b, equal_nan=True)
+           for a, b in zip(outs, expected, strict=True))
+sys.exit(0 if same else 3)
+"""
+
+
 def _round_trips(payload: bytes, leaves, outs, path: str) -> bool:
-    """Whether the kept bytes load, run and give the same bits as the original."""
-    try:
-        (blob, in_tree, out_tree), _ = pickle.loads(payload)
-        load = serialize_executable.deserialize_and_load
-        again = load(blob, in_tree, out_tree)(*leaves)
-        if all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
-               for a, b in zip(outs, again, strict=True)):
-            return True
-        e = RuntimeError("its reloaded copy gave other results")
-    except Exception as err:  # noqa: BLE001 - not kept; this run's result stands
-        e = err
-    _warn(path, e, kept=False)
+    """Whether the kept bytes load, run and give the same bits in a fresh process."""
+    with tempfile.TemporaryDirectory(dir=_FOLDER) as tmp:
+        program = os.path.join(tmp, "program")
+        data = os.path.join(tmp, "data")
+        _write_bytes(program, payload)
+        _write_bytes(data, pickle.dumps(([np.asarray(x) for x in leaves],
+                                         [np.asarray(x) for x in outs])))
+        try:
+            proc = subprocess.run([sys.executable, "-c", _CHECK, program, data],
+                                  capture_output=True, text=True, timeout=300)
+        except (OSError, subprocess.SubprocessError) as err:
+            _warn(path, err, kept=False)
+            return False
+    if proc.returncode == 0:
+        return True
+    why = ("its copy in a fresh process gave other results" if proc.returncode == 3
+           else f"its copy in a fresh process failed (exit {proc.returncode}): "
+           + (proc.stderr.strip().splitlines() or [""])[-1])
+    _warn(path, RuntimeError(why), kept=False)
     return False
 
 
