@@ -177,8 +177,8 @@ def main(argv=None) -> int:
             cold = cli(commands[job], cache)
             warm_runs = [cli(commands[job], cache) for _ in range(2)]
             warm = min(warm_runs, key=lambda r: r["wall_s"])
-            kept = sorted(os.listdir(os.path.join(cache, "programs"))) if os.path.isdir(
-                os.path.join(cache, "programs")) else []
+            kept_dir = os.path.join(cache, "programs")
+            kept = sorted(os.listdir(kept_dir)) if os.path.isdir(kept_dir) else []
             results[job] = {"runs": runs, **fastest, "cache_cold": cold,
                             "cache_warm": warm, "cache_warm_runs": warm_runs,
                             "kept_programs": [k.split("-")[0] for k in kept]}

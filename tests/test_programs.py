@@ -111,7 +111,7 @@ def test_the_checked_run_has_no_host_callback_and_matches_the_checked_run():
 
     text = jax.jit(run).lower(dynamic).as_text()
     assert "callback" not in text
-    with_checks = engine._run(*args, False, False)
+    with_checks = engine._run(*args, False)
     assert "callback" in jax.jit(
         lambda d: engine._run_body(*eqx.combine(d, static), False, False)
     ).lower(dynamic).as_text()  # the test would see a callback if there were one

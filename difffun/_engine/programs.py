@@ -268,13 +268,12 @@ def _environment() -> bytes:
                      repr([d.device_kind for d in jax.devices()]), _cpu_flags()):
             h.update(f"{part};".encode())
         package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        for root, dirs, files in sorted(os.walk(package)):
-            dirs.sort()
-            for file in sorted(files):
-                if file.endswith(".py"):
-                    with open(os.path.join(root, file), "rb") as f:
-                        h.update(file.encode())
-                        h.update(f.read())
+        for root, _, files in sorted(os.walk(package)):
+            for file in sorted(f for f in files if f.endswith(".py")):
+                path = os.path.join(root, file)
+                h.update(os.path.relpath(path, package).encode())
+                with open(path, "rb") as f:
+                    h.update(f.read())
         _ENVIRONMENT = h.digest()
     return _ENVIRONMENT
 

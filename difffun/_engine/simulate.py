@@ -138,23 +138,18 @@ def _run(
     options: SolverOptions,
     audit: bool,
     throw: bool,
-    checked: bool = False,
 ) -> Solution:
-    """One run, compiled: :func:`_run_body`.
-
-    ``checked``: the scenario was already checked eagerly (by ``simulate``), so the
-    program is traced under :func:`~difffun._errors.checks_already_made`: it carries no
-    host callback, which is what lets JAX's persistent cache (and
-    :mod:`~difffun._engine.programs`) keep it between processes.
-    """
-    if checked:
-        return _run_checked(params, v0, drive, duration, n_samples, options, audit)
+    """One run of possibly traced inputs, compiled, with its checks at run time
+    (:func:`_run_body`)."""
     return _run_body(params, v0, drive, duration, n_samples, options, audit, throw,
                      False)
 
 
 def _run_checked(params, v0, drive, duration, n_samples, options, audit) -> Solution:
-    """The run of checked inputs (no runtime checks; a failure is ``result``)."""
+    """The run of inputs that ``simulate`` checked eagerly: traced under
+    :func:`~difffun._errors.checks_already_made`, so it carries no host callback,
+    which is what lets JAX's persistent cache and :mod:`~difffun._engine.programs`
+    keep it between processes (a failure is ``result``)."""
     with checks_already_made():
         return _run_body(params, v0, drive, duration, n_samples, options, audit, False,
                          True)
@@ -188,7 +183,7 @@ def _run_body(params, v0, drive, duration, n_samples, options, audit, throw, che
         )
     slack = None
     if p.tension_only:
-        slack = slack_intervals(drive, p, st, v0, duration, options)
+        slack = slack_intervals(drive, p, st, v0, duration, options, breaks)
     return _to_solution(
         ts, motion, jerk, p, v0, drive.end_time(v0), breaks, impulses, energy,
         result, num_steps, slack, jnp.all(followed), events,

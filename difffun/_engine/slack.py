@@ -27,7 +27,6 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array
 
-from .._laws import ascending
 from .._plant import model
 from .solve import integrate
 
@@ -69,13 +68,17 @@ class SlackIntervals(eqx.Module):
         return out
 
 
-def slack_intervals(drive, p, st, v0, duration, options, max_intervals: int = 32):
-    """Locate the slack intervals of both wires over [0, duration] (see module doc)."""
+def slack_intervals(drive, p, st, v0, duration, options, breaks,
+                    max_intervals: int = 32):
+    """Locate the slack intervals of both wires over [0, duration] (see module doc).
+
+    ``breaks``: the run's breakpoints (s), in ascending order inside [0, duration]."""
     stop = jax.lax.stop_gradient
     # Forward-only: cut every derivative into the loop (a while_loop has no reverse
     # mode), including the ones closed over through the drive, params and statics.
-    arrays, static = eqx.partition((drive, p, st, v0), eqx.is_inexact_array)
-    drive, p, st, v0 = eqx.combine(jax.tree_util.tree_map(stop, arrays), static)
+    arrays, static = eqx.partition((drive, p, st, v0, breaks), eqx.is_inexact_array)
+    drive, p, st, v0, breaks = eqx.combine(
+        jax.tree_util.tree_map(stop, arrays), static)
     y0 = drive.initial_state(p, st, v0)
 
     def field(t, y, args):
@@ -86,8 +89,6 @@ def slack_intervals(drive, p, st, v0, duration, options, max_intervals: int = 32
         return jnp.stack(
             model.linear_tensions(p, st, m.s, m.vs, m.x1, m.v1, m.x2, m.v2)
         )
-
-    breaks = ascending(jnp.clip(drive.breakpoints(v0), 0.0, duration))
 
     def left(t, t_end):
         """``t``, or just before the segment's end: the law may jump at a breakpoint,

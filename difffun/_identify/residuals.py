@@ -242,13 +242,9 @@ def _residuals_and_jacobian(theta, data: _Data, s: _Structure):
 
 def _residuals_and_jacobian_of(theta, data: _Data, s: _Structure):
     with checks_already_made():
-        return _gauss_newton_pieces(theta, data, s)
-
-
-def _gauss_newton_pieces(theta, data: _Data, s: _Structure):
-    jac, (r, ok, pred, ys) = jax.jacfwd(
-        lambda th: _residual_parts(th, data, s), has_aux=True
-    )(theta)
+        jac, (r, ok, pred, ys) = jax.jacfwd(
+            lambda th: _residual_parts(th, data, s), has_aux=True
+        )(theta)
     jac = jnp.where(ok, jac, 0.0)
     grad = jnp.einsum("cnp,cn->cp", jac, r)
     info = jnp.einsum("cnp,cnq->cpq", jac, jac)
