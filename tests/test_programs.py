@@ -85,6 +85,22 @@ def test_a_damaged_entry_warns_and_is_compiled_again(folder):
     assert entry.read_bytes() != b"not a program"  # rewritten
 
 
+def test_an_unusable_folder_warns_and_the_run_stands(tmp_path):
+    """The folder is a cache: a path under a file is reported, not an error."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    programs.use_folder(blocker / "programs")
+    programs._READY.clear()
+    try:
+        with pytest.warns(df.DifffunWarning, match="is not kept"):
+            law = df.ConstantDeceleration(0.25)
+            out = programs.call("t", _scaled, jnp.ones(5), law, 3)
+    finally:
+        programs.use_folder(None)
+        programs._READY.clear()
+    np.testing.assert_array_equal(out["y"], np.full(5, 0.75))
+
+
 class _UserLaw(df.ConstantDeceleration):
     """A class outside difffun: its code may change under the same name."""
 

@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import serialize_executable
 
-from .._errors import DifffunWarning
+from .._errors import DifffunInputError, DifffunWarning
 from .._io import atomic_write
 from .._version import __version__
 
@@ -129,10 +129,14 @@ def _compile_and_keep(path, key, fn, static, in_tree, leaves):
     # makes it unserialisable ("`LessThan` is not serializable").
     payload = _serialised(compiled, shape[0], path)
     outs = compiled(*leaves)
-    os.makedirs(_FOLDER, exist_ok=True)
-    if payload is not None and _round_trips(payload, leaves, outs, path):
-        atomic_write(path, lambda tmp: _write_bytes(tmp, payload))
-        _prune()
+    if payload is not None:
+        try:  # the folder is a cache: if it cannot be written, this run's result stands
+            os.makedirs(_FOLDER, exist_ok=True)
+            if _round_trips(payload, leaves, outs, path):
+                atomic_write(path, lambda tmp: _write_bytes(tmp, payload))
+                _prune()
+        except (OSError, DifffunInputError) as e:  # (the writer's unwritable path)
+            _warn(path, e, kept=False)
     out_tree = jax.tree_util.tree_structure(shape[0])
     _READY[path] = (compiled, out_tree)
     return jax.tree_util.tree_unflatten(out_tree, outs[:-1])
@@ -219,14 +223,14 @@ def _write_bytes(tmp: str, data: bytes) -> None:
 
 def _load(path: str):
     """(executable, output tree) from ``path``; None if absent or unreadable."""
+    if not os.path.isfile(path):  # not kept yet (or the folder is not usable)
+        return None
     try:
         with open(path, "rb") as f:
             (payload, in_tree, out_tree), skeleton = pickle.load(f)
         load = serialize_executable.deserialize_and_load
         executable = load(payload, in_tree, out_tree)
         return executable, jax.tree_util.tree_structure(pickle.loads(skeleton))
-    except FileNotFoundError:
-        return None
     except Exception as e:  # noqa: BLE001 - a damaged or foreign entry: recompile it
         _warn(path, e)
         return None
