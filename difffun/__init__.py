@@ -13,6 +13,8 @@ from . import _objectives as objectives  # noqa: E402,F401  (df.objectives)
 from . import export as export  # noqa: E402  (df.export: set points, CasADi)
 from ._plant import model as model  # noqa: E402  (df.model)
 from ._batch.batch import fixed_step_deviation as fixed_step_deviation  # noqa: E402
+from ._batch.dispatch import clear_caches as clear_caches  # noqa: E402
+from ._batch.plan import DISPATCHES as SWEEP_DISPATCHES  # noqa: E402,F401
 from ._batch.batch import sweep as sweep  # noqa: E402
 from ._batch.points import Grid as Grid  # noqa: E402
 from ._batch.points import grid as grid  # noqa: E402

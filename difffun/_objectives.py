@@ -42,7 +42,11 @@ METRIC_UNITS: dict[str, str] = {
     "car1_residual_amplitude": "m",
     "car2_residual_amplitude": "m",
 }
+"""Unit of every scalar metric of :func:`metrics` and :func:`sweep` (m/s², m/s³, N,
+m)."""
 METRIC_NAMES: tuple[str, ...] = tuple(METRIC_UNITS)
+"""The scalar metrics of :func:`metrics` and :func:`sweep`, in table order (units:
+:data:`METRIC_UNITS`)."""
 
 #: A car counts as stopped at the end of the run when its law's manoeuvre is over by
 #: then and its speed at the last sample is below this, m/s. Stopped runs of the paper

@@ -58,8 +58,6 @@ __all__ = [
     "paper_scenario",
 ]
 
-#: TOML law kinds: kind -> (class, {parameter: (unit, default)}). A default of None
-#: means the key is required (for ``input_shaped``: unless ``span`` is given).
 LAW_KINDS: dict[str, tuple[type, dict[str, tuple[str, object]]]] = {
     "constant_deceleration": (ConstantDeceleration, {"deceleration": ("m/s^2", 0.25)}),
     "cycloidal": (Cycloidal, {"duration": ("s", 12.0)}),
@@ -107,6 +105,8 @@ LAW_KINDS: dict[str, tuple[type, dict[str, tuple[str, object]]]] = {
         },
     ),
 }
+"""TOML law kinds: kind → (class, {parameter: (unit, default)}); a default of None
+means the key is required."""
 # input_shaped keys that describe the span explicitly (the alternative to span).
 _SPAN_KEYS = (
     "stiffness_length",

@@ -75,8 +75,6 @@ from difffun import (  # noqa: E402
     model,  # noqa: E402
     sweep,
 )
-from difffun._batch import batch as _batch  # noqa: E402  (its names, on purpose)
-from difffun._batch import dispatch as _dispatch  # noqa: E402  (compile cache, on purpose)
 
 TOL = 1e-6
 OPTS = df.SolverOptions(rtol=TOL, atol=TOL)
@@ -515,11 +513,11 @@ def main(argv=None) -> int:
     dispatch_rows: dict = {}
     if len(devices) > 1:
         n_d = 256 if args.quick else 1024
-        for name in _batch.DISPATCHES:
-            _dispatch._COMPILED.clear()
+        for name in df.SWEEP_DISPATCHES:
+            df.clear_caches()
             dispatch_rows[name] = [sweep_batch("forward", n_d, 1, dispatch=name)]
         for _ in range(1 if args.quick else 3):
-            for name in _batch.DISPATCHES:
+            for name in df.SWEEP_DISPATCHES:
                 dispatch_rows[name].append(
                     sweep_batch("forward", n_d, 1, dispatch=name)
                 )

@@ -49,12 +49,8 @@ import jax  # noqa: E402
 
 import difffun as df  # noqa: E402
 from _artefact import write_artefact  # noqa: E402
-from difffun._identify.logs import correction_basis, smoothing_spline  # noqa: E402  (benchmarked internals)
 
-try:
-    from difffun import identify  # noqa: E402
-except ImportError:  # pragma: no cover - until difffun/__init__.py exports it
-    from difffun import identify  # noqa: E402
+from difffun import identify  # noqa: E402
 
 TOL = 1e-8
 OFFSET = ("car1_position", "car2_position")
@@ -82,11 +78,6 @@ class _Piecewise:
             d = d * u + k * c[k]
         return v, d
 
-    def samples(self, t, nu):
-        from difffun._identify.logs import _eval_np  # benchmarked internal
-
-        return _eval_np(np.asarray(self.x), self.c, np.asarray(t), nu)
-
 
 class SciPyExperiment:
     """One log as a NumPy/SciPy model: rim angle = ∫(smoothed speed + correction)."""
@@ -98,25 +89,20 @@ class SciPyExperiment:
         self.channels = list(log.names)
         if spacing is None:
             self.channels.remove("capstan_speed")
-        fit = smoothing_spline(log.t, log["capstan_speed"])
-        self.base = _Piecewise(fit.x, fit.integral_coefficients())  # angle, rad
-        if spacing is None:
-            self.cb, self.cbasis = np.array([0.0, log.duration]), np.zeros((1, 5, 0))
-        else:
-            self.cb, self.cbasis = correction_basis(
-                log.duration, spacing, integrate=True
-            )
+        # difffun's own smoothed input and correction basis (the public law that
+        # identify() builds), so that both sides fit the same problem
+        law, _ = df.SmoothingSplineLaw.from_speed(
+            log.t, log["capstan_speed"], 1.0, correction=spacing
+        )
+        self.base = _Piecewise(np.asarray(law.breaks), np.asarray(law.coefs))  # rad
+        self.cb = np.asarray(law.corr_breaks)
+        self.cbasis = np.asarray(law.corr_basis)
         self.K = self.cbasis.shape[2]
         self.unit = noise["capstan_speed"]
         self.w = np.array([1.0 / noise[c] for c in self.channels])
         self.y = np.stack([log[c] for c in self.channels])
         # input samples at the log times: angle, speed, acceleration
-        self.base_s = np.stack([self.base.samples(log.t, nu) for nu in range(3)])
-        from difffun._identify.logs import _eval_np  # benchmarked internal
-
-        self.corr_s = np.stack(
-            [_eval_np(self.cb, self.cbasis, log.t, nu) for nu in range(3)]
-        )
+        self.base_s, self.corr_s = law.samples(log.t)
 
     def residuals(self, values: dict, corr: np.ndarray, method="RK45"):
         q = dict(self.p, **values)

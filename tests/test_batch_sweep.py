@@ -276,7 +276,7 @@ def test_cli_sweep_writes_csv_summary_and_heatmaps(tmp_path, table):
 @pytest.mark.parametrize(
     "grid_args, message",
     [
-        (["--grid", "wire_lenght_1=39:1283:64"], "unknown name 'wire_lenght_1'"),
+        (["--grid", "wire_lenght_1=39:1283:64"], "unknown sweep name 'wire_lenght_1'"),
         (["--grid", "passengers_1=0:150:0"], "N must be >= 1"),
         (["--grid", "passengers_1=0:150"], "a range is START:STOP:N"),
         (["--grid", "passengers_1=0:150:x"], "N must be a whole number"),
@@ -588,3 +588,16 @@ def test_sweep_figures_draw_one_metric_into_a_given_axes(tmp_path, base, table):
     assert sum(a.axison for a in f3.axes) == len(sub.metrics)
     with pytest.raises(ValueError, match="'car1_stop' is not a metric"):
         plotting.plot_sweep_metric(sub, "car1_stop")
+
+
+def test_clear_caches_forgets_the_compiled_sweeps(base, table):
+    """df.clear_caches() empties the executables and chunk functions that sweep keeps
+    (the last test of this file: the others share the compiled chunk)."""
+    assert len(_dispatch._COMPILED) > 0
+    assert _dispatch._chunk_function.cache_info().currsize > 0
+    df.clear_caches()
+    assert len(_dispatch._COMPILED) == 0
+    for f in (_dispatch._chunk_function, _dispatch._spmd_chunk_function,
+              _dispatch._problem_function):
+        assert f.cache_info().currsize == 0
+    assert set(df.SWEEP_DISPATCHES) == {"per_device", "spmd"}

@@ -215,7 +215,7 @@ def sweep(
             compiled per-point estimate (``memory_analysis``).
         devices: the devices of the 1-D mesh each chunk is split over (default:
             ``jax.devices()``, every device of every process).
-        dispatch: how the devices run their shards (:data:`DISPATCHES`).
+        dispatch: how the devices run their shards (:data:`~difffun.SWEEP_DISPATCHES`).
             ``"per_device"`` (default): every device runs the same single-device
             program on its shard; results are bit-identical whatever the number of
             devices (for the same points per device); one compile per device.

@@ -28,6 +28,20 @@ _COMPILED: collections.OrderedDict = collections.OrderedDict()  # LRU of executa
 _COMPILED_MAX = 128  # (plan, device or mesh, lanes) entries
 
 
+def clear_caches() -> None:
+    """Forget the compiled sweep programs that difffun keeps in this process.
+
+    :func:`~difffun.sweep` keeps the executables it compiled (up to 128, per plan,
+    device and chunk width) and the jitted chunk functions, so that a second sweep of
+    the same shape runs without compiling. This frees them; the next sweep compiles
+    again. JAX's own caches (of every ``jax.jit`` function, yours too) are left
+    alone: ``jax.clear_caches()`` clears those.
+    """
+    _COMPILED.clear()
+    for f in (_chunk_function, _spmd_chunk_function, _problem_function):
+        f.cache_clear()
+
+
 def _local_chunk(plan: _Plan):
     """One device's share of a chunk, as a traceable function of (base, values)."""
 

@@ -36,11 +36,11 @@ SAMPLES_PER_STEP = 16
 #: (the fast engine then takes its peaks along the steps instead), s.
 CORE_DT_SAVE = 0.01
 
-#: How :func:`sweep` runs a chunk on several devices: ``"per_device"`` (the default;
-#: every device runs the same single-device program, bit-identical across device
-#: counts, one compile per device) or ``"spmd"`` (one ``shard_map`` program over the
-#: mesh, one compile; agrees to ~1e-11 relative).
 DISPATCHES: tuple[str, ...] = ("per_device", "spmd")
+"""How :func:`sweep` runs a chunk on several devices (public as
+``difffun.SWEEP_DISPATCHES``): ``"per_device"`` (default; bit-identical across
+device counts, one compile per device) or ``"spmd"`` (one ``shard_map`` program, one
+compile; agrees to ~1e-11 relative)."""
 
 #: The chunk functions' status codes: a point's :class:`~difffun.RESULTS` member as its
 #: index in this table (by name). A solver failure not named here is ``"nonfinite"``,

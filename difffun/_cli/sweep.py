@@ -44,8 +44,8 @@ import jax
 import numpy as np
 
 from .._batch.batch import sweep
-from .._batch.points import grid, sweep_names
-from .._errors import DifffunInputError, did_you_mean
+from .._batch.points import grid
+from .._errors import DifffunInputError
 from .._io import OutputSet
 from .._scenario import load_scenario
 from ..plotting import plot_sweep, save_figure
@@ -190,21 +190,7 @@ def main(args) -> int:
     """Run ``difffun sweep`` for parsed ``args``; returns the exit code."""
     t0 = time.perf_counter()
     axes = parse_grid(args.grid)
-
-
-
-
-    base = load_scenario(args.scenario)
-    known = sweep_names(base)
-    for name in axes:
-        if name not in known:
-
-            hint = did_you_mean(name, known)
-            raise DifffunInputError(
-                f"grid axis: unknown name {name!r}{hint} (parameters, initial_speed, "
-                + (", ".join(n for n in known if n.startswith("law.")) or "no law.*")
-                + ")"
-            )
+    base = load_scenario(args.scenario)  # sweep() checks the axis names
     metrics = None
     if args.metrics:
         metrics = [m.strip() for m in args.metrics.split(",") if m.strip()]

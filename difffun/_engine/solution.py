@@ -17,7 +17,6 @@ from .._plant.params import FunicularParams
 
 __all__ = ["Solution", "COLUMNS"]
 
-#: Column names of every trajectory file (model.md), in order. SI units.
 COLUMNS: tuple[str, ...] = (
     "t",
     "capstan_angle",
@@ -33,6 +32,8 @@ COLUMNS: tuple[str, ...] = (
     "wire2_tension",
     "motor_torque",
 )
+"""Column names of every trajectory file, in order (time s, positions m, speeds m/s,
+accelerations m/s², tensions N, torque N·m; see :data:`COLUMN_UNITS`)."""
 
 COLUMN_UNITS: dict[str, str] = {
     "t": "s",
@@ -49,6 +50,7 @@ COLUMN_UNITS: dict[str, str] = {
     "wire2_tension": "N",
     "motor_torque": "N m",
 }
+"""Unit of every trajectory column of :data:`COLUMNS` (SI)."""
 
 
 class Solution(eqx.Module):

@@ -21,7 +21,6 @@ def _f64(x) -> Array:
     return jnp.asarray(x, dtype=jnp.float64)
 
 
-#: Unit of every field, for docs and error messages.
 PARAM_UNITS: dict[str, str] = {
     "car_mass": "kg",
     "passenger_mass": "kg",
@@ -41,6 +40,8 @@ PARAM_UNITS: dict[str, str] = {
     "gravity": "m/s^2",
     "friction_velocity_scale": "m/s",
 }
+"""Unit of every :class:`FunicularParams` field (SI; used in docs and error
+messages)."""
 
 #: Plant options (issues 7 and 14) that replace() accepts besides the parameters.
 PLANT_OPTIONS = (
@@ -343,12 +344,13 @@ def check_names(names, what: str = "parameter") -> None:
             )
 
 
-#: The paper's three cases: (wire_length_1 m, wire_length_2 m, initial speed m/s).
 CASES: dict[str, tuple[float, float, float]] = {
     "A": (1283.0, 39.0, -3.0),
     "B": (39.0, 1283.0, 3.0),
     "C": (661.0, 661.0, 3.0),
 }
+"""The paper's three cases: name → (wire_length_1 m, wire_length_2 m, initial speed
+m/s); :func:`paper_case` builds them."""
 
 
 def paper(**changes) -> FunicularParams:
