@@ -14,8 +14,14 @@ rtol = atol = 1e-6, Tsit5, final state only), in one process, interleaved:
 With ``--devices N`` (N CPU devices, one per core) the two vmaps get their batch
 sharded over the devices (``jax.jit`` partitions the vmapped loop; the loop runs
 until every lane is done) and the sweep shards its chunks, so each uses every core.
+A fourth row, ``vmap_array_one_device``, is plain ``jax.jit(jax.vmap(df.simulate))``
+on an unsharded batch (what a user gets without sharding: device 0 only).
 
-Usage: python experiments/bench_scalar_state.py [--n 1024] [--repeat 3] [--devices N]
+Every round times each way once, in turn; a ratio is reported from the best times
+(``ratios``) and round by round (``ratios_per_round``, with their median), since the
+machine's noise within one run can halve a round's rate.
+
+Usage: python experiments/bench_scalar_state.py [--n 1024] [--repeat 7] [--devices N]
        [--out experiments/results/bench_scalar_state.json]
 """
 
@@ -80,7 +86,7 @@ def vmap_scalar(batch, v0, law):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1024)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--devices", type=int, default=1,
                     help="CPU devices to split the host into (before JAX starts)")
     ap.add_argument("--out", default=os.path.join("experiments", "results",
@@ -90,18 +96,24 @@ def main(argv=None) -> int:
     law = df.Cycloidal(12.0)
     loads = np.linspace(0.0, 150.0, args.n)
     batch = p.replace(passengers_1=jnp.asarray(loads))
+    batches = {}
     devices = jax.devices()
     if len(devices) > 1:  # shard the batched field over every device
+        batches["vmap_array_one_device"] = batch
         mesh = jax.sharding.Mesh(np.asarray(devices), ("b",))
         spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("b"))
         batch = batch.replace(passengers_1=jax.device_put(batch.passengers_1, spec))
+    batches.update(vmap_array=batch, vmap_scalar=batch)
     base = df.Scenario(p, v0, law, on="capstan", options=OPTS)
     fns = {"vmap_array": vmap_array(batch, v0, law),
            "vmap_scalar": vmap_scalar(batch, v0, law)}
+    if len(devices) > 1:
+        fns["vmap_array_one_device"] = vmap_array(batches["vmap_array_one_device"],
+                                                  v0, law)
     out = {}
     for name, f in fns.items():
         t0 = time.perf_counter()
-        x, steps = jax.block_until_ready(f(batch))
+        x, steps = jax.block_until_ready(f(batches[name]))
         out[name] = {"compile_s": time.perf_counter() - t0, "times_s": [],
                      "mean_steps": float(np.mean(steps)), "car2_position": np.asarray(x)}
     t0 = time.perf_counter()
@@ -110,8 +122,8 @@ def main(argv=None) -> int:
                     "mean_steps": float(tab.info["mean_steps"]),
                     "car2_position": -np.asarray(tab["car2_stop_distance"])}
     for r in range(args.repeat):  # interleaved: the machine may be shared
-        b = batch.replace(car_mass=12_000.0 + r + 1)
         for name, f in fns.items():
+            b = batches[name].replace(car_mass=12_000.0 + r + 1)
             t0 = time.perf_counter()
             jax.block_until_ready(f(b))
             out[name]["times_s"].append(time.perf_counter() - t0)
@@ -131,16 +143,23 @@ def main(argv=None) -> int:
         print(f"{name:12s} {rows[name]['sims_per_s']:9.0f} sims/s  compile "
               f"{r['compile_s']:5.1f} s  steps {r['mean_steps']:.0f}  |dx2| "
               f"{rows[name]['max_abs_diff_car2_position_m']:.1e} m")
-    ratios = {"sweep_over_vmap_array": rows["sweep"]["sims_per_s"]
-              / rows["vmap_array"]["sims_per_s"],
-              "sweep_over_vmap_scalar": rows["sweep"]["sims_per_s"]
-              / rows["vmap_scalar"]["sims_per_s"],
-              "vmap_scalar_over_vmap_array": rows["vmap_scalar"]["sims_per_s"]
-              / rows["vmap_array"]["sims_per_s"]}
-    print({k: round(v, 2) for k, v in ratios.items()})
+    sw = out["sweep"]["times_s"]
+    ratios, per_round = {}, {}
+    for name in fns:
+        ratios[f"sweep_over_{name}"] = (rows["sweep"]["sims_per_s"]
+                                        / rows[name]["sims_per_s"])
+        per_round[f"sweep_over_{name}"] = [a / b for a, b in
+                                           zip(out[name]["times_s"], sw, strict=True)]
+    ratios["vmap_scalar_over_vmap_array"] = (rows["vmap_scalar"]["sims_per_s"]
+                                             / rows["vmap_array"]["sims_per_s"])
+    median = {k: float(np.median(v)) for k, v in per_round.items()}
+    print("ratios of the best times:", {k: round(v, 2) for k, v in ratios.items()})
+    for k, v in per_round.items():
+        print(f"  {k} per round: {[round(x, 2) for x in v]} (median {median[k]:.2f})")
     write_artefact(args.out, {"n": args.n, "rtol": TOL, "devices": len(jax.devices()),
                               "load_average": os.getloadavg(), "rows": rows,
-                              "ratios": ratios})
+                              "ratios": ratios, "ratios_per_round": per_round,
+                              "median_ratio_per_round": median})
     print(f"wrote {args.out}")
     return 0
 
