@@ -375,6 +375,9 @@ def test_drive_cli_writes_summary_and_figures(tmp_path, run_cli):
     rc, _, err = run_cli(["drive", str(toml), "--controller", "pi", "--out", str(out)])
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
+    gearbox = summary["plant_options"]["gearbox"]
+    assert gearbox["kind"] == "Gearbox" and gearbox["ratio"] == 40.0
+    assert summary["plant_options"]["friction_model"] == "tanh"
     d = summary["drive"]
     for key in ("motor_peak_torque", "motor_rms_torque", "peak_power", "energy_drawn",
                 "energy_regenerated", "mesh_peak_tangential_force", "mesh_peak_axial_force",

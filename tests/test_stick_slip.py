@@ -252,6 +252,10 @@ def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
     assert events["static_friction"] == 0.01 and events["count"] >= 1
     assert len(events["time"]) == events["count"]
     assert summary["units"]["friction_events"]["time"] == "s"
+    # the summary says which friction model ran (the parameters alone do not)
+    assert summary["plant_options"]["friction_model"] == "stick_slip"
+    assert summary["plant_options"]["static_friction"] is None
+    assert summary["units"]["plant_options"]["slack_force_scale"] == "N"
     capsys.readouterr()
     toml.write_text('[params]\nfriction_model = "coulomb"\n')
     assert main(["simulate", str(toml), "--out", str(tmp_path / "bad")]) == 2

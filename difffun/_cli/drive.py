@@ -67,6 +67,7 @@ def _summary(run, sc) -> dict:
         },
         "initial_speed": float(sc.initial_speed),
         "params": sc.params.to_dict(),
+        "plant_options": sc.params.options_dict(),
         **run.tracking(),
     }
     if run.solution.slack is not None:

@@ -113,7 +113,9 @@ def _units() -> dict:
     return {"metrics": dict(METRIC_UNITS), "params": dict(PARAM_UNITS),
             "initial_speed": "m/s", "torque_impulses": {"t": "s",
                                                         "torque_impulse": "N m s"},
-            "columns": dict(COLUMN_UNITS)}
+            "columns": dict(COLUMN_UNITS),
+            "plant_options": {"static_friction": "-", "slack_force_scale": "N",
+                              "track": {"chainage": "m", "slope_angle": "rad"}}}
 
 
 def _stopped(sol) -> dict:
@@ -153,6 +155,10 @@ def _run_and_write(
         "params": {name: sc.params.to_dict() for name, sc in named_scenarios.items()}
         if len(named_scenarios) > 1
         else first.params.to_dict(),
+        "plant_options": {name: sc.params.options_dict()
+                          for name, sc in named_scenarios.items()}
+        if len(named_scenarios) > 1
+        else first.params.options_dict(),
         "initial_speed": {name: float(sc.initial_speed) for name, sc in named_scenarios.items()},
         "torque_impulses": {name: _impulses(sol) for name, sol in solutions.items()},
         "units": _units(),

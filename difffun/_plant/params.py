@@ -194,8 +194,35 @@ class FunicularParams(eqx.Module):
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, float]:
-        """Plain-float dict of every field (for JSON); needs concrete values."""
+        """Plain-float dict of every parameter of :meth:`field_names` (for JSON); needs
+        concrete values. The plant options are in :meth:`options_dict`."""
         return {name: float(getattr(self, name)) for name in self.field_names()}
+
+    def options_dict(self) -> dict:
+        """The plant options as JSON values, so that a results file says which model
+        ran: ``friction_model``, ``static_friction`` (μ_s, -; None = rolling_friction),
+        ``tension_only``, ``slack_force_scale`` (N), and ``track`` / ``gearbox`` as
+        None or ``{"kind": class name, field: value or list}`` (chainage m, slope
+        angle rad; gearbox ratio -, efficiency -, inertias kg m²). Needs concrete
+        values."""
+
+        def module(m):
+            if m is None:
+                return None
+            out = {"kind": type(m).__name__}
+            for f in dataclasses.fields(m):
+                out[f.name] = np.asarray(getattr(m, f.name), dtype=float).tolist()
+            return out
+
+        mu_s = self.static_friction
+        return {
+            "friction_model": self.friction_model,
+            "static_friction": None if mu_s is None else float(mu_s),
+            "tension_only": bool(self.tension_only),
+            "slack_force_scale": float(self.slack_force_scale),
+            "track": module(self.track),
+            "gearbox": module(self.gearbox),
+        }
 
     def validate(self, *, scalar: bool = False) -> FunicularParams:
         """Check every value; return the (checked) parameters.
