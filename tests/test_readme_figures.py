@@ -268,13 +268,17 @@ def test_throughput_figures_match_their_artefacts():
     fw = doc["batches"]["forward"]["1024"]
     m = re.search(r"batch 1024: ([\d,]+) sims/s adaptive with the default `per_device` "
                   r"dispatch against ([\d,]+) for `vmap\(simulate\)` in the same table row "
-                  r"\(([\d.]+)×\), and ([\d,]+) sims/s \(([\d,]+) with `spmd`\)", text)
+                  r"\(([\d.]+)×; by the wall-clock time of the whole `sweep` call, with "
+                  r"its host-side planning and table, ([\d,]+) sims/s, ([\d.]+)×\), and "
+                  r"([\d,]+) sims/s \(([\d,]+) with `spmd`\)", text)
     assert m, "the throughput sentence changed: update this test"
     assert _same_int(m[1], fw["sweep"]["sims_per_s"])
     assert _same_int(m[2], fw["core"]["sims_per_s"])
     assert _same(m[3], fw["sweep"]["sims_per_s"] / fw["core"]["sims_per_s"])
-    assert _same_int(m[4], doc["dispatch_1024"]["per_device"]["sims_per_s"])
-    assert _same_int(m[5], doc["dispatch_1024"]["spmd"]["sims_per_s"])
+    assert _same_int(m[4], 1024 / fw["sweep"]["wall_s"])
+    assert _same(m[5], 1024 / fw["sweep"]["wall_s"] / fw["core"]["sims_per_s"])
+    assert _same_int(m[6], doc["dispatch_1024"]["per_device"]["sims_per_s"])
+    assert _same_int(m[7], doc["dispatch_1024"]["spmd"]["sims_per_s"])
     m = re.search(r"Fixed steps \(0\.1 s\): ([\d,]+) sims/s; the planner ([\d,]+) sims/s "
                   r"\(against ([\d,]+) for `vmap\(plan\)`\); SciPy RK45's loop ([\d.]+) "
                   r"sims/s \(so (\d+)× for the adaptive sweep\), RK45 over 2 processes "
@@ -331,6 +335,15 @@ def test_scalar_state_figures_match_their_artefacts():
     assert _same_int(sc2, two["vmap_scalar"]["sims_per_s"])
     assert _same_int(sw2, two["sweep"]["sims_per_s"])
     assert _same(r3, two["sweep"]["sims_per_s"] / two["vmap_array"]["sims_per_s"])
+    m = re.search(r"Plain `vmap\(simulate\)` left on one device of that host does "
+                  r"better than sharded, ([\d,]+) sims/s, and the sweep is ([\d.]+)× "
+                  r"that \(median of the rounds ([\d.]+)×\)", text)
+    assert m, "the unsharded-vmap sentence changed: update this test"
+    one_dev = _artefact("bench_scalar_state_2_devices.json")
+    assert _same_int(m.group(1), two["vmap_array_one_device"]["sims_per_s"])
+    assert _same(m.group(2), one_dev["ratios"]["sweep_over_vmap_array_one_device"])
+    assert _same(m.group(3),
+                 one_dev["median_ratio_per_round"]["sweep_over_vmap_array_one_device"])
 
 
 _PERF_ROW = r"^\| {} \| ([\d.]+) ms(?: \(compile ([\d.]+) s\))? \| ([\d.]+) ms \(([\d.]+)×\) \| ([\d.]+) ms \(([\d.]+)×\) \| ([\d.]+) ms \(([\d.]+)×\) \|"
