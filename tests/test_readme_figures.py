@@ -268,8 +268,9 @@ def test_throughput_figures_match_their_artefacts():
     fw = doc["batches"]["forward"]["1024"]
     m = re.search(r"batch 1024: ([\d,]+) sims/s adaptive with the default `per_device` "
                   r"dispatch against ([\d,]+) for `vmap\(simulate\)` in the same table row "
-                  r"\(([\d.]+)×; by the wall-clock time of the whole `sweep` call, with "
-                  r"its host-side planning and table, ([\d,]+) sims/s, ([\d.]+)×\), and "
+                  r"\(([\d.]+)×; by the wall-clock time of the whole `sweep` call, "
+                  r"with its host-side planning and table, ([\d,]+) sims/s, "
+                  r"([\d.]+)×\), and "
                   r"([\d,]+) sims/s \(([\d,]+) with `spmd`\)", text)
     assert m, "the throughput sentence changed: update this test"
     assert _same_int(m[1], fw["sweep"]["sims_per_s"])
