@@ -41,11 +41,13 @@ limits but not the LP's margins is asked only to get no worse there.
 
 Method, part 4: the same SLP with the law on the capstan's rim (``on="capstan"``), a
 3.5 s ramp-in and 8.5 s ramp-down start, 150 weights (``--capstan-coefficients``), at
-T = 12 s. Imposing the law on car 1 fixes car 1's jerk but hands car 2 the capstan's
-jerk; on the capstan both cars are shaped through their wires, and the fine weights
-let the law cancel the ring of the start.
+T = 12 s, on samples every 5 ms with the limits tightened by 0.3%
+(``--capstan-dt-save``, ``--capstan-guard``; part 3: 10 ms and 1%). Imposing the law
+on car 1 fixes car 1's jerk but hands car 2 the capstan's jerk; on the capstan both
+cars are shaped through their wires, and the fine weights let the law cancel the ring
+of the start.
 
-Every figure is measured by simulation at a 10 ms grid.
+Every figure is measured by simulation at a 10 ms grid (and checked at 1 ms).
 
 Parts 1-2 use 30 coefficients (``--coefficients``), part 3 uses 20
 (``--comfort-coefficients``). Parts 1-2 are ``df.tune_stop`` (the pipeline of
@@ -124,6 +126,11 @@ def main(argv=None) -> int:
                     help="part 4: B-spline coefficients of the capstan law")
     ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[12.0],
                     help="part 4: the fixed law durations T (s) the SLP is run at")
+    ap.add_argument("--capstan-dt-save", type=float, default=0.005,
+                    help="part 4: the SLP's sample interval, s (part 3: 10 ms)")
+    ap.add_argument("--capstan-guard", type=float, default=0.003,
+                    help="part 4: the SLP's tightening of the acceleration and jerk "
+                         "limits (part 3: 0.01)")
     ap.add_argument("--cases", default="ABC", help="part 1: the cases, e.g. C or ABC")
     ap.add_argument("--slp-polish", type=int, default=15,
                     help="minimax SLP iterations after the gradient tuning (parts 1-2)")
@@ -202,7 +209,7 @@ def main(argv=None) -> int:
                                   title="case A, 150 passengers: paper's law vs tuned")
     if 2 in parts:
         study["one_law"], _, _ = min_peak("ABC", "one law")
-    def shortest(on, coefficients, durations):
+    def shortest(on, coefficients, durations, **slp):
         """Part 3 (law on car 1) or 4 (law on the capstan): df.shortest_stop at each
         duration, the shortest feasible kept."""
         scen = scenarios("ABC")
@@ -210,7 +217,8 @@ def main(argv=None) -> int:
         runs = []
         for T in durations:
             res3 = df.shortest_stop(scen, on=on, coefficients=coefficients,
-                                    durations=(T,), iterations=args.slp_iterations)
+                                    durations=(T,), iterations=args.slp_iterations,
+                                    **slp)
             last = [h for h in res3.history if h["accepted"]][-1]
             runs.append({"law": res3.law, "start_law": res3.start, "T": T,
                          "distance": res3.value,
@@ -251,7 +259,11 @@ def main(argv=None) -> int:
                                           args.stop_durations)
     if 4 in parts:
         study["shortest_stop_capstan"] = shortest(
-            "capstan", args.capstan_coefficients, args.capstan_stop_durations)
+            "capstan", args.capstan_coefficients, args.capstan_stop_durations,
+            dt_save=args.capstan_dt_save, guard=args.capstan_guard)
+        study["runs"]["4"].update(coefficients=args.capstan_coefficients,
+                                  dt_save=args.capstan_dt_save,
+                                  guard=args.capstan_guard)
     write_json(path, study)
     write_artefact(args.artefact, study)
     print(f"wrote {args.out} and {args.artefact}")

@@ -128,8 +128,7 @@ def test_casadi_translations_of_the_rarer_primitives():
     y = np.array([0.0, 1.0, -0.5, 3.0, 0.0, 3.0])
     to_bool = lambda t, s, pp: 1e5 * (s.x1 - 0.25).astype(bool).astype(float)  # noqa: E731
     drive = df.MotorTorque(to_bool)
-    from difffun._plant import model
-    st = model.initial_statics(p, 3.0)
+    st = df.initial_statics(p, 3.0)
     ref = np.asarray(drive.vector_field(0.0, y, p, st, 3.0))
     np.testing.assert_allclose(replay(to_bool, y), ref, rtol=1e-12)
     table = jnp.array([1.0, 2.0, 3.0])

@@ -77,7 +77,7 @@ def test_trajectories_and_logs_write_mat_with_units(tmp_path):
     read_log checks; `difffun simulate --format mat --log X.mat` writes both."""
     import json
 
-    from difffun._cli import main
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
     scen = tmp_path / "c.toml"
     scen.write_text('case = "C"\n[law]\nkind = "cycloidal"\nduration = 6.0\non = "capstan"\n'
@@ -104,7 +104,7 @@ def test_trajectories_and_logs_write_mat_with_units(tmp_path):
 
 
 def test_cli_columns_mapping_errors_are_one_line_exit_2(tmp_path, capsys):
-    from difffun._cli import main
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
     log = tmp_path / "plc.csv"
     log.write_text("time,v1\n0,3\n1,2.9\n")
@@ -121,7 +121,7 @@ def test_cli_columns_mapping_errors_are_one_line_exit_2(tmp_path, capsys):
 
 
 def test_csv_outputs_carry_a_units_file_that_read_log_checks(tmp_path):
-    from difffun._cli import main
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
     scen = tmp_path / "c.toml"
     scen.write_text('case = "C"\n[law]\nkind = "cycloidal"\nduration = 6.0\non = "capstan"\n'
@@ -151,7 +151,7 @@ def test_parquet_logs_and_trajectories_round_trip_with_units(tmp_path):
     pa = pytest.importorskip("pyarrow")  # in the test extra; optional for users
     import pyarrow.parquet as pq
 
-    from difffun._cli import main
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
     log = _log()
     path = tmp_path / "bed.parquet"
@@ -228,7 +228,7 @@ def test_parquet_without_pyarrow_names_the_extra(tmp_path, monkeypatch):
         _log().to_csv(tmp_path / "x.parquet")
     assert list(tmp_path.iterdir()) == []
     # the CLI says so before the run: exit 2, one line, nothing written
-    from difffun._cli import main
+    from difffun._cli import main  # the CLI entry point, run in-process (on purpose)
 
     scen = tmp_path / "c.toml"
     scen.write_text('case = "C"\n')

@@ -67,6 +67,7 @@ def test_failure_while_rendering_replaces_nothing(earlier_results, monkeypatch):
     def broken(*a, **k):
         raise RuntimeError("figure failed")
 
+    # the CLI's own module, on purpose: its figure step made to fail
     monkeypatch.setattr(sys.modules["difffun._cli.main"], "plot_solution", broken)
     rc = main(["simulate", str(sc), "--out", str(out)])
     assert rc == 1  # an internal error, not bad input: one line, exit 1
@@ -180,6 +181,7 @@ def test_unexpected_errors_are_one_line_exit_1_and_debug_shows_them(
     def broken(*a, **k):
         raise ValueError("boom inside")
 
+    # the CLI's own module, on purpose: its figure step made to fail
     monkeypatch.setattr(sys.modules["difffun._cli.main"], "plot_solution", broken)
     assert main(["simulate", str(sc), "--out", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
