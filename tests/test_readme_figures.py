@@ -347,6 +347,21 @@ def test_scalar_state_figures_match_their_artefacts():
                  one_dev["median_ratio_per_round"]["sweep_over_vmap_array_one_device"])
 
 
+def test_before_and_after_sweep_ratios_match_their_artefact():
+    doc = _artefact("bench_sweep_vs_vmap.json")
+    text = _flat("## Sweeps at scale")
+    m = re.search(r"before \((\w+)\) the sweep's best run time gave ([\d.]+)× "
+                  r"`vmap\(simulate\)` and its wall-clock ([\d.]+)×, after ([\d.]+)× "
+                  r"and ([\d.]+)×", text)
+    assert m, "the before/after sentence changed: update this test"
+    before, after = doc["trees"]
+    assert before["commit"].startswith(m[1])
+    assert _same(m[2], before["ratio_best_run_time"])
+    assert _same(m[3], before["ratio_best_wall"])
+    assert _same(m[4], after["ratio_best_run_time"])
+    assert _same(m[5], after["ratio_best_wall"])
+
+
 _PERF_ROW = r"^\| {} \| ([\d.]+) ms(?: \(compile ([\d.]+) s\))? \| ([\d.]+) ms \(([\d.]+)×\) \| ([\d.]+) ms \(([\d.]+)×\) \| ([\d.]+) ms \(([\d.]+)×\) \|"
 
 
