@@ -10,6 +10,10 @@ imposed on car 1 through the paper's planner; metrics over the whole 24 s run.
 3. The shortest comfortable stop: peak car acceleration ≤ 0.5 m/s² and peak jerk
    ≤ 1 m/s³ in all nine scenarios.
 4. The same with the law imposed on the capstan instead of car 1.
+5. Problem 2 (one law for all nine) with the law imposed on the capstan: the minimax
+   SLP (``df.polish_min_peak(on="capstan")``) from part 4's law, which is feasible
+   for it (13.1 m ≤ 18 m, residual 4.2 mm), the residual limit tightened by
+   ``--capstan-residual-guard`` for the SLP so that the 1 ms check holds.
 
 Method, parts 1 and 2: a forward-only search over a small family of designed
 deceleration shapes (a fast start, optionally ZV-shaped at a wire-span frequency and
@@ -54,7 +58,7 @@ Parts 1-2 use 30 coefficients (``--coefficients``), part 3 uses 20
 ``difffun tune``), part 3 is ``df.shortest_stop`` (``difffun tune --problem
 shortest-stop``); the LPs use SciPy's HiGHS (SciPy comes with jax).
 
-Usage: python experiments/tune_deceleration.py [--parts 1,2,3,4] [--cases ABC]
+Usage: python experiments/tune_deceleration.py [--parts 1,2,3,4,5] [--cases ABC]
        [--steps N] [--coefficients N] [--slp-polish N] [--out DIR]
 Writes DIR/study.json, the before/after figure for case A and convergence plots.
 """
@@ -118,7 +122,7 @@ def main(argv=None) -> int:
     ap.add_argument("--artefact", default=os.path.join("experiments", "results",
                                                        "tune_deceleration.json"),
                     help="the committed result JSON (with provenance) the README quotes")
-    ap.add_argument("--parts", default="1,2,3,4")
+    ap.add_argument("--parts", default="1,2,3,4,5")
     ap.add_argument("--stop-durations", type=float, nargs="+", default=[12.0, 13.0],
                     help="part 3: the fixed law durations T (s) the SLP is run at")
     ap.add_argument("--slp-iterations", type=int, default=40)
@@ -126,6 +130,10 @@ def main(argv=None) -> int:
                     help="part 4: B-spline coefficients of the capstan law")
     ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[12.0],
                     help="part 4: the fixed law durations T (s) the SLP is run at")
+    ap.add_argument("--capstan-polish", type=int, default=40,
+                    help="part 5: minimax SLP iterations of the capstan law")
+    ap.add_argument("--capstan-residual-guard", type=float, default=0.01,
+                    help="part 5: the SLP's tightening of the 5 mm residual limit")
     ap.add_argument("--capstan-dt-save", type=float, default=0.005,
                     help="part 4: the SLP's sample interval, s (part 3: 10 ms)")
     ap.add_argument("--capstan-guard", type=float, default=0.003,
@@ -141,7 +149,7 @@ def main(argv=None) -> int:
     study = {"steps": args.steps, "coefficients": n, "learning_rate": args.learning_rate,
              "law": "free_form_stop", "per_case": {}, "one_law": None, "shortest_stop": None}
     path = os.path.join(args.out, "study.json")
-    if parts != {1, 2, 3, 4} and os.path.exists(args.artefact):  # keep the parts not run now
+    if parts != {1, 2, 3, 4, 5} and os.path.exists(args.artefact):  # keep the others
         import json
 
         with open(args.artefact) as f:
@@ -254,6 +262,32 @@ def main(argv=None) -> int:
             "slp_runs": [{k: v for k, v in r.items() if k not in ("law", "start_law")}
                          for r in runs]}
 
+    def one_law_capstan(start):
+        """Part 5: one law for all nine on the capstan, polished from ``start`` (part
+        4's result)."""
+        scen = scenarios("ABC")
+        law, on = df.law_from_table(start["law"])
+        s_w, _ = worst_metrics(law, scen, on=on)
+        t0 = time.perf_counter()
+        res = df.polish_min_peak(law, scen, on=on, iterations=args.capstan_polish,
+                                 radius=0.1,
+                                 max_residual=5e-3 * (1 - args.capstan_residual_guard))
+        wall = time.perf_counter() - t0
+        w, _ = worst_metrics(res.law, scen, on=on)
+        fine, _ = worst_metrics(res.law, scen, on=on, dt=0.001, tol=1e-9)
+        ok, ok_fine = per_case_w(w), per_case_w(fine)
+        print(f"one law on the capstan: start {s_w['peak_car_acceleration']:.4f} -> "
+              f"{w['peak_car_acceleration']:.4f} m/s^2, stop "
+              f"{w['stop_distance']:.3f} m, min T {w['min_tension']:.0f} N, residual {1e3 * w['residual']:.2f} mm, "
+              f"feasible {ok}, {wall:.0f} s; at 1 ms / 1e-9: "
+              f"{fine['peak_car_acceleration']:.4f} m/s^2, residual "
+              f"{1e3 * fine['residual']:.2f} mm, feasible {ok_fine}", flush=True)
+        return {"wall_time_s": wall, "feasible": ok, "on": on,
+                "method": "part 4's law + minimax SLP",
+                "law": df.law_to_table(res.law, on),
+                "start_worst": s_w, "tuned_worst": w, "fine_check": fine,
+                "fine_check_feasible": ok_fine, "polish_history": res.history}
+
     if 3 in parts:
         study["shortest_stop"] = shortest("car1", args.comfort_coefficients,
                                           args.stop_durations)
@@ -264,6 +298,10 @@ def main(argv=None) -> int:
         study["runs"]["4"].update(coefficients=args.capstan_coefficients,
                                   dt_save=args.capstan_dt_save,
                                   guard=args.capstan_guard)
+    if 5 in parts:
+        study["one_law_capstan"] = one_law_capstan(study["shortest_stop_capstan"])
+        study["runs"]["5"].update(slp_polish=args.capstan_polish,
+                                  residual_guard=args.capstan_residual_guard)
     write_json(path, study)
     write_artefact(args.artefact, study)
     print(f"wrote {args.out} and {args.artefact}")
