@@ -111,6 +111,30 @@ def test_tuning_table_matches_its_artefact():
             assert _same(text, value, scale), (name, text, value / scale)
 
 
+def test_one_law_on_the_capstan_matches_its_artefact():
+    doc = _artefact("tune_deceleration.json")
+    part = doc["one_law_capstan"]
+    assert part["feasible"] and part["fine_check_feasible"] and part["on"] == "capstan"
+    text = _flat("## Tuning")
+    m = re.search(r"\| one law, all nine, on the capstan \(`--parts 5`\) \| – \| "
+                  r"([\d.]+) m/s² \(part 4's law\) \| – \| \*\*([\d.]+) m/s²\*\* / "
+                  r"([\d.]+) m / ([\d.]+) kN / ([\d.]+) mm \| (\d+) s \|", text)
+    assert m, "the capstan one-law row changed: update this test"
+    w = part["tuned_worst"]
+    assert _same(m[1], part["start_worst"]["peak_car_acceleration"])
+    assert _same(m[2], w["peak_car_acceleration"]) and _same(m[3], w["stop_distance"])
+    assert _same(m[4], w["min_tension"], 1e3) and _same(m[5], w["residual"], 1e-3)
+    assert _same(m[6], part["wall_time_s"])
+    m = re.search(r"the one law reaches ([\d.]+) m/s², and ([\d.]+) m/s² with a "
+                  r"([\d.]+) mm residual at 1 ms / rtol 1e-9 \(feasible\); no jerk "
+                  r"limit in this problem \(its peak jerk is ([\d.]+) m/s³\)", text)
+    assert m, "the capstan one-law sentence changed: update this test"
+    f = part["fine_check"]
+    assert _same(m[1], w["peak_car_acceleration"])
+    assert _same(m[2], f["peak_car_acceleration"]) and _same(m[3], f["residual"], 1e-3)
+    assert _same(m[4], w["peak_jerk"])
+
+
 def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     doc = _artefact("tune_deceleration.json")
     text = _flat("## Tuning")
