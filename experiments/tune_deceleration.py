@@ -11,8 +11,9 @@ imposed on car 1 through the paper's planner; metrics over the whole 24 s run.
    ≤ 1 m/s³ in all nine scenarios.
 4. The same with the law imposed on the capstan instead of car 1.
 5. Problem 2 (one law for all nine) with the law imposed on the capstan: the minimax
-   SLP (``df.polish_min_peak(on="capstan")``) from part 4's law, which is feasible
-   for it (13.1 m ≤ 18 m, residual 4.2 mm), the residual limit tightened by
+   SLP (``df.polish_min_peak(on="capstan")``) from part 4's law stretched to
+   T = 12.5 s (``--capstan-one-law-duration``; feasible for this problem: 13.6 m
+   ≤ 18 m, residual 4.3 mm), the residual limit tightened by
    ``--capstan-residual-guard`` for the SLP so that the 1 ms check holds.
 
 Method, parts 1 and 2: a forward-only search over a small family of designed
@@ -132,6 +133,8 @@ def main(argv=None) -> int:
                     help="part 4: the fixed law durations T (s) the SLP is run at")
     ap.add_argument("--capstan-polish", type=int, default=40,
                     help="part 5: minimax SLP iterations of the capstan law")
+    ap.add_argument("--capstan-one-law-duration", type=float, default=12.5,
+                    help="part 5: part 4's law stretched in time to this duration, s")
     ap.add_argument("--capstan-residual-guard", type=float, default=0.01,
                     help="part 5: the SLP's tightening of the 5 mm residual limit")
     ap.add_argument("--capstan-dt-save", type=float, default=0.005,
@@ -267,6 +270,11 @@ def main(argv=None) -> int:
         4's result)."""
         scen = scenarios("ABC")
         law, on = df.law_from_table(start["law"])
+        # The same shape stretched to the duration T: a FreeFormStop's distance is
+        # proportional to its duration at a given shape and speed.
+        T0 = float(law.end_time(3.0))
+        law = df.FreeFormStop(law.coefficients,
+                              float(law.distance) * args.capstan_one_law_duration / T0)
         s_w, _ = worst_metrics(law, scen, on=on)
         t0 = time.perf_counter()
         res = df.polish_min_peak(law, scen, on=on, iterations=args.capstan_polish,
@@ -283,6 +291,7 @@ def main(argv=None) -> int:
               f"{fine['peak_car_acceleration']:.4f} m/s^2, residual "
               f"{1e3 * fine['residual']:.2f} mm, feasible {ok_fine}", flush=True)
         return {"wall_time_s": wall, "feasible": ok, "on": on,
+                "stop_duration_s": float(res.law.end_time(3.0)),
                 "method": "part 4's law + minimax SLP",
                 "law": df.law_to_table(res.law, on),
                 "start_worst": s_w, "tuned_worst": w, "fine_check": fine,
@@ -301,6 +310,7 @@ def main(argv=None) -> int:
     if 5 in parts:
         study["one_law_capstan"] = one_law_capstan(study["shortest_stop_capstan"])
         study["runs"]["5"].update(slp_polish=args.capstan_polish,
+                                  duration=args.capstan_one_law_duration,
                                   residual_guard=args.capstan_residual_guard)
     write_json(path, study)
     write_artefact(args.artefact, study)
