@@ -192,20 +192,61 @@ def checks_already_made():
     makes every process recompile the run. Without them the program is the same
     arithmetic (a check that cannot fail selects ``x``).
 
-    Equinox reads its ``EQX_ON_ERROR`` setting from a module global at trace time;
-    this sets that global for the duration of the block and restores it. If a later
-    equinox moves it, the block changes nothing (the programs keep their callbacks and
-    are recompiled per process), and ``tests/test_programs.py`` fails.
+    Equinox reads its ``EQX_ON_ERROR`` setting from a module global at trace time,
+    inside its jitted ``branched_error_if_impl_jit``, whose trace cache does not key on
+    it: a check traced before (with its callback) would be handed back inside the
+    block, and a check traced inside the block (without) would be handed to a later
+    trace outside it, silently dropping its runtime error. So the block sets that
+    global *and* routes equinox's checks through a second jitted copy of the same
+    function, with a trace cache of its own, and restores both after. If a later
+    equinox moves either, the block changes nothing (the programs keep their callbacks
+    and are recompiled per process), and ``tests/test_programs.py`` fails.
     """
-    if not hasattr(_eqx_errors, "EQX_ON_ERROR"):  # pragma: no cover - equinox moved it
-        yield
+    global _CHECKED_ERROR_IF
+    if not (hasattr(_eqx_errors, "EQX_ON_ERROR")
+            and hasattr(_eqx_errors, "branched_error_if_impl_jit")
+            and hasattr(_eqx_errors, "branched_error_if_impl")):  # pragma: no cover
+        yield  # equinox moved them: nothing is changed
         return
-    before = _eqx_errors.EQX_ON_ERROR
+    if _CHECKED_ERROR_IF is None:
+        # A function of its own: equinox caches one jitted function per wrapped
+        # function, so jitting the same branched_error_if_impl would share its cache.
+        def checked_impl(*args, **kwargs):
+            return _eqx_errors.branched_error_if_impl(*args, **kwargs)
+
+        _CHECKED_ERROR_IF = eqx.filter_jit(checked_impl)
+    before = (_eqx_errors.EQX_ON_ERROR, _eqx_errors.branched_error_if_impl_jit)
     _eqx_errors.EQX_ON_ERROR = "nan"
+    _eqx_errors.branched_error_if_impl_jit = _CHECKED_ERROR_IF
+    _CHECKS_MADE[0] += 1
     try:
         yield
     finally:
-        _eqx_errors.EQX_ON_ERROR = before
+        _CHECKS_MADE[0] -= 1
+        _eqx_errors.EQX_ON_ERROR, _eqx_errors.branched_error_if_impl_jit = before
+
+
+#: equinox's jitted check body used inside :func:`checks_already_made` (its own
+#: trace cache; made at first use).
+_CHECKED_ERROR_IF = None
+
+
+#: How many :func:`checks_already_made` blocks are open (see :func:`checks_made`).
+_CHECKS_MADE = [0]
+
+
+def checks_made() -> bool:
+    """Whether the code being traced runs inside :func:`checks_already_made`.
+
+    Besides equinox's check body (rerouted by the block), diffrax's ``diffeqsolve``
+    is jitted, and its trace cache keys on the vector field: today a fresh closure per
+    run, so traces made inside and outside the block never meet, but a stable one
+    would share them. :func:`~difffun._engine.solve.integrate` therefore gives a solve
+    traced inside the block its own term type
+    (:class:`~difffun._engine.solve.CheckedODETerm`), so that the two are cached apart
+    whatever the vector field.
+    """
+    return _CHECKS_MADE[0] > 0
 
 
 def is_check_failure(exc: BaseException) -> bool:

@@ -125,12 +125,19 @@ def test_the_checked_run_has_no_host_callback_and_matches_the_checked_run():
     def run(d):
         return engine._run_checked(*eqx.combine(d, static))
 
+    def unchecked_text():
+        return jax.jit(
+            lambda d: engine._run_body(*eqx.combine(d, static), False, False)
+        ).lower(dynamic).as_text()
+
+    # Traced with its checks first: equinox's and diffrax's trace caches must not hand
+    # that trace (with callbacks) to the checked program, nor the checked trace back
+    # to a later unchecked one (which would drop its runtime errors).
+    assert "callback" in unchecked_text()  # the test sees a callback where there is one
     text = jax.jit(run).lower(dynamic).as_text()
     assert "callback" not in text
+    assert "callback" in unchecked_text()
     with_checks = engine._run(*args, False)
-    assert "callback" in jax.jit(
-        lambda d: engine._run_body(*eqx.combine(d, static), False, False)
-    ).lower(dynamic).as_text()  # the test would see a callback if there were one
     checked = jax.jit(run)(dynamic)
     # The same arithmetic; the checks change XLA's fusions, so the last bits may move.
     for name in ("car1_position", "car2_acceleration", "motor_torque"):
