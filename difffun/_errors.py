@@ -198,9 +198,12 @@ def checks_already_made():
     block, and a check traced inside the block (without) would be handed to a later
     trace outside it, silently dropping its runtime error. So the block sets that
     global *and* routes equinox's checks through a second jitted copy of the same
-    function, with a trace cache of its own, and restores both after. If a later
-    equinox moves either, the block changes nothing (the programs keep their callbacks
-    and are recompiled per process), and ``tests/test_programs.py`` fails.
+    function, with a trace cache of its own, and restores both after. (diffrax's
+    jitted ``diffeqsolve`` keys its cache on the vector field, a fresh closure per
+    run, so its traces inside and outside the block never meet;
+    ``tests/test_programs.py`` traces both orders and would see them meet.) If a later
+    equinox moves either name, the block changes nothing (the programs keep their
+    callbacks and are recompiled per process), and that test fails.
     """
     global _CHECKED_ERROR_IF
     if not (hasattr(_eqx_errors, "EQX_ON_ERROR")
@@ -218,35 +221,15 @@ def checks_already_made():
     before = (_eqx_errors.EQX_ON_ERROR, _eqx_errors.branched_error_if_impl_jit)
     _eqx_errors.EQX_ON_ERROR = "nan"
     _eqx_errors.branched_error_if_impl_jit = _CHECKED_ERROR_IF
-    _CHECKS_MADE[0] += 1
     try:
         yield
     finally:
-        _CHECKS_MADE[0] -= 1
         _eqx_errors.EQX_ON_ERROR, _eqx_errors.branched_error_if_impl_jit = before
 
 
 #: equinox's jitted check body used inside :func:`checks_already_made` (its own
 #: trace cache; made at first use).
 _CHECKED_ERROR_IF = None
-
-
-#: How many :func:`checks_already_made` blocks are open (see :func:`checks_made`).
-_CHECKS_MADE = [0]
-
-
-def checks_made() -> bool:
-    """Whether the code being traced runs inside :func:`checks_already_made`.
-
-    Besides equinox's check body (rerouted by the block), diffrax's ``diffeqsolve``
-    is jitted, and its trace cache keys on the vector field: today a fresh closure per
-    run, so traces made inside and outside the block never meet, but a stable one
-    would share them. :func:`~difffun._engine.solve.integrate` therefore gives a solve
-    traced inside the block its own term type
-    (:class:`~difffun._engine.solve.CheckedODETerm`), so that the two are cached apart
-    whatever the vector field.
-    """
-    return _CHECKS_MADE[0] > 0
 
 
 def is_check_failure(exc: BaseException) -> bool:

@@ -20,7 +20,6 @@ from .._errors import (
     DifffunInputError,
     SimulationError,
     as_results,
-    checks_made,
 )
 
 __all__ = [
@@ -224,7 +223,7 @@ def integrate(
     check_saved_samples(
         _n_saved(ts), options.max_samples, t1=t1, field="duration (t1 in difffun.crane)"
     )
-    term = (CheckedODETerm if checks_made() else diffrax.ODETerm)(vector_field)
+    term = diffrax.ODETerm(vector_field)
     if options.fixed_dt is not None:
         controller = diffrax.ConstantStepSize()
         dt0 = options.fixed_dt
@@ -256,13 +255,6 @@ def integrate(
         ),
         throw=False,
     )
-
-
-class CheckedODETerm(diffrax.ODETerm):
-    """``diffrax.ODETerm`` for a solve traced inside
-    :func:`~difffun._errors.checks_already_made`: the same term, of its own type, so
-    that ``diffeqsolve``'s jit cache keeps the trace without host callbacks apart from
-    the one with them (see :func:`~difffun._errors.checks_made`)."""
 
 
 def _saveat(ts, dense: bool, save_final: bool = False) -> diffrax.SaveAt:
