@@ -1,5 +1,7 @@
 """Event-exact stick–slip friction (issue 14.4): phases, events, gradients, refusals."""
 
+import dataclasses
+
 import diffrax
 import jax
 import jax.numpy as jnp
@@ -255,7 +257,11 @@ def test_cli_simulate_reports_the_transitions(tmp_path, capsys):
     # the summary says which friction model ran (the parameters alone do not)
     assert summary["plant_options"]["friction_model"] == "stick_slip"
     assert summary["plant_options"]["static_friction"] is None
-    assert summary["units"]["plant_options"]["slack_force_scale"] == "N"
+    units = summary["units"]["plant_options"]
+    assert units["slack_force_scale"] == "N"
+    for kind in (df.Gearbox, df.TrackProfile):  # a unit for every field written
+        name = "gearbox" if kind is df.Gearbox else "track"
+        assert set(units[name]) == {f.name for f in dataclasses.fields(kind)}
     capsys.readouterr()
     toml.write_text('[params]\nfriction_model = "coulomb"\n')
     assert main(["simulate", str(toml), "--out", str(tmp_path / "bad")]) == 2

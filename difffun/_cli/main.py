@@ -24,7 +24,13 @@ from .._identify.identify import WINDOW, identify
 from .._identify.logs import parse_noise, read_log, synthetic_log
 from .._io import OutputSet, pyarrow_parquet, table_format
 from .._objectives import METRIC_UNITS
-from .._plant.params import CASES, PARAM_UNITS, check_names
+from .._plant.params import (
+    CASES,
+    OPTION_UNITS,
+    PARAM_UNITS,
+    FunicularParams,
+    check_names,
+)
 from .._scenario import load_scenario, paper_scenario
 from .._version import __version__
 from ..crane import _cli as crane_cli
@@ -114,8 +120,7 @@ def _units() -> dict:
             "initial_speed": "m/s", "torque_impulses": {"t": "s",
                                                         "torque_impulse": "N m s"},
             "columns": dict(COLUMN_UNITS),
-            "plant_options": {"static_friction": "-", "slack_force_scale": "N",
-                              "track": {"chainage": "m", "slope_angle": "rad"}}}
+            "plant_options": dict(OPTION_UNITS)}
 
 
 def _stopped(sol) -> dict:
@@ -149,16 +154,17 @@ def _run_and_write(
 
     solutions = {name: sc.run() for name, sc in named_scenarios.items()}
     first = next(iter(named_scenarios.values()))
+
+    def per_scenario(of_params):  # one scenario: the value itself; several: by name
+        if len(named_scenarios) == 1:
+            return of_params(first.params)
+        return {name: of_params(sc.params) for name, sc in named_scenarios.items()}
+
     summary = {
         "cases": {name: sol.metrics() for name, sol in solutions.items()},
         "stopped": {name: _stopped(sol) for name, sol in solutions.items()},
-        "params": {name: sc.params.to_dict() for name, sc in named_scenarios.items()}
-        if len(named_scenarios) > 1
-        else first.params.to_dict(),
-        "plant_options": {name: sc.params.options_dict()
-                          for name, sc in named_scenarios.items()}
-        if len(named_scenarios) > 1
-        else first.params.options_dict(),
+        "params": per_scenario(FunicularParams.to_dict),
+        "plant_options": per_scenario(FunicularParams.options_dict),
         "initial_speed": {name: float(sc.initial_speed) for name, sc in named_scenarios.items()},
         "torque_impulses": {name: _impulses(sol) for name, sol in solutions.items()},
         "units": _units(),

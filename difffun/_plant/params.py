@@ -43,6 +43,16 @@ PARAM_UNITS: dict[str, str] = {
 """Unit of every :class:`FunicularParams` field (SI; used in docs and error
 messages)."""
 
+OPTION_UNITS: dict = {
+    "static_friction": "-",
+    "slack_force_scale": "N",
+    "track": {"chainage": "m", "slope_angle": "rad"},
+    "gearbox": {"ratio": "-", "efficiency": "-", "motor_inertia": "kg m^2",
+                "gear_inertia": "kg m^2", "wheel_inertia": "kg m^2"},
+}
+"""Units of the numbers in :meth:`FunicularParams.options_dict` (the others are names
+and flags)."""
+
 #: Plant options (issues 7 and 14) that replace() accepts besides the parameters.
 PLANT_OPTIONS = (
     "track",
@@ -200,11 +210,10 @@ class FunicularParams(eqx.Module):
 
     def options_dict(self) -> dict:
         """The plant options as JSON values, so that a results file says which model
-        ran: ``friction_model``, ``static_friction`` (μ_s, -; None = rolling_friction),
-        ``tension_only``, ``slack_force_scale`` (N), and ``track`` / ``gearbox`` as
-        None or ``{"kind": class name, field: value or list}`` (chainage m, slope
-        angle rad; gearbox ratio -, efficiency -, inertias kg m²). Needs concrete
-        values."""
+        ran: ``friction_model``, ``static_friction`` (μ_s; None = rolling_friction),
+        ``tension_only``, ``slack_force_scale``, and ``track`` / ``gearbox`` as None
+        or ``{"kind": class name, field: value or list}``; units in
+        :data:`OPTION_UNITS`. Needs concrete values."""
 
         def module(m):
             if m is None:
