@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 
@@ -75,12 +76,6 @@ print(json.dumps({"commit": commit, "devices": len(jax.devices()), "core_s": cor
 """.replace("__N__", str(N))
 
 
-def _median(xs):
-    s = sorted(xs)
-    m = len(s) // 2
-    return s[m] if len(s) % 2 else 0.5 * (s[m - 1] + s[m])
-
-
 def _summary(times: dict) -> dict:
     core, run, wall = times["core_s"], times["sweep_run_s"], times["sweep_wall_s"]
     return {
@@ -89,9 +84,10 @@ def _summary(times: dict) -> dict:
         "sweep_sims_per_s_wall": N / min(wall),
         "ratio_best_run_time": min(core) / min(run),
         "ratio_best_wall": min(core) / min(wall),
-        "ratio_median_run_time": _median(
+        "ratio_median_run_time": statistics.median(
             [c / r for c, r in zip(core, run, strict=True)]),
-        "ratio_median_wall": _median([c / w for c, w in zip(core, wall, strict=True)]),
+        "ratio_median_wall": statistics.median(
+            [c / w for c, w in zip(core, wall, strict=True)]),
     }
 
 

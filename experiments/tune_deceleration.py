@@ -272,9 +272,8 @@ def main(argv=None) -> int:
         law, on = df.law_from_table(start["law"])
         # The same shape stretched to the duration T: a FreeFormStop's distance is
         # proportional to its duration at a given shape and speed.
-        T0 = float(law.end_time(3.0))
-        law = df.FreeFormStop(law.coefficients,
-                              float(law.distance) * args.capstan_one_law_duration / T0)
+        stretch = args.capstan_one_law_duration / start["stop_duration_s"]
+        law = df.FreeFormStop(law.coefficients, float(law.distance) * stretch)
         s_w, _ = worst_metrics(law, scen, on=on)
         t0 = time.perf_counter()
         res = df.polish_min_peak(law, scen, on=on, iterations=args.capstan_polish,
@@ -286,12 +285,14 @@ def main(argv=None) -> int:
         ok, ok_fine = per_case_w(w), per_case_w(fine)
         print(f"one law on the capstan: start {s_w['peak_car_acceleration']:.4f} -> "
               f"{w['peak_car_acceleration']:.4f} m/s^2, stop "
-              f"{w['stop_distance']:.3f} m, min T {w['min_tension']:.0f} N, residual {1e3 * w['residual']:.2f} mm, "
+              f"{w['stop_distance']:.3f} m, min T {w['min_tension']:.0f} N, residual "
+              f"{1e3 * w['residual']:.2f} mm, "
               f"feasible {ok}, {wall:.0f} s; at 1 ms / 1e-9: "
               f"{fine['peak_car_acceleration']:.4f} m/s^2, residual "
               f"{1e3 * fine['residual']:.2f} mm, feasible {ok_fine}", flush=True)
         return {"wall_time_s": wall, "feasible": ok, "on": on,
-                "stop_duration_s": float(res.law.end_time(3.0)),
+                "stop_duration_s": res.duration,
+                "coefficients": int(law.coefficients.shape[0]),
                 "method": "part 4's law + minimax SLP",
                 "law": df.law_to_table(res.law, on),
                 "start_worst": s_w, "tuned_worst": w, "fine_check": fine,
@@ -309,7 +310,8 @@ def main(argv=None) -> int:
                                   guard=args.capstan_guard)
     if 5 in parts:
         study["one_law_capstan"] = one_law_capstan(study["shortest_stop_capstan"])
-        study["runs"]["5"].update(slp_polish=args.capstan_polish,
+        study["runs"]["5"].update(coefficients=study["one_law_capstan"]["coefficients"],
+                                  slp_polish=args.capstan_polish,
                                   duration=args.capstan_one_law_duration,
                                   residual_guard=args.capstan_residual_guard)
     write_json(path, study)
