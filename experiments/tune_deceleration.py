@@ -79,7 +79,7 @@ from difffun import run_batch, stack_scenarios, write_json
 from difffun.plotting import plot_before_after, plot_convergence
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _artefact import write_artefact  # noqa: E402
+from _artefact import provenance, write_artefact  # noqa: E402
 
 LOADS = (0.0, 75.0, 150.0)
 
@@ -159,10 +159,14 @@ def main(argv=None) -> int:
             study = json.load(f)
         study.pop("provenance", None)
     study.setdefault("runs", {})
+    # Each part's own provenance: a partial run keeps the other parts' results, which
+    # were computed at other commits (the top-level provenance is this run's).
+    here = provenance()
     for p in parts:
         study["runs"][str(p)] = {"steps": args.steps, "learning_rate": args.learning_rate,
                                  "coefficients": args.comfort_coefficients if p == 3 else n,
-                                 "slp_polish": args.slp_polish}
+                                 "slp_polish": args.slp_polish,
+                                 "commit": here["commit"], "date": here["date"]}
     def per_case_w(w):
         w["_score"] = w["peak_car_acceleration"]
         return (w["stop_distance"] <= 18.0 and w["min_tension"] >= 5e3

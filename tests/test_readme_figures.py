@@ -111,6 +111,16 @@ def test_tuning_table_matches_its_artefact():
             assert _same(text, value, scale), (name, text, value / scale)
 
 
+def test_every_part_of_the_tuning_study_records_its_own_commit():
+    # A partial run (--parts 4,5) keeps the other parts' results, computed at other
+    # commits: the top-level provenance is the last run's, each part's is its own.
+    doc = _artefact("tune_deceleration.json")
+    assert set(doc["runs"]) == {"1", "2", "3", "4", "5"}
+    for part, run in doc["runs"].items():
+        assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", run.get("commit") or ""), part
+        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", run.get("date") or ""), part
+
+
 def test_one_law_on_the_capstan_matches_its_artefact():
     doc = _artefact("tune_deceleration.json")
     part = doc["one_law_capstan"]
