@@ -61,7 +61,7 @@ def test_tension_only_case_a_matches_its_artefact():
     doc = _artefact("paper_cases.json")["tension_only_A"]
     text = " ".join(_section("## Drive sizing").split())
     m = re.search(
-        r"wire 2 is slack in (\d+) intervals, ([\d.]+) s in all .*?the first from "
+        r"wire 2 is slack in (\d+) intervals, ([\d.]+) s in all\b.*?the first from "
         r"([\d.]+) s to ([\d.]+) s\. Its force never goes below zero \(minimum "
         r"([\d.]+) N.*?Car 2 still peaks at ([\d.]+) m/s²", text)
     assert m, "the tension-only case A sentence changed: update this test"
