@@ -57,6 +57,14 @@ def test_paper_cases_table_matches_its_artefact():
         assert _same(t2, m["wire2_min_tension"], 1e3), (case, t2)
 
 
+def test_quick_start_comment_matches_its_artefact():
+    doc = _artefact("paper_cases.json")["cases"]
+    m = re.search(r'sol\.metrics\(\)\["car2_peak_acceleration"\] +# ([\d.]+) m/s²: '
+                  r"car 2 shakes", _section("## What it models"))
+    assert m, "the quick-start comment changed: update this test"
+    assert _same(m[1], doc["A"]["car2_peak_acceleration"])
+
+
 def test_tension_only_case_a_matches_its_artefact():
     doc = _artefact("paper_cases.json")["tension_only_A"]
     text = " ".join(_section("## Drive sizing").split())
@@ -118,7 +126,8 @@ def test_every_part_of_the_tuning_study_records_its_own_commit():
     assert set(doc["runs"]) == {"1", "2", "3", "4", "5"}
     for part, run in doc["runs"].items():
         assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", run.get("commit") or ""), part
-        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", run.get("date") or ""), part
+        date = run.get("date") or ""
+        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", date), part
 
 
 def test_one_law_on_the_capstan_matches_its_artefact():
@@ -155,6 +164,18 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     fine.append(doc["one_law"]["tuned_worst_1ms_rtol1e-9"])
     for got, f in zip(m.groups(), fine, strict=True):
         assert _same(got, f["peak_car_acceleration"]), got
+    m = re.search(r"residuals \(the one law's ([\d.]+) mm instead of ([\d.]+); "
+                  r"case A's ([\d.]+) mm instead of ([\d.]+)\): .*? between two of "
+                  r"them the one law's peak is ([\d.]+)% higher", text)
+    assert m, "the 1 ms residual sentence changed: update this test"
+    one, a = doc["one_law"], doc["per_case"]["A"]
+    fine_key = "tuned_worst_1ms_rtol1e-9"
+    assert _same(m[1], one[fine_key]["residual"], 1e-3)
+    assert _same(m[2], one["tuned_worst"]["residual"], 1e-3)
+    assert _same(m[3], a[fine_key]["residual"], 1e-3)
+    assert _same(m[4], a["tuned_worst"]["residual"], 1e-3)
+    assert _same(m[5], 100 * (one[fine_key]["peak_car_acceleration"]
+                              / one["tuned_worst"]["peak_car_acceleration"] - 1))
     rows = re.findall(
         r"^\| (car 1|the capstan) \(`--parts (\d)`\) \| (\d+) \| \*\*([\d.]+) m\*\* \| "
         r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) kN \| ([\d.]+) m, ([\d.]+) m/s² / "
@@ -232,8 +253,9 @@ def test_drive_table_and_findings_match_their_artefact():
     assert m and float(m[1]) == float(f"{bal['rho_0']:.1e}")
     assert float(m[2]) == float(f"{bal['rho_6']:.1e}")
     m = re.search(r"worst speed error is ([\d.]+)% \(A\), ([\d.]+)% \(B\) and ([\d.]+)% "
-                  r"\(C\), and the car peak accelerations are within ([\d.]+)% of the "
-                  r"ideal law's \(A, car 2; B and C within ([\d.]+)%\)", text)
+                  r"\(C\), and the car peak accelerations differ from the ideal law's "
+                  r"by ([\d.]+)% in A \(car 2\) and ([\d.]+)% in B and C \(the largest "
+                  r"differences\)", text)
     assert m, "the PI sentence changed: update this test"
     for got, case in zip(m.groups()[:3], "ABC", strict=True):
         assert _same(got, doc["pi"][case]["speed_error"], 1e-2), case
@@ -243,7 +265,7 @@ def test_drive_table_and_findings_match_their_artefact():
                    for v in load.values())
 
     assert _same(m[4], spread("A"), 1e-2)
-    assert float(m[5]) >= 100 * max(spread("B"), spread("C")) - 0.05
+    assert _same(m[5], max(spread("B"), spread("C")), 1e-2)
     sc = doc["energy"]["tuned"]["scenarios"]
     m = re.search(r"car 1 stops within ([\d.]+) cm of the target \(18 m\) in all six, and "
                   r"the lowest wire tension is ([\d.]+) kN\. The worst peak car "
@@ -258,6 +280,17 @@ def test_drive_table_and_findings_match_their_artefact():
                            for r in sc), 1e3)
     assert _same(m[3], min(worst)) and _same(m[4], max(worst))
     assert _same(m[5], min(ideal)) and _same(m[6], max(ideal))
+    m = re.search(r"the default breaking load, A × 1770 N/mm² = ([\d.]+) MN\.", text)
+    assert m, "the breaking-load sentence changed: update this test"
+    loads = [doc["sizing"][c]["polynomial_4567"]["breaking_load"] for c in "ABC"]
+    assert len(set(loads)) == 1, loads
+    assert _same(m[1], loads[0], 1e6)
+    m = re.search(r"against ([−\d.]+) kN for the linear wire\)\. Car 2 still peaks at "
+                  r"[\d.]+ m/s², against ([\d.]+) m/s²\.", text)
+    assert m, "the linear-wire sentence changed: update this test"
+    lin = doc["slack"]["linear"]
+    assert _same(m[1], lin["wire2_min_tension"], 1e3)
+    assert _same(m[2], lin["car2_peak_acceleration"])
 
 
 def test_identification_figures_match_their_artefact():
@@ -296,6 +329,10 @@ def _same_int(text: str, value: float) -> bool:
     return int(text.replace(",", "")) == round(value)
 
 
+#: Counts the README writes as words.
+_WORDS = {"two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8}
+
+
 def test_throughput_figures_match_their_artefacts():
     doc = _artefact("bench_batch.json")
     text = _flat("## Sweeps at scale")
@@ -314,6 +351,33 @@ def test_throughput_figures_match_their_artefacts():
     assert _same(m[5], 1024 / fw["sweep"]["wall_s"] / fw["core"]["sims_per_s"])
     assert _same_int(m[6], doc["dispatch_1024"]["per_device"]["sims_per_s"])
     assert _same_int(m[7], doc["dispatch_1024"]["spmd"]["sims_per_s"])
+    disp = doc["dispatch_1024"]
+    m = re.search(r"on 2 CPU devices, 1024 points of the forward stop, ([\d,]+) "
+                  r"against ([\d,]+) sims/s \(`bench_batch\.py`, same run\) and (\w+) "
+                  r"executable instead of (\w+)\.", text)
+    assert m, "the spmd bullet changed: update this test"
+    assert _same_int(m[1], disp["spmd"]["sims_per_s"])
+    assert _same_int(m[2], disp["per_device"]["sims_per_s"])
+    assert {"one": 1}.get(m[3]) == disp["spmd"]["executables"]
+    assert _WORDS.get(m[4]) == disp["per_device"]["executables"]
+    m = re.search(r"measured, on 2 CPU devices \([\d-]+, load average ([\d.]+) at its "
+                  r"start; artefact", text)
+    assert m, "the bench_batch load-average sentence changed: update this test"
+    assert _same(m[1], doc["machine"]["load_average_at_start"][0])
+    m = re.search(r"the dispatch rows' (\w+) rounds alone span ([\d,]+) to ([\d,]+)\)",
+                  text)
+    assert m, "the dispatch-rounds sentence changed: update this test"
+    rounds = [disp[k]["sims_per_s_all_rounds"] for k in ("per_device", "spmd")]
+    assert all(len(r) == _WORDS.get(m[1]) for r in rounds), m[1]
+    assert _num(m[2]) == round(min(min(r) for r in rounds), -2)
+    assert _num(m[3]) == round(max(max(r) for r in rounds), -2)
+    m = re.search(r"\((\d+) flops \+ (\d+) transcendentals per RHS × ([\d,]+) RHS, "
+                  r"over the", text)
+    assert m, "the flop-count sentence changed: update this test"
+    fs = doc["machine_limit"]["forward_sweep"]
+    assert _same_int(m[1], fs["rhs_flops"])
+    assert _same_int(m[2], fs["rhs_transcendentals"])
+    assert _same_int(m[3], fs["rhs_evaluations_per_sim"])
     m = re.search(r"Fixed steps \(0\.1 s\): ([\d,]+) sims/s; the planner ([\d,]+) sims/s "
                   r"\(against ([\d,]+) for `vmap\(plan\)`\); SciPy RK45's loop ([\d.]+) "
                   r"sims/s \(so (\d+)× for the adaptive sweep\), RK45 over 2 processes "
@@ -351,7 +415,8 @@ def test_throughput_figures_match_their_artefacts():
 
 
 def test_scalar_state_figures_match_their_artefacts():
-    one = _artefact("bench_scalar_state.json")["rows"]
+    one_doc = _artefact("bench_scalar_state.json")
+    one = one_doc["rows"]
     two = _artefact("bench_scalar_state_2_devices.json")["rows"]
     text = _flat("## Sweeps at scale")
     m = re.search(r"on one CPU device `vmap\(simulate\)` ([\d,]+) sims/s, "
@@ -379,6 +444,14 @@ def test_scalar_state_figures_match_their_artefacts():
     assert _same(m.group(2), one_dev["ratios"]["sweep_over_vmap_array_one_device"])
     assert _same(m.group(3),
                  one_dev["median_ratio_per_round"]["sweep_over_vmap_array_one_device"])
+    m = re.search(r"runs the same 1024 stops three ways, interleaved over (\w+) rounds",
+                  text)
+    assert m, "the rounds sentence changed: update this test"
+    per_round = one_doc["ratios_per_round"]
+    assert per_round and all(len(r) == _WORDS.get(m[1]) for r in per_round.values())
+    m = re.search(r"Per core the engine gains about ([\d.]+)×", text)
+    assert m, "the per-core sentence changed: update this test"
+    assert _same(m[1], one_doc["ratios"]["sweep_over_vmap_array"])
 
 
 def test_before_and_after_sweep_ratios_match_their_artefact():
@@ -449,6 +522,27 @@ def test_cli_times_match_their_artefact():
     for job, cold, warm in rows:
         assert _same(cold, jobs[job]["cache_cold"]["wall_s"]), job
         assert _same(warm, jobs[job]["cache_warm"]["wall_s"]), job
+    m = re.search(r"Measured here \([\d-]+, 2 cores, load average ([\d.]+)–([\d.]+), "
+                  r"wall time, cache off\)", text)
+    assert m, "the CLI load-average sentence changed: update this test"
+
+    def loads(node):
+        if isinstance(node, dict):
+            for key, value in node.items():
+                if key == "load_average_at_start":
+                    yield value
+                else:
+                    yield from loads(value)
+        elif isinstance(node, list):
+            for value in node:
+                yield from loads(value)
+
+    every = list(loads(jobs))
+    assert every, "bench_cli.json records no load average"
+    assert _same(m[1], min(every)) and _same(m[2], max(every))
+    m = re.search(r"A warm `simulate` is the import \(([\d.]+) s\) plus", text)
+    assert m, "the warm-simulate sentence changed: update this test"
+    assert _same(m[1], jobs["import difffun"]["wall_s"])
 
 
 def test_friction_model_table_matches_its_artefact():
@@ -495,6 +589,33 @@ def test_friction_model_table_matches_its_artefact():
     m = re.search(r"regular jerk ([\d.]+) / ([\d.]+) / ([\d.]+) m/s³", text)
     for got, key in zip(m.groups(), ("tanh_0.005", "tanh_0.01", "tanh_0.02"), strict=True):
         assert _same(got, doc["one_law"][key]["peak_jerk"])
+    m = re.search(r"for case A, with v_ε = 0\.02 \(([\d.]+) m/s²\)", text)
+    assert m, "the v_ε = 0.02 sentence changed: update this test"
+    assert _same(m[1], doc["A"]["tanh_0.02"]["peak_acceleration"])
+    m = re.search(r"residual oscillation ([\d.]+) mm for case B and the shortest "
+                  r"stop\), .*? at most ([\d.]+) m/s² \(a reversal", text)
+    assert m, "the stick–slip residual sentence changed: update this test"
+    for law in ("B", "shortest_stop"):
+        ss = doc[law]["stick_slip"]
+        assert _same(m[1], ss["residual_amplitude"], 1e-3), law
+    assert _same(m[2], max(r["stick_slip"]["largest_acceleration_step"]
+                           for r in doc.values()))
+    m = re.search(r"The largest move of a stop is ([\d.]+) mm \(case B and the one "
+                  r"law stop at ([\d.]+) m under stick–slip: ([\d.]+) mm beyond "
+                  r"the 18 m they were tuned for under tanh\); the shortest stop's "
+                  r"worst jerk goes "
+                  r"from ([\d.]+) to ([\d.]+) m/s³", text)
+    assert m, "the stop-shift sentence changed: update this test"
+    # the move: stick–slip against the v_ε = 0.01 the laws were tuned for
+    assert _same(m[1], max(abs(r["stick_slip"]["stop_distance"]
+                               - r["tanh_0.01"]["stop_distance"])
+                           for r in doc.values()), 1e-3)
+    for law in ("B", "one_law"):
+        stop = doc[law]["stick_slip"]["stop_distance"]
+        assert _same(m[2], stop) and _same(m[3], stop - 18.0, 1e-3), law
+    ss = doc["shortest_stop"]
+    assert _same(m[4], ss["tanh_0.01"]["peak_jerk"])
+    assert _same(m[5], ss["stick_slip"]["peak_jerk"])
 
 
 #: The README's groups of peaks in the accuracy table of the peaks along the steps.
@@ -527,14 +648,15 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
         assert _same_int(rate, row["sims_per_s"]), label
         assert _same(ratio, row["ratio_to_stop_distances"]), label
     m = re.search(r"costs ([\d.]+)× the integration's time instead of ([\d.]+)× .*? "
-                  r"not met: (\d+)%; .*? compiles in ([\d.]+) s instead of ([\d.]+) s",
-                  flat)
+                  r"not met: (\d+)%; .*? compiles in ([\d.]+) s instead of ([\d.]+) s "
+                  r"\((\d+) executables\)", flat)
     assert m, "the cost sentence changed: update this test"
     assert _same(m[1], 1 / rows["all_13_steps"]["ratio_to_stop_distances"] - 1)
     assert _same(m[2], 1 / rows["all_13_sampled_10ms"]["ratio_to_stop_distances"] - 1)
     assert _same(m[3], 100 * rows["all_13_steps"]["ratio_to_stop_distances"])
     assert _same(m[4], doc["all_metrics_1024"]["adaptive"]["compile_s"])
     assert _same(m[5], rows["all_13_sampled_10ms"]["compile_s"])
+    assert int(m[6]) == doc["all_metrics_1024"]["adaptive"]["executables"]
     acc = doc["metrics_accuracy"]
     m = re.search(r"at least ([\d.]+)× closer than 10 ms sampling \(([\d.]+)× on the "
                   r"capstan stop alone\)", flat)
