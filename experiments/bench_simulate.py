@@ -83,7 +83,8 @@ def difffun_figures(repeat: int, batches: list[int]) -> dict:
     res["forward"]["solver_steps"] = int(steps)
     res["planner"]["solver_steps"] = int(df.plan(params, v0, law_plan, options=opts).num_steps)
 
-    # Gradient of a metric w.r.t. all 17 parameters.
+    # Gradient of a metric w.r.t. every parameter field (18: the model's 17 and the
+    # slack model's force scale).
     def metric(p, adjoint=None):
         o = df.SolverOptions(rtol=TOL, atol=TOL, adjoint=adjoint)
         s = df.simulate(p, v0, law_fwd, options=o, dt_save=24.0)
@@ -111,6 +112,46 @@ def difffun_figures(repeat: int, batches: list[int]) -> dict:
             "time_s": best,
             "ratio_to_forward": best / res["forward_final_state"]["time_per_run_s"],
         }
+
+    # What forward mode's cost is made of: the gradient along k tangent directions
+    # (the first k parameters' unit vectors, vmapped JVPs as jax.jacfwd does), for
+    # k = 1 ... 18. A straight line a + b·k through these gives the fixed part a (the
+    # primal, run once) and the cost b of each direction, in forward runs.
+    fwd_metric = lambda p: metric(p, diffrax.ForwardMode())  # noqa: E731
+    leaves, tdef = jax.tree_util.tree_flatten(params)
+
+    def directions(k):
+        def g(p):
+            def one(e):
+                t = jax.tree_util.tree_unflatten(
+                    tdef, [jnp.zeros_like(x, dtype=float) + e[i] for i, x in
+                           enumerate(jax.tree_util.tree_leaves(p))])
+                return jax.jvp(fwd_metric, (p,), (t,))[1]
+            return jax.vmap(one)(jnp.eye(len(leaves))[:k])
+        return jax.jit(g)
+
+    fwd_t = res["forward_final_state"]["time_per_run_s"]
+    scaling = {}
+    for k in (1, 2, 4, 8, len(leaves)):
+        g = directions(k)
+        jax.block_until_ready(g(params))
+        j = iter(range(10**6))
+        best, _, _ = best_of(
+            lambda: jax.block_until_ready(
+                g(params.replace(car_mass=12_000.0 + next(j)))),
+            repeat,
+        )
+        scaling[str(k)] = {"time_s": best, "ratio_to_forward": best / fwd_t}
+    ks = np.array([int(k) for k in scaling])
+    rs = np.array([v["ratio_to_forward"] for v in scaling.values()])
+    b, a = np.polyfit(ks, rs, 1)
+    res["forward_mode_scaling"] = {
+        "directions": scaling, "fixed_forward_runs": float(a),
+        "per_direction_forward_runs": float(b),
+        "note": "ratio to the final-state forward run = a + b * directions (least "
+                f"squares); <= 4x at {len(leaves)} directions needs "
+                f"a + {len(leaves)} b <= 4"}
+    res["gradient_parameters"] = len(leaves)
 
     res["batch"] = {}
     for n in batches:
@@ -157,11 +198,17 @@ def casadi_figures(repeat: int, batches: list[int]) -> dict:
     p, v0 = pe.paper_params("A")
     res = {}
     pe.casadi_forward(p, v0, rtol=TOL, atol=TOL)  # build once
-    best, mean, _ = best_of(lambda: pe.casadi_forward(p, v0, rtol=TOL, atol=TOL), repeat)
-    res["forward_single"] = {"time_per_run_s": best, "mean_s": mean}
+    # CVODES' own counts (steps, RHS evaluations) beside the time: per-step cost
+    best, mean, out = best_of(lambda: pe.casadi_forward(p, v0, rtol=TOL, atol=TOL),
+                              repeat)
+    res["forward_single"] = {"time_per_run_s": best, "mean_s": mean,
+                             "solver_steps": out["nsteps"],
+                             "rhs_evaluations": out["nfev"]}
     pe.casadi_plan(p, v0, rtol=TOL, atol=TOL)
-    best, mean, _ = best_of(lambda: pe.casadi_plan(p, v0, rtol=TOL, atol=TOL), repeat)
-    res["planner_single"] = {"time_per_run_s": best, "mean_s": mean}
+    best, mean, out = best_of(lambda: pe.casadi_plan(p, v0, rtol=TOL, atol=TOL), repeat)
+    res["planner_single"] = {"time_per_run_s": best, "mean_s": mean,
+                             "solver_steps": out["nsteps"],
+                             "rhs_evaluations": out["nfev"]}
     for n in batches:
         if n < 16:
             continue
@@ -214,12 +261,31 @@ def main(argv=None) -> int:
             if key in c:
                 ratios[f"batch_{n}_vs_casadi_map"] = d["batch"][str(n)]["sims_per_s"] / c[
                     key]["sims_per_s"]
+        # time per solver step, difffun's over CVODES' (Tsit5 takes 6 RHS evaluations
+        # a step, CVODES' BDF about one or two plus its Newton iterations)
+        for kind in ("forward", "planner"):
+            steps = c[f"{kind}_single"].get("solver_steps")
+            if steps:
+                ratios[f"{kind}_time_per_step_vs_casadi"] = (
+                    d[kind]["time_per_run_s"] / d[kind]["solver_steps"]) / (
+                    c[f"{kind}_single"]["time_per_run_s"] / steps)
     best_grad = min(g["ratio_to_forward"] for g in d["gradient"].values())
     targets = {
         "single_forward_30x_scipy_RK45": ratios["forward_vs_scipy_RK45"] >= 30,
         "batch_1024_300x_scipy_loop": ratios.get("batch_1024_vs_scipy_RK45_loop", 0) >= 300,
         "gradient_within_5x_forward (best adjoint)": best_grad <= 5,
         "faster_than_casadi_single": ratios.get("forward_vs_casadi_single", 0) >= 1,
+        # issue 14's goals
+        "gradient_within_4x_forward (issue 14.2)": best_grad <= 4,
+        "gradient_compile_within_3x_forward (issue 14.2)": min(
+            g["compile_s"] for g in d["gradient"].values())
+        <= 3 * d["forward_final_state"]["compile_s"],
+        "single_forward_2x_casadi (issue 14.3)": ratios.get(
+            "forward_vs_casadi_single", 0) >= 2,
+        "planner_2x_casadi (issue 14.3)": ratios.get(
+            "planner_vs_casadi_single", 0) >= 2,
+        "compile_within_3_s (issue 14.3)": max(
+            d[k]["compile_s"] for k in ("forward", "planner")) <= 3,
     }
     report = {
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
@@ -238,6 +304,11 @@ def main(argv=None) -> int:
         print(f"  {k:22s} compile {r['compile_s']:6.2f} s   run {1e3 * r['time_per_run_s']:8.3f} ms")
     for k, g in d["gradient"].items():
         print(f"  gradient {k:26s} {1e3 * g['time_s']:8.2f} ms  = {g['ratio_to_forward']:5.1f}x forward")
+    sc = d["forward_mode_scaling"]
+    print("  forward mode, k directions: " + ", ".join(
+        f"{k}: {v['ratio_to_forward']:.2f}x" for k, v in sc["directions"].items())
+        + f"  (fit: {sc['fixed_forward_runs']:.2f} + {sc['per_direction_forward_runs']:.3f}"
+        " x k forward runs)")
     for n, b in d["batch"].items():
         print(f"  batch {n:>5s}: {b['sims_per_s']:10.0f} sims/s  (compile {b['compile_s']:.1f} s)")
     print("peers:")
