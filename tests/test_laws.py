@@ -712,3 +712,28 @@ def test_free_form_stop_covers_its_distance_in_both_directions():
     for v0 in (3.0, -2.0):
         assert float(law.travel(v0)) == pytest.approx(17.0 * np.sign(v0), rel=1e-12)
         assert float(law.kinematics(law.end_time(v0), v0).speed) == 0.0
+
+
+class _UnsortedBreaks(df.ConstantDeceleration):
+    """A user's law whose breakpoints() breaks the contract (not ascending)."""
+
+    def breakpoints(self, v0):
+        return super().breakpoints(v0)[::-1]
+
+
+def test_a_law_with_unsorted_breakpoints_is_refused_before_the_run():
+    # simulate saves the state at the breakpoints without sorting them (a sort is
+    # not folded into a constant and slowed the forward-mode gradient by ~30%), so
+    # the eager path checks the law's contract before its callback-free run.
+    params, v0 = df.paper_case("A")
+    with pytest.raises(df.DifffunInputError, match=r"breakpoints\(v0\) must be times "
+                       r"in ascending order \(s\).*sort them"):
+        df.simulate(params, v0, _UnsortedBreaks(0.25))
+    # every built-in law keeps it (test_breakpoints_are_sorted_and_span_the_stop),
+    # and the run of a sorted law is unchanged
+    sol = df.simulate(params, v0, df.ConstantDeceleration(0.25))
+    assert bool(sol.ok)
+    # under jit the same law is refused at run time by diffrax's check of its save grid
+    run = jax.jit(lambda p: df.simulate(p, v0, _UnsortedBreaks(0.25)).car2_position)
+    with pytest.raises(Exception, match="saveat.ts must be increasing"):
+        jax.block_until_ready(run(params))

@@ -20,7 +20,7 @@ from .._errors import (
     check_result,
     checks_already_made,
 )
-from .._laws import AbstractMotionLaw, ascending
+from .._laws import AbstractMotionLaw
 from .._plant import model
 from .._plant.params import FunicularParams
 from . import programs
@@ -155,6 +155,18 @@ def _run_checked(params, v0, drive, duration, n_samples, options, audit) -> Solu
                          True)
 
 
+def _check_breakpoints_ascending(drive, v0):
+    """Eagerly: the drive's breakpoints (s) are in ascending order, as the run that
+    saves the state at them assumes (a law's contract; under jit, diffrax checks its
+    save grid at run time)."""
+    b = np.asarray(drive.breakpoints(v0), dtype=float)
+    if np.any(np.diff(b) < 0):
+        raise DifffunInputError(
+            f"the law's breakpoints(v0) must be times in ascending order (s); got "
+            f"{np.array2string(b, precision=4)}: sort them in the law's breakpoints() "
+            "(difffun._laws.ascending sorts a traced vector)")
+
+
 def _run_body(params, v0, drive, duration, n_samples, options, audit, throw, checked):
     """One run: check (unless ``checked``), integrate, observe at the samples,
     assemble the Solution."""
@@ -163,10 +175,14 @@ def _run_body(params, v0, drive, duration, n_samples, options, audit, throw, che
     else:
         p, v0, st = check_scenario(params, v0, drive, duration)
     # The sample times are a constant of the program (duration and n_samples are
-    # static), sorted and inside [0, duration] by construction, and so are the
-    # breakpoints (clipped and sorted): diffrax's checks of the save grids hold.
+    # static), sorted and inside [0, duration] by construction; the breakpoints are
+    # clipped into it and ascending (every law's contract: checked eagerly by
+    # simulate before a checked run, by diffrax's check of its save grid otherwise).
+    # Not sorted here: a sort (or the ranks' scatter of `ascending`) is not folded into
+    # a constant by XLA, and as a run-time value the breakpoints made the forward-mode
+    # gradient of a run about 30% slower (experiments/bench_simulate.py).
     ts = np.linspace(0.0, duration, n_samples)
-    breaks = ascending(jnp.clip(drive.breakpoints(v0), 0.0, duration))
+    breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
     n_base = drive.initial_state(p, st, v0).shape[0]
     run = _integrate_run(drive, p, st, v0, duration, ts, breaks, options, audit)
     result, num_steps, ys, ys_breaks, phases, break_phases, events = run
@@ -468,6 +484,7 @@ def simulate(
         # Eager: raise the documented DifffunInputError before compiling anything, and
         # a SimulationError (not an equinox runtime error) if the solve fails.
         p, v0c, _ = check_scenario(params, v0, drive, duration)
+        _check_breakpoints_ascending(drive, v0c)
         sol = programs.call(
             "simulate", _run_checked, p, v0c, drive, duration, n, options, audit
         )
