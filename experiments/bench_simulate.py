@@ -97,22 +97,6 @@ def difffun_figures(repeat: int, batches: list[int]) -> dict:
         "forward_mode_jacfwd": jax.jit(jax.jacfwd(
             lambda p: metric(p, diffrax.ForwardMode()))),
     }
-    res["gradient"] = {}
-    for name, g in grads.items():
-        t0 = time.perf_counter()
-        jax.block_until_ready(g(params))
-        compile_s = time.perf_counter() - t0
-        k = iter(range(10**6))
-        best, mean, _ = best_of(
-            lambda: jax.block_until_ready(g(params.replace(car_mass=12_000.0 + next(k)))),
-            repeat,
-        )
-        res["gradient"][name] = {
-            "compile_s": compile_s,
-            "time_s": best,
-            "ratio_to_forward": best / res["forward_final_state"]["time_per_run_s"],
-        }
-
     # What forward mode's cost is made of: the gradient along k tangent directions
     # (the first k parameters' unit vectors, vmapped JVPs as jax.jacfwd does), for
     # k = 1 ... 18. A straight line a + b·k through these gives the fixed part a (the
@@ -130,26 +114,40 @@ def difffun_figures(repeat: int, batches: list[int]) -> dict:
             return jax.vmap(one)(jnp.eye(len(leaves))[:k])
         return jax.jit(g)
 
-    fwd_t = res["forward_final_state"]["time_per_run_s"]
-    scaling = {}
-    for k in (1, 2, 4, 8, len(leaves)):
-        g = directions(k)
+    ks = (1, 2, 4, 8, len(leaves))
+    # Every gradient program and the final-state forward run timed in interleaved
+    # rounds (the machine's noise hits them alike; single runs of one program varied
+    # by up to 1.6x between processes here), best over the rounds.
+    fns = {"forward": jax.jit(fwd_final), **grads,
+           **{f"directions_{k}": directions(k) for k in ks}}
+    compile_s = {}
+    for name, g in fns.items():
+        t0 = time.perf_counter()
         jax.block_until_ready(g(params))
-        j = iter(range(10**6))
-        best, _, _ = best_of(
-            lambda: jax.block_until_ready(
-                g(params.replace(car_mass=12_000.0 + next(j)))),
-            repeat,
-        )
-        scaling[str(k)] = {"time_s": best, "ratio_to_forward": best / fwd_t}
-    ks = np.array([int(k) for k in scaling])
+        compile_s[name] = time.perf_counter() - t0
+    best = dict.fromkeys(fns, np.inf)
+    j = iter(range(10**6))
+    for _ in range(5):
+        for name, g in fns.items():
+            t, _, _ = best_of(lambda g=g: jax.block_until_ready(
+                g(params.replace(car_mass=12_000.0 + next(j)))), max(2, repeat // 3))
+            best[name] = min(best[name], t)
+    fwd_t = best["forward"]
+    res["gradient"] = {
+        name: {"compile_s": compile_s[name], "time_s": best[name],
+               "ratio_to_forward": best[name] / fwd_t}
+        for name in grads}
+    res["gradient_forward_final_state_s"] = fwd_t
+    scaling = {str(k): {"time_s": best[f"directions_{k}"],
+                        "ratio_to_forward": best[f"directions_{k}"] / fwd_t}
+               for k in ks}
     rs = np.array([v["ratio_to_forward"] for v in scaling.values()])
-    b, a = np.polyfit(ks, rs, 1)
+    b, a = np.polyfit(np.array(ks), rs, 1)
     res["forward_mode_scaling"] = {
         "directions": scaling, "fixed_forward_runs": float(a),
         "per_direction_forward_runs": float(b),
-        "note": "ratio to the final-state forward run = a + b * directions (least "
-                f"squares); <= 4x at {len(leaves)} directions needs "
+        "note": "ratio to the final-state forward run of the same rounds = a + b * "
+                f"directions (least squares); <= 4x at {len(leaves)} directions needs "
                 f"a + {len(leaves)} b <= 4"}
     res["gradient_parameters"] = len(leaves)
 
