@@ -131,6 +131,9 @@ def main(argv=None) -> int:
                     help="part 4: B-spline coefficients of the capstan law")
     ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[12.0],
                     help="part 4: the fixed law durations T (s) the SLP is run at")
+    ap.add_argument("--capstan-iterations", type=int, default=40,
+                    help="part 4: SLP iterations at each duration (part 3: "
+                         "--slp-iterations)")
     ap.add_argument("--capstan-polish", type=int, default=40,
                     help="part 5: minimax SLP iterations of the capstan law")
     ap.add_argument("--capstan-one-law-duration", type=float, default=12.5,
@@ -224,7 +227,7 @@ def main(argv=None) -> int:
                                   title="case A, 150 passengers: paper's law vs tuned")
     if 2 in parts:
         study["one_law"], _, _ = min_peak("ABC", "one law")
-    def shortest(on, coefficients, durations, **slp):
+    def shortest(on, coefficients, durations, iterations, **slp):
         """Part 3 (law on car 1) or 4 (law on the capstan): df.shortest_stop at each
         duration, the shortest feasible kept."""
         scen = scenarios("ABC")
@@ -232,7 +235,7 @@ def main(argv=None) -> int:
         runs = []
         for T in durations:
             res3 = df.shortest_stop(scen, on=on, coefficients=coefficients,
-                                    durations=(T,), iterations=args.slp_iterations,
+                                    durations=(T,), iterations=iterations,
                                     **slp)
             last = [h for h in res3.history if h["accepted"]][-1]
             runs.append({"law": res3.law, "start_law": res3.start, "T": T,
@@ -304,14 +307,17 @@ def main(argv=None) -> int:
 
     if 3 in parts:
         study["shortest_stop"] = shortest("car1", args.comfort_coefficients,
-                                          args.stop_durations)
+                                          args.stop_durations, args.slp_iterations)
     if 4 in parts:
         study["shortest_stop_capstan"] = shortest(
             "capstan", args.capstan_coefficients, args.capstan_stop_durations,
-            dt_save=args.capstan_dt_save, guard=args.capstan_guard)
+            args.capstan_iterations, dt_save=args.capstan_dt_save,
+            guard=args.capstan_guard)
         study["runs"]["4"].update(coefficients=args.capstan_coefficients,
                                   dt_save=args.capstan_dt_save,
-                                  guard=args.capstan_guard)
+                                  guard=args.capstan_guard,
+                                  durations=args.capstan_stop_durations,
+                                  iterations=args.capstan_iterations)
     if 5 in parts:
         study["one_law_capstan"] = one_law_capstan(study["shortest_stop_capstan"])
         study["runs"]["5"].update(coefficients=study["one_law_capstan"]["coefficients"],
