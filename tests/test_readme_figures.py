@@ -504,6 +504,56 @@ def test_single_run_table_matches_its_artefact():
     assert _same(m[3], r["batch_1024_vs_casadi_map"])
 
 
+def test_issue_14_single_run_and_gradient_bullets_match_their_artefact():
+    doc = _artefact("bench_simulate.json")
+    d, ca, r = doc["difffun"], doc["casadi"], doc["ratios"]
+    text = " ".join(_section("## Performance").split())
+    g = d["gradient"]["forward_mode_jacfwd"]
+    sc = d["forward_mode_scaling"]["directions"]
+    m = re.search(
+        r"Gradient ≤ 4× a forward run: not met, ([\d.]+)×\*\* .*? final-state "
+        r"forward run, ([\d.]+) ms, timed in interleaved rounds\)\. Its compile, "
+        r"([\d.]+) s, is ([\d.]+)× the forward's \(goal ≤ 3×: met; reverse "
+        r"([\d.]+) s\)\. .*? costs ([\d.]+)× \(k = 1\), ([\d.]+)× \(2\), "
+        r"([\d.]+)× \(4\), ([\d.]+)× \(8\) and ([\d.]+)× \((\d+), as vmapped",
+        text)
+    assert m, "the gradient bullet changed: update this test"
+    assert g["ratio_to_forward"] > 4 and _same(m[1], g["ratio_to_forward"])
+    assert _same(m[2], d["gradient_forward_final_state_s"], 1e-3)
+    assert _same(m[3], g["compile_s"])
+    ratio = g["compile_s"] / d["forward_final_state"]["compile_s"]
+    assert ratio <= 3 and _same(m[4], ratio)
+    assert _same(m[5], d["gradient"]["reverse_default"]["compile_s"])
+    ks = ("1", "2", "4", "8", m[11])
+    for printed, k in zip(m.groups()[5:10], ks, strict=True):
+        assert _same(printed, sc[k]["ratio_to_forward"]), k
+    assert int(m[11]) == doc["difffun"]["gradient_parameters"]
+    m = re.search(
+        r"A single run ≥ 2× CasADi's CVODES: not met\*\*, forward ([\d.]+)×, "
+        r"planner ([\d.]+)× \(compile ≤ 3 s: met, ([\d.]+) s\)\. CVODES \(BDF\) "
+        r"takes (\d+) steps and (\d+) right-hand-side evaluations for the "
+        r"forward run, Tsit5 (\d+) steps of 6 evaluations each\. A difffun "
+        r"step costs ([\d.]+)× a CVODES step \(planner ([\d.]+)×\), so an "
+        r"evaluation costs about a quarter of CVODES's, and the Runge–Kutta "
+        r"method needs about ([\d.]+)× as many of them", text)
+    assert m, "the single-run bullet changed: update this test"
+    fwd, plan = r["forward_vs_casadi_single"], r["planner_vs_casadi_single"]
+    assert fwd < 2 and _same(m[1], fwd)
+    assert plan < 2 and _same(m[2], plan)
+    compile_max = max(d[k]["compile_s"] for k in ("forward", "planner"))
+    assert compile_max <= 3 and _same(m[3], compile_max)
+    fc = ca["forward_single"]
+    assert int(m[4]) == fc["solver_steps"] and int(m[5]) == fc["rhs_evaluations"]
+    assert int(m[6]) == d["forward"]["solver_steps"]
+    assert _same(m[7], r["forward_time_per_step_vs_casadi"])
+    assert _same(m[8], r["planner_time_per_step_vs_casadi"])
+    evals = 6 * d["forward"]["solver_steps"]
+    per_eval = (d["forward"]["time_per_run_s"] / evals) / (
+        fc["time_per_run_s"] / fc["rhs_evaluations"])
+    assert 0.2 <= per_eval <= 0.3, per_eval  # "about a quarter"
+    assert _same(m[9], evals / fc["rhs_evaluations"])
+
+
 def test_cli_times_match_their_artefact():
     jobs = _artefact("bench_cli.json")["jobs"]
     text = _flat("## Performance")
