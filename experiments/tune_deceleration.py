@@ -45,9 +45,14 @@ stop of both cars in all nine scenarios (linearised), and a point that meets the
 limits but not the LP's margins is asked only to get no worse there.
 
 Method, part 4: the same SLP with the law on the capstan's rim (``on="capstan"``), a
-3.5 s ramp-in and 8.5 s ramp-down start, 150 weights (``--capstan-coefficients``), at
-T = 12 s, on samples every 5 ms with the limits tightened by 0.3%
-(``--capstan-dt-save``, ``--capstan-guard``; part 3: 10 ms and 1%). Imposing the law
+3.5 s ramp-in and 8.5 s ramp-down start stretched to T = 10.5 s, 150 weights
+(``--capstan-coefficients``), 90 SLP iterations (``--capstan-iterations``), on samples
+every 5 ms with the limits tightened by 0.3% (``--capstan-dt-save``,
+``--capstan-guard``; part 3: 10 ms and 1%). Trials of 2026-12-17 (40 iterations):
+T = 12 s 13.096 m, 11.5 s 13.081 m, 11 s 13.051 m, 10.5 s not yet feasible; the SLP
+spends most iterations making the start feasible (the start is shorter but above
+the limits), then shortens it slowly: at T = 10.5 s feasible after 56 iterations,
+13.002 m after 70. Imposing the law
 on car 1 fixes car 1's jerk but hands car 2 the capstan's jerk; on the capstan both
 cars are shaped through their wires, and the fine weights let the law cancel the ring
 of the start.
@@ -129,9 +134,9 @@ def main(argv=None) -> int:
     ap.add_argument("--slp-iterations", type=int, default=40)
     ap.add_argument("--capstan-coefficients", type=int, default=150,
                     help="part 4: B-spline coefficients of the capstan law")
-    ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[12.0],
+    ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[10.5],
                     help="part 4: the fixed law durations T (s) the SLP is run at")
-    ap.add_argument("--capstan-iterations", type=int, default=40,
+    ap.add_argument("--capstan-iterations", type=int, default=90,
                     help="part 4: SLP iterations at each duration (part 3: "
                          "--slp-iterations)")
     ap.add_argument("--capstan-polish", type=int, default=40,
