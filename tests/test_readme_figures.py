@@ -197,6 +197,18 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
         assert tried == [r["T"] for r in s["slp_runs"]]
     assert re.search(r"goal is ≤ 13\.0 m: \*\*not met, ([\d.]+) m\*\*", text)[1] == (
         f'{doc["shortest_stop_capstan"]["tuned_worst"]["stop_distance"]:.3f}')
+    cap = doc["shortest_stop_capstan"]
+    m = re.search(r"not met, [\d.]+ m\*\* \(([\d.]+) m, ([\d.]+) mm over, at T = "
+                  r"([\d.]+) s: the SLP's last accepted step is its (\d+)th of (\d+); "
+                  r"the (\d+) after it were rejected", text)
+    assert m, "the capstan stop's sentence changed: update this test"
+    stop = cap["tuned_worst"]["stop_distance"]
+    assert stop > 13.0 and _same(m[1], stop) and _same(m[2], stop - 13.0, 1e-3)
+    (run,) = cap["slp_runs"]
+    assert float(m[3]) == run["T"]
+    accepted = [h["iteration"] for h in run["history"] if h["accepted"]]
+    assert int(m[4]) == accepted[-1] and int(m[5]) == run["history"][-1]["iteration"]
+    assert int(m[6]) == int(m[5]) - int(m[4])
     an = _artefact("shortest_stop_analysis.json")
     m = re.search(r"The car-1 law stops car 1 in ([\d.]+) m in ([\d.]+) s\.", text)
     assert m, "the car-1 stop sentence changed: update this test"
