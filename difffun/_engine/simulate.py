@@ -163,8 +163,8 @@ def _check_breakpoints_ascending(drive, v0):
     if np.any(np.diff(b) < 0):
         raise DifffunInputError(
             f"the law's breakpoints(v0) must be times in ascending order (s); got "
-            f"{np.array2string(b, precision=4)}: sort them in the law's breakpoints() "
-            "(difffun._laws.ascending sorts a traced vector)")
+            f"{np.array2string(b, precision=4)}: sort them in the law's "
+            "breakpoints()")
 
 
 def _run_body(params, v0, drive, duration, n_samples, options, audit, throw, checked):
