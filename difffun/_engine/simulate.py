@@ -178,9 +178,10 @@ def _run_body(params, v0, drive, duration, n_samples, options, audit, throw, che
     # static), sorted and inside [0, duration] by construction; the breakpoints are
     # clipped into it and ascending (every law's contract: checked eagerly by
     # simulate before a checked run, by diffrax's check of its save grid otherwise).
-    # Not sorted here: a sort (or the ranks' scatter of `ascending`) is not folded into
-    # a constant by XLA, and as a run-time value the breakpoints made the forward-mode
-    # gradient of a run about 30% slower (experiments/bench_simulate.py).
+    # Not sorted here: with the ranks' scatter of `ascending` (XLA's CPU sort cannot be
+    # serialised) the forward-mode gradient of a run was about 30% slower
+    # (experiments/bench_simulate.py), most likely because XLA no longer sees the
+    # breakpoints as constants; a one-hot variant without the scatter was no faster.
     ts = np.linspace(0.0, duration, n_samples)
     breaks = jnp.clip(drive.breakpoints(v0), 0.0, duration)
     n_base = drive.initial_state(p, st, v0).shape[0]
