@@ -2,7 +2,6 @@
 
 from ._base import AbstractMotionLaw as AbstractMotionLaw
 from ._base import Kinematics as Kinematics
-from ._base import ascending as ascending
 from .constant import ConstantDeceleration as ConstantDeceleration
 from .cycloidal import Cycloidal as Cycloidal
 from .fourier import FourierDeceleration as FourierDeceleration
