@@ -183,7 +183,7 @@ def main(argv=None) -> int:
     def comfort_w(w):
         w["_score"] = w["stop_distance"]
         return (w["peak_car_acceleration"] <= 0.5 and w["peak_jerk"] <= 1.0
-                and w["min_tension"] >= 5e3)
+                and w["min_tension"] >= 5e3 and w["residual"] <= 5e-3)
 
     def min_peak(group, label):
         # The pipeline of `difffun tune` (df.tune_stop): design search, Adam, keep
@@ -264,9 +264,11 @@ def main(argv=None) -> int:
         print(f"shortest comfortable stop, law on {on}: start {d_w['stop_distance']:.3f} "
               f"m -> SLP {w['stop_distance']:.3f} m (floor 9 m), peak "
               f"{w['peak_car_acceleration']:.4f} m/s^2, jerk {w['peak_jerk']:.4f} m/s^3, "
-              f"min T {w['min_tension']:.0f} N, feasible {ok}, {wall:.0f} s; at 1 ms / "
+              f"min T {w['min_tension']:.0f} N, residual {1e3 * w['residual']:.2f} mm, "
+              f"feasible {ok}, {wall:.0f} s; at 1 ms / "
               f"1e-9: {fine['stop_distance']:.3f} m, {fine['peak_car_acceleration']:.4f} "
-              f"m/s^2, {fine['peak_jerk']:.4f} m/s^3, feasible {comfort_w(fine)}",
+              f"m/s^2, {fine['peak_jerk']:.4f} m/s^3, residual "
+              f"{1e3 * fine['residual']:.2f} mm, feasible {comfort_w(fine)}",
               flush=True)
         return {
             "wall_time_s": wall, "feasible": ok, "method": "designed start + SLP",

@@ -38,6 +38,7 @@ def test_tuning_shortens_the_stop_under_comfort_limits():
     assert res.feasible
     assert res.objective < 24.0 - 2.0  # 16 s cycloid from 3 m/s stops in 24 m
     assert res.constraints["peak_acceleration"] <= 0.5
+    assert res.constraints["residual"] <= 5e-3  # the problem's residual limit
     assert len(res.history["objective"]) == 31
 
 

@@ -34,10 +34,15 @@ def test_shortest_stop_meets_its_limits_and_shortens_the_start():
     jerk = float(jnp.max(jnp.maximum(m["car1_peak_jerk"], m["car2_peak_jerk"])))
     tension = float(jnp.min(jnp.minimum(m["wire1_min_tension"],
                                         m["wire2_min_tension"])))
+    residual = float(jnp.max(jnp.maximum(m["car1_residual_amplitude"],
+                                         m["car2_residual_amplitude"])))
     start, last = res.history[0], [h for h in res.history if h["accepted"]][-1]
     g = 0.01  # the default guard: the limits the SLP holds sampled peaks to
     assert res.feasible == (peak <= 0.5 * (1 - g) and jerk <= 1.0 * (1 - g)
-                            and tension >= 5e3)
+                            and tension >= 5e3 and residual <= 5e-3 * (1 - g))
+    # the SLP's own runs (rtol 1e-7, the law's run length) against run_batch's
+    # defaults here: the same residual to 0.05 µm
+    assert last["residual"] == pytest.approx(residual, abs=5e-8)
     if start["violation"] <= 1.0:  # a feasible start: only shorter steps are kept
         assert res.value <= start["distance"] + 1e-12
     else:  # an infeasible start: only less violating steps are kept
@@ -59,6 +64,10 @@ def test_slp_routines_refuse_bad_input():
         df.shortest_stop(scen[:1], durations=(0.0,))
     with pytest.raises(df.DifffunInputError, match="guard is a fraction"):
         df.shortest_stop(scen[:1], guard=1.0)
+    with pytest.raises(df.DifffunInputError, match="max_residual must be > 0 m"):
+        df.shortest_stop(scen[:1], max_residual=0.0)
+    with pytest.raises(df.DifffunInputError, match="margins four numbers"):
+        df.shortest_stop(scen[:1], margins=(0.003, 0.01, 200.0))
     with pytest.raises(df.DifffunInputError, match="on must be one of"):
         df.shortest_stop(scen[:1], on="car2")
     with pytest.raises(df.DifffunInputError, match="on must be 'car1' or 'capstan'"):
@@ -87,7 +96,9 @@ def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
     if summary["feasible"]["C"]:
         assert max(w["car1_peak_acceleration"], w["car2_peak_acceleration"]) <= 0.5
         assert max(w["car1_peak_jerk"], w["car2_peak_jerk"]) <= 1.0
-    assert "worst stop distance" in stdout
+        assert max(w["car1_residual_amplitude"], w["car2_residual_amplitude"]) <= 5e-3
+    assert summary["limits"]["max_residual"] == 5e-3
+    assert "worst stop distance" in stdout and " mm; feasible" in stdout
     assert summary["parameters"]["C"]["on"] == "capstan"
     scen = df.load_scenario(str(out / "law_C.toml"))
     assert scen.on == "capstan"

@@ -30,8 +30,8 @@ def add_parser(sub) -> None:
     p.add_argument("--max-distance", type=float, default=argparse.SUPPRESS,
                    help="min-peak: stop distance limit, m (default: 18.0)")
     p.add_argument("--min-tension", type=float, default=5e3, help="N")
-    p.add_argument("--max-residual", type=float, default=argparse.SUPPRESS,
-                   help="min-peak: residual oscillation limit, m (default: 0.005)")
+    p.add_argument("--max-residual", type=float, default=5e-3,
+                   help="residual oscillation limit after the law's end, m")
     p.add_argument("--steps", type=int, default=argparse.SUPPRESS,
                    help="min-peak: Adam steps (default: 60)")
     p.add_argument("--learning-rate", type=float, default=argparse.SUPPRESS,
@@ -42,9 +42,9 @@ def add_parser(sub) -> None:
                    help="min-peak: the lowest worst peak car acceleration within "
                    "--max-distance, --min-tension, --max-residual (design, Adam, SLP "
                    "polish); shortest-stop: the shortest stop with peak car "
-                   "acceleration <= --max-acceleration, jerk <= --max-jerk and "
-                   "tensions >= --min-tension (designed start + SLP at each of "
-                   "--stop-durations)")
+                   "acceleration <= --max-acceleration, jerk <= --max-jerk, "
+                   "tensions >= --min-tension and residuals <= --max-residual "
+                   "(designed start + SLP at each of --stop-durations)")
     p.add_argument("--coefficients", type=int, default=None,
                    help="B-spline coefficients of free_form_stop / free_form laws "
                    "(default 30 for min-peak; for shortest-stop 100 on the capstan, "
@@ -101,7 +101,7 @@ def _worst(metric_dicts: list[dict]) -> dict:
 
 #: The options of one problem only, and their defaults (the other problem refuses
 #: them: an option that would be ignored is an error, not a silent no-op).
-_MIN_PEAK_ONLY = {"max_distance": 18.0, "max_residual": 5e-3, "steps": 60,
+_MIN_PEAK_ONLY = {"max_distance": 18.0, "steps": 60,
                   "learning_rate": 0.01, "design": True}
 _SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
                   "on": "capstan"}
@@ -215,7 +215,7 @@ def main(args) -> int:
         "worst": {"baseline": _worst(all_base), "tuned": _worst(all_tuned)},
         "problem": args.problem,
         "limits": ({"max_acceleration": args.max_acceleration, "max_jerk": args.max_jerk,
-                    "min_tension": args.min_tension}
+                    "min_tension": args.min_tension, "max_residual": args.max_residual}
                    if args.problem == "shortest-stop" else
                    {"max_distance": args.max_distance, "min_tension": args.min_tension,
                     "max_residual": args.max_residual}),
@@ -237,8 +237,11 @@ def main(args) -> int:
 
     if args.problem == "shortest-stop":
         jerk = max(w["tuned"]["car1_peak_jerk"], w["tuned"]["car2_peak_jerk"])
+        res = max(w["tuned"]["car1_residual_amplitude"],
+                  w["tuned"]["car2_residual_amplitude"])
         print(f"worst stop distance: {stop(w['tuned']):.3f} m (peak car acceleration "
-              f"{peak(w['tuned']):.3f} m/s^2, jerk {jerk:.3f} m/s^3; feasible "
+              f"{peak(w['tuned']):.3f} m/s^2, jerk {jerk:.3f} m/s^3, residual "
+              f"{1e3 * res:.2f} mm; feasible "
               f"{all(summary['feasible'].values())}; {wall:.0f} s); wrote {args.out}")
     else:
         print(f"worst peak car acceleration: baseline {peak(w['baseline']):.3f} -> "
@@ -261,7 +264,8 @@ def _run_problem(args, scen) -> _Run:
         res = shortest_stop(scen, on=args.on, coefficients=args.coefficients,
                             durations=args.stop_durations, iterations=args.polish,
                             max_acceleration=args.max_acceleration,
-                            max_jerk=args.max_jerk, min_tension=args.min_tension)
+                            max_jerk=args.max_jerk, min_tension=args.min_tension,
+                            max_residual=args.max_residual)
         h = [r for r in res.history if r["accepted"]]  # the iterates, not the trials
         return _Run(res.law, res.feasible, f"SLP at T = {res.duration:g} s", {
             "step": [r["iteration"] for r in h],

@@ -15,7 +15,7 @@ radius halves on a rejection and grows by 1.5 on an acceptance.
 * :func:`polish_min_peak`: "min the worst peak car acceleration s.t. stop distances,
   tensions and residuals within their limits" for a tuned ``FreeFormStop``.
 * :func:`shortest_stop`: "min the worst stop distance s.t. peak car acceleration, peak
-  car jerk and tensions within their limits", for a law on car 1 or on the capstan,
+  car jerk, tensions and residuals within their limits", for a law on car 1 or on the capstan,
   from a designed start shape with a slow ramp-in and a long ramp-down
   (:func:`tail_shape`), at each of a few fixed law durations; the shortest feasible
   result is kept.
@@ -34,7 +34,7 @@ import numpy as np
 from .. import _laws
 from .._engine.solve import SolverOptions
 from .._errors import DifffunInputError
-from .._objectives import finish_metrics, metrics
+from .._objectives import finish_metrics, metric_operands, metrics, true_max
 from .._scenario import Scenario
 from .tune import _smoothstep, fit_free_form_stop, run_batch, stack_scenarios
 
@@ -51,7 +51,7 @@ class PolishResult:
             (m/s², :func:`polish_min_peak`) or the worst stop distance of both cars
             over the scenarios (m, :func:`shortest_stop`).
         feasible: whether the measured limits hold (for :func:`shortest_stop`, the
-            acceleration and jerk limits tightened by its ``guard``).
+            acceleration, jerk and residual limits tightened by its ``guard``).
         duration: the law's duration T, s (fixed during the run).
         start: the law the run started from.
         history: one dict per iteration (value, feasible / violation, accepted, the
@@ -255,6 +255,7 @@ def tail_shape(eps: float, plateau: float, tau: float, k: float, v0: float,
 
 
 _STOPS = ("car1_stop_distance", "car2_stop_distance")
+_RESIDUALS = ("car1_residual_amplitude", "car2_residual_amplitude")
 
 
 def _lp_targets(targets, limits, current, upper):
@@ -275,39 +276,48 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
               radius, dt_save, start):
     """One :func:`shortest_stop` run at a fixed law duration T (``limits`` already
     guarded)."""
-    max_acc, max_jerk, min_tension = limits
+    max_acc, max_jerk, min_tension, max_residual = limits
     opts = SolverOptions(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
 
     def outputs(w):
         s = run_batch(_laws.FreeFormDeceleration(_weights_law(w), duration), params,
                       v0, on=on, dt_save=dt_save, options=opts,
                       duration=run_length(duration))
-        # the two stop metrics alone (NaN for a car that has not stopped), not all 13
-        m = finish_metrics({}, s, _STOPS,
+        # the stop and residual metrics alone (NaN for a car that has not stopped),
+        # not all 13
+        maxima = {k: true_max(v, axis=-1)
+                  for k, v in metric_operands(s, _RESIDUALS).items()}
+        m = finish_metrics(maxima, s, _STOPS + _RESIDUALS,
                            (s.car1_speed[..., -1], s.car2_speed[..., -1]))
         y = jnp.stack([s.car1_acceleration, s.car2_acceleration, s.car1_jerk,
                        s.car2_jerk, jnp.minimum(s.wire1_tension, s.wire2_tension)])
         d = jnp.stack([m[k] for k in _STOPS]).reshape(-1)
-        return (y, d), jnp.all(s.ok) & jnp.all(jnp.isfinite(d))
+        res = jnp.stack([m[k] for k in _RESIDUALS]).reshape(-1)
+        return (y, d, res), (jnp.all(s.ok) & jnp.all(jnp.isfinite(d))
+                             & jnp.all(jnp.isfinite(res)))
 
     fwd = jax.jit(outputs)
     jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
 
     def measure(w):
-        (y, d), ok = fwd(jnp.asarray(w))
-        y, d = np.asarray(y), np.asarray(d)
+        (y, d, res), ok = fwd(jnp.asarray(w))
+        y, d, res = np.asarray(y), np.asarray(d), np.asarray(res)
         acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
-        viol = max(acc / max_acc, jerk / max_jerk, min_tension / max(ten, 1.0))
-        return (y, d), {"ok": bool(ok), "feasible": bool(ok) and viol <= 1.0,
-                        "distance": float(d.max()), "violation": viol,
-                        "values": (float(acc), float(jerk), float(ten))}
+        viol = max(acc / max_acc, jerk / max_jerk, min_tension / max(ten, 1.0),
+                   res.max() / max_residual)
+        return (y, d, res), {"ok": bool(ok), "feasible": bool(ok) and viol <= 1.0,
+                             "distance": float(d.max()), "violation": viol,
+                             "values": (float(acc), float(jerk), float(ten),
+                                        float(res.max()))}
 
-    targets = (max_acc - margins[0], max_jerk - margins[1], min_tension + margins[2])
+    targets = (max_acc - margins[0], max_jerk - margins[1], min_tension + margins[2],
+               max_residual - margins[3])
 
     def step_of(yd, G, w, r):
-        (y, d), (G, Gd) = yd, (np.asarray(g) for g in G)
+        (y, d, res), (G, Gd, Gr) = yd, (np.asarray(g) for g in G)
         tg = _lp_targets(targets, limits, (np.abs(y[:2]).max(), np.abs(y[2:4]).max(),
-                                           y[4].min()), (True, True, False))
+                                           y[4].min(), res.max()),
+                         (True, True, False, True))
         rows, rhs = [], []
         for q, lim in ((slice(0, 2), tg[0]), (slice(2, 4), tg[1])):
             yy, gg = y[q].reshape(-1), G[q].reshape(-1, n)
@@ -318,6 +328,8 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         sel = yy < 3 * tg[2]
         rows.append(-gg[sel])
         rhs.append(yy[sel] - tg[2])
+        rows.append(Gr)  # every car's residual amplitude in every scenario
+        rhs.append(tg[3] - res)
         a_ub = np.concatenate(rows)
         # Variables (Δw, z, e): z ≥ every car's linearised stop distance − (max d − 1 m)
         # (the epigraph of the worst stop; z ≥ 0), e the elastic slack of the limits.
@@ -338,11 +350,13 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         if state is None:
             return {"iteration": it, "distance": None, "violation": None,
                     "peak_acceleration": None, "peak_jerk": None, "min_tension": None,
-                    "accepted": accepted, "radius": r, "lp_status": status}
-        acc, jerk, ten = state["values"]
+                    "residual": None, "accepted": accepted, "radius": r,
+                    "lp_status": status}
+        acc, jerk, ten, res = state["values"]
         return {"iteration": it, "distance": state["distance"],
                 "violation": state["violation"], "peak_acceleration": acc,
-                "peak_jerk": jerk, "min_tension": ten, "accepted": accepted, "radius": r}
+                "peak_jerk": jerk, "min_tension": ten, "residual": res,
+                "accepted": accepted, "radius": r}
 
     t, a, d = tail_shape(*start, v0=speed)
     stretch = duration / t[-1]
@@ -368,12 +382,15 @@ def shortest_stop(
     scenarios: Sequence[Scenario], *, on: str = "car1", coefficients: int = 20,
     durations: Sequence[float] = (12.0, 13.0), iterations: int = 40,
     max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3,
-    margins=(0.003, 0.01, 200.0), guard: float = 0.01, radius: float = 0.1,
+    max_residual: float = 5e-3, margins=(0.003, 0.01, 200.0, 2e-4),
+    guard: float = 0.01, radius: float = 0.1,
     dt_save: float = 0.01, start=None,
 ) -> PolishResult:
     """The shortest comfortable stop over ``scenarios``: the least worst stop distance
     of both cars (m) with every car's peak acceleration ≤ ``max_acceleration``
-    (m/s²), peak jerk ≤ ``max_jerk`` (m/s³) and both tensions ≥ ``min_tension`` (N).
+    (m/s²), peak jerk ≤ ``max_jerk`` (m/s³), both tensions ≥ ``min_tension`` (N)
+    and both cars' residual oscillation amplitudes after the law's end ≤
+    ``max_residual`` (m), in every scenario.
 
     The law is imposed where ``on`` says: ``"car1"`` (through the planner: car 1
     follows it exactly, car 2 gets the capstan's motion through its wire) or
@@ -384,18 +401,19 @@ def shortest_stop(
     (``start`` = ramp-in s, plateau s, ramp-down s, exponent; default per ``on``)
     stretched to T and fitted by ``coefficients`` B-spline weights, then
     ``iterations`` SLP steps on every ``dt_save`` sample of both cars' acceleration
-    and jerk and both tensions, and on both cars' stop distances (the LP minimises
-    the worst of them, linearised), with the limits tightened by ``margins`` (m/s²,
-    m/s³, N) for the LP, except that a point which meets the true limits but not a
-    margin is only asked to get no worse there. Each step is re-simulated and kept
+    and jerk and both tensions, on both cars' residual amplitudes, and on both cars'
+    stop distances (the LP minimises the worst of them, linearised), with the limits
+    tightened by ``margins`` (m/s², m/s³, N, m) for the LP, except that a point
+    which meets the true limits but not a margin is only asked to get no worse
+    there. Each step is re-simulated and kept
     only if measured better (feasible and shorter, or less violating). The shortest
     feasible result is returned (the least violating if none is feasible).
 
     The SLP sees the signals only every ``dt_save`` s, and the optimum pushes many
     sampled peaks to the limit at once, so a peak between two samples can be a little
     higher (re-simulated at 1 ms and rtol 1e-9, the laws of the tuning study were up
-    to 0.8% above their 10 ms jerk peak). ``guard`` tightens the acceleration and jerk
-    limits by that fraction for the whole run, ``feasible`` included, so that a
+    to 0.8% above their 10 ms jerk peak). ``guard`` tightens the acceleration, jerk
+    and residual limits by that fraction for the whole run, ``feasible`` included, so that a
     feasible result meets the true limits when it is sampled finer.
     """
     if on not in _STOP_STARTS:
@@ -405,12 +423,18 @@ def shortest_stop(
         raise DifffunInputError("shortest_stop: durations must be > 0 s")
     if coefficients < 4 or iterations < 0:
         raise DifffunInputError("shortest_stop: coefficients >= 4 and iterations >= 0")
+    if not max_residual > 0 or len(margins) != 4:
+        raise DifffunInputError(
+            "shortest_stop: max_residual must be > 0 m and margins four numbers "
+            f"(m/s^2, m/s^3, N, m); got max_residual={max_residual}, "
+            f"margins={tuple(margins)}")
     if not 0.0 <= guard < 1.0:
         raise DifffunInputError(f"shortest_stop: guard is a fraction in [0, 1); got "
                                 f"{guard}")
     params, v0, speed = _common_speed(scenarios)
     start = _STOP_STARTS[on] if start is None else start
-    limits = (max_acceleration * (1 - guard), max_jerk * (1 - guard), min_tension)
+    limits = (max_acceleration * (1 - guard), max_jerk * (1 - guard), min_tension,
+              max_residual * (1 - guard))
     runs = [_stop_slp(params, v0, speed, coefficients, float(T), on=on,
                       iterations=iterations,
                       limits=limits, margins=margins,

@@ -120,13 +120,15 @@ def min_peak_acceleration_problem(
 
 
 def shortest_stop_problem(
-    max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3
+    max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3,
+    max_residual: float = 5e-3,
 ) -> TuneProblem:
     """Formulation 2: the shortest stop for a comfort limit on peak acceleration and jerk.
 
     The objective is the worst stop distance (m); constraints in every scenario: peak
     car acceleration <= ``max_acceleration`` (m/s²), peak jerk <= ``max_jerk`` (m/s³),
-    wire tensions >= ``min_tension`` (N).
+    wire tensions >= ``min_tension`` (N), residual oscillation after the stop <=
+    ``max_residual`` (m).
     """
     return TuneProblem(
         objective=obj.stop_distance,
@@ -139,6 +141,8 @@ def shortest_stop_problem(
                        upper=max_jerk, scale=0.1, report=lambda s: obj.peak_jerk(s)),
             Constraint("min_tension", lambda s: obj.min_tension(s, smooth=True),
                        lower=min_tension, scale=1e3, report=obj.min_tension),
+            Constraint("residual", obj.residual_oscillation, upper=max_residual,
+                       scale=1e-3),
         ),
     )
 
