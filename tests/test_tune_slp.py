@@ -45,8 +45,14 @@ def test_shortest_stop_meets_its_limits_and_shortens_the_start():
     assert last["residual"] == pytest.approx(residual, abs=5e-8)
     if start["violation"] <= 1.0:  # a feasible start: only shorter steps are kept
         assert res.value <= start["distance"] + 1e-12
-    else:  # an infeasible start: only less violating steps are kept
-        assert res.feasible or last["violation"] < start["violation"]
+    else:  # an infeasible start: only less violating steps are kept (the comfort
+        # limits first, then the residual)
+
+        def key(h):
+            return (max(h["comfort_violation"], 1.0), h["residual_violation"])
+
+        assert res.feasible or key(last) < key(start)
+    assert last["violation"] == max(last["comfort_violation"], last["residual_violation"])
     assert len(res.history) == 4
     stop = float(jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])))
     assert res.value == pytest.approx(stop, rel=1e-9)  # the worst of both cars' stops

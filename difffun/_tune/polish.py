@@ -275,7 +275,14 @@ def _lp_targets(targets, limits, current, upper):
 def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins,
               radius, dt_save, start):
     """One :func:`shortest_stop` run at a fixed law duration T (``limits`` already
-    guarded)."""
+    guarded).
+
+    The residual limit comes in once the comfort limits (acceleration, jerk, tension)
+    hold: until then the LP has no residual rows and a step is judged on the comfort
+    limits alone; from then on it keeps them and lowers the residual until it is
+    within its limit, then the stop. Pursued from the (infeasible) start, the residual
+    rows held the capstan law at 1.27x its limits for 90 iterations (the study's part
+    4, 2026-12-17)."""
     max_acc, max_jerk, min_tension, max_residual = limits
     opts = SolverOptions(rtol=1e-7, atol=1e-7, adjoint=diffrax.ForwardMode())
 
@@ -299,14 +306,20 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
     fwd = jax.jit(outputs)
     jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
 
+    def comfort(y):
+        """The worst of the acceleration, jerk and tension limits' ratios (≤ 1: met)."""
+        acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
+        return max(acc / max_acc, jerk / max_jerk, min_tension / max(ten, 1.0))
+
     def measure(w):
         (y, d, res), ok = fwd(jnp.asarray(w))
         y, d, res = np.asarray(y), np.asarray(d), np.asarray(res)
         acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
-        viol = max(acc / max_acc, jerk / max_jerk, min_tension / max(ten, 1.0),
-                   res.max() / max_residual)
+        v_comfort, v_res = comfort(y), res.max() / max_residual
+        viol = max(v_comfort, v_res)
         return (y, d, res), {"ok": bool(ok), "feasible": bool(ok) and viol <= 1.0,
                              "distance": float(d.max()), "violation": viol,
+                             "comfort_violation": v_comfort, "residual_violation": v_res,
                              "values": (float(acc), float(jerk), float(ten),
                                         float(res.max()))}
 
@@ -328,8 +341,9 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         sel = yy < 3 * tg[2]
         rows.append(-gg[sel])
         rhs.append(yy[sel] - tg[2])
-        rows.append(Gr)  # every car's residual amplitude in every scenario
-        rhs.append(tg[3] - res)
+        if comfort(y) <= 1.0:  # every car's residual amplitude in every scenario
+            rows.append(Gr)
+            rhs.append(tg[3] - res)
         a_ub = np.concatenate(rows)
         # Variables (Δw, z, e): z ≥ every car's linearised stop distance − (max d − 1 m)
         # (the epigraph of the worst stop; z ≥ 0), e the elastic slack of the limits.
@@ -340,23 +354,28 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         b_ub = np.concatenate([*rhs, (d.max() - 1.0) - d])
         return _trust_lp(np.concatenate([np.zeros(n), [1.0, 1e3]]), a_ub, b_ub, w, r, 2)
 
+    def key(state):  # the comfort limits first, then the residual
+        return (max(state["comfort_violation"], 1.0), state["residual_violation"])
+
     def better(cur, new):  # feasible and shorter, or (both infeasible) less violating
         return new["ok"] and (
             (new["feasible"] and (not cur["feasible"] or new["distance"] < cur["distance"]))
-            or (not cur["feasible"] and not new["feasible"]
-                and new["violation"] < cur["violation"]))
+            or (not cur["feasible"] and not new["feasible"] and key(new) < key(cur)))
 
     def record(it, state, accepted, r, status):
         if state is None:
             return {"iteration": it, "distance": None, "violation": None,
+                    "comfort_violation": None, "residual_violation": None,
                     "peak_acceleration": None, "peak_jerk": None, "min_tension": None,
                     "residual": None, "accepted": accepted, "radius": r,
                     "lp_status": status}
         acc, jerk, ten, res = state["values"]
         return {"iteration": it, "distance": state["distance"],
-                "violation": state["violation"], "peak_acceleration": acc,
-                "peak_jerk": jerk, "min_tension": ten, "residual": res,
-                "accepted": accepted, "radius": r}
+                "violation": state["violation"],
+                "comfort_violation": state["comfort_violation"],
+                "residual_violation": state["residual_violation"],
+                "peak_acceleration": acc, "peak_jerk": jerk, "min_tension": ten,
+                "residual": res, "accepted": accepted, "radius": r}
 
     t, a, d = tail_shape(*start, v0=speed)
     stretch = duration / t[-1]
@@ -365,8 +384,9 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
     y, state = measure(w)
     w, y, state, history = _trust_region(
         w, y, state, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
-        measure=measure, better=better, grows=lambda new: new["feasible"],
-        record=record, early_stop=False)
+        measure=measure, better=better,
+        grows=lambda new: new["comfort_violation"] <= 1.0, record=record,
+        early_stop=False)
     return (PolishResult(_stop_law(w, duration, speed), state["distance"],
                          state["feasible"], duration, start_law, history, on),
             state["violation"])
@@ -406,7 +426,9 @@ def shortest_stop(
     tightened by ``margins`` (m/s², m/s³, N, m) for the LP, except that a point
     which meets the true limits but not a margin is only asked to get no worse
     there. Each step is re-simulated and kept
-    only if measured better (feasible and shorter, or less violating). The shortest
+    only if measured better (feasible and shorter, or less violating: the comfort
+    limits first, then the residual, whose rows the LP gets once the comfort limits
+    hold). The shortest
     feasible result is returned (the least violating if none is feasible).
 
     The SLP sees the signals only every ``dt_save`` s, and the optimum pushes many
