@@ -328,9 +328,13 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
 
     def step_of(yd, G, w, r):
         (y, d, res), (G, Gd, Gr) = yd, (np.asarray(g) for g in G)
-        tg = _lp_targets(targets, limits, (np.abs(y[:2]).max(), np.abs(y[2:4]).max(),
-                                           y[4].min(), res.max()),
-                         (True, True, False, True))
+        cur = (np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min(), res.max())
+        # Once the comfort limits hold, their targets are those of a feasible point
+        # (no worse than now inside a margin) whatever the residual; the residual's
+        # are its own.
+        tg = (*_lp_targets(targets[:3], limits[:3], cur[:3], (True, True, False)),
+              *_lp_targets(targets[3:], limits[3:], cur[3:], (True,)))
+        residual_phase = comfort(y) <= 1.0 and cur[3] > limits[3]
         rows, rhs = [], []
         for q, lim in ((slice(0, 2), tg[0]), (slice(2, 4), tg[1])):
             yy, gg = y[q].reshape(-1), G[q].reshape(-1, n)
@@ -341,14 +345,21 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         sel = yy < 3 * tg[2]
         rows.append(-gg[sel])
         rhs.append(yy[sel] - tg[2])
+        n_comfort = sum(len(x) for x in rhs)
         if comfort(y) <= 1.0:  # every car's residual amplitude in every scenario
             rows.append(Gr)
             rhs.append(tg[3] - res)
         a_ub = np.concatenate(rows)
         # Variables (Δw, z, e): z ≥ every car's linearised stop distance − (max d − 1 m)
-        # (the epigraph of the worst stop; z ≥ 0), e the elastic slack of the limits.
-        a_ub = np.hstack([a_ub, np.zeros((a_ub.shape[0], 1)),
-                          -np.ones((a_ub.shape[0], 1))])
+        # (the epigraph of the worst stop; z ≥ 0), e the elastic slack of the limits;
+        # while only the residual is violated, the comfort rows are hard (they hold at
+        # Δw = 0) and the slack is the residual's alone: with a shared slack the LP
+        # traded the comfort limits for the residual, and every such step was
+        # rejected.
+        slack = -np.ones(a_ub.shape[0])
+        if residual_phase:
+            slack[:n_comfort] = 0.0
+        a_ub = np.hstack([a_ub, np.zeros((a_ub.shape[0], 1)), slack[:, None]])
         a_ub = np.vstack([a_ub, np.hstack([Gd, -np.ones((d.size, 1)),
                                            np.zeros((d.size, 1))])])
         b_ub = np.concatenate([*rhs, (d.max() - 1.0) - d])
