@@ -7,8 +7,9 @@ imposed on car 1 through the paper's planner; metrics over the whole 24 s run.
    worst peak car acceleration with both cars stopping within 18 m, both wire tensions
    ≥ 5 kN and a residual oscillation ≤ 5 mm.
 2. One law for all nine scenarios, same problem.
-3. The shortest comfortable stop: peak car acceleration ≤ 0.5 m/s² and peak jerk
-   ≤ 1 m/s³ in all nine scenarios.
+3. The shortest comfortable stop: peak car acceleration ≤ 0.5 m/s², peak jerk
+   ≤ 1 m/s³, tensions ≥ 5 kN and residual oscillation ≤ 5 mm in all nine scenarios
+   (the residual limit since 2026-12-17).
 4. The same with the law imposed on the capstan instead of car 1.
 5. Problem 2 (one law for all nine) with the law imposed on the capstan: the minimax
    SLP (``df.polish_min_peak(on="capstan")``) from part 4's law stretched to
@@ -38,8 +39,8 @@ long (1 − x)^k(1 + kx) ramp-down (8 s, k = 3, so the deceleration at the stop 
 and car 1 creeps slowly through the friction band |v| ≲ 3 v_ε), stretched to a fixed
 duration T, then sequential linear programming on the N B-spline weights: every 10 ms
 sample of both cars' acceleration and jerk and of both tensions in all nine scenarios
-is linearised through the solve (forward mode) and the LP shortens the stop within a
-trust region; each step is re-simulated and kept only if measured better. Run at
+is linearised through the solve (forward mode), and both cars' residual amplitudes once
+the comfort limits hold, and the LP shortens the stop within a trust region; each step is re-simulated and kept only if measured better. Run at
 T = 12 and 13 s; the shortest feasible result is kept. The LP minimises the worst
 stop of both cars in all nine scenarios (linearised), and a point that meets the true
 limits but not the LP's margins is asked only to get no worse there.
@@ -48,11 +49,13 @@ Method, part 4: the same SLP with the law on the capstan's rim (``on="capstan"``
 3.5 s ramp-in and 8.5 s ramp-down start stretched to T = 10.5 s, 150 weights
 (``--capstan-coefficients``), 90 SLP iterations (``--capstan-iterations``), on samples
 every 5 ms with the limits tightened by 0.3% (``--capstan-dt-save``,
-``--capstan-guard``; part 3: 10 ms and 1%). Trials of 2026-12-17 (40 iterations):
-T = 12 s 13.096 m, 11.5 s 13.081 m, 11 s 13.051 m, 10.5 s not yet feasible; the SLP
-spends most iterations making the start feasible (the start is shorter but above
-the limits), then shortens it slowly: at T = 10.5 s feasible after 56 iterations,
-13.002 m after 70. Imposing the law
+``--capstan-guard``; part 3: 10 ms and 1%). Trials of 2026-12-17 without the
+residual limit (40 iterations): T = 12 s 13.096 m, 11.5 s 13.081 m, 11 s 13.051 m,
+10.5 s not yet feasible; the SLP spends most iterations making the start feasible
+(the start is shorter but above the limits), then shortens it slowly. With the
+residual limit, at T = 10.5 s: the comfort limits hold after 56 iterations (13.109 m,
+residual 10.6 mm), the residual limit after 61 (13.075 m, 3.4 mm), and the rest
+shortens the stop (13.008 m after 90). Imposing the law
 on car 1 fixes car 1's jerk but hands car 2 the capstan's jerk; on the capstan both
 cars are shaped through their wires, and the fine weights let the law cancel the ring
 of the start.

@@ -178,12 +178,12 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
                               / one["tuned_worst"]["peak_car_acceleration"] - 1))
     rows = re.findall(
         r"^\| (car 1|the capstan) \(`--parts (\d)`\) \| (\d+) \| \*\*([\d.]+) m\*\* \| "
-        r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) kN \| ([\d.]+) m, ([\d.]+) m/s² / "
-        r"([\d.]+) m/s³ \| (\d+) s \(T = ([\d ands.]+) s\) \|$", _section("## Tuning"),
-        flags=re.M)
+        r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) kN / ([\d.]+) mm \| ([\d.]+) m, "
+        r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) mm \| (\d+) s \(T = ([\d ands.]+) s\) "
+        r"\|$", _section("## Tuning"), flags=re.M)
     assert [r[0] for r in rows] == ["car 1", "the capstan"], rows
-    for (on, part, n, stop, acc, jerk, tmin, f_stop, f_acc, f_jerk, wall, durs), key in zip(
-            rows, ("shortest_stop", "shortest_stop_capstan"), strict=True):
+    for (on, part, n, stop, acc, jerk, tmin, res, f_stop, f_acc, f_jerk, f_res, wall,
+         durs), key in zip(rows, ("shortest_stop", "shortest_stop_capstan"), strict=True):
         s = doc[key]
         w, f = s["tuned_worst"], s["fine_check"]
         assert s["feasible"] and s["fine_check_feasible"], key
@@ -193,6 +193,9 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
         assert _same(jerk, w["peak_jerk"]) and _same(tmin, w["min_tension"], 1e3)
         assert _same(f_stop, f["stop_distance"]) and _same(f_acc, f["peak_car_acceleration"])
         assert _same(f_jerk, f["peak_jerk"]) and _same(wall, s["wall_time_s"])
+        # the residual limit of the problem (5 mm) holds, sampled and at 1 ms
+        assert _same(res, w["residual"], 1e-3) and _same(f_res, f["residual"], 1e-3)
+        assert w["residual"] <= 5e-3 and f["residual"] <= 5e-3, key
         tried = [float(x) for x in re.findall(r"[\d.]+", durs)]
         assert tried == [r["T"] for r in s["slp_runs"]]
     assert re.search(r"goal is ≤ 13\.0 m: \*\*not met, ([\d.]+) m\*\*", text)[1] == (
@@ -209,6 +212,19 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     accepted = [h["iteration"] for h in run["history"] if h["accepted"]]
     assert int(m[4]) == accepted[-1] and int(m[5]) == run["history"][-1]["iteration"]
     assert int(m[6]) == int(m[5]) - int(m[4])
+    iterations = int(m[5])
+    m = re.search(r"rejected, and (\d+) of its (\d+) steps were kept", text)
+    assert m and int(m[1]) == len(accepted) - 1 and int(m[2]) == iterations
+    m = re.search(r"the comfort limits held from step (\d+) on, the residual limit from "
+                  r"step (\d+) on, and the last ten steps shortened the stop by less "
+                  r"than ([\d.]+) mm", text)
+    assert m, "the capstan SLP's phases sentence changed: update this test"
+    kept = [h for h in run["history"] if h["accepted"]]
+    assert int(m[1]) == next(h["iteration"] for h in kept if h["comfort_violation"] <= 1)
+    assert int(m[2]) == next(h["iteration"] for h in kept if h["comfort_violation"] <= 1
+                             and h["residual_violation"] <= 1)
+    before = [h for h in kept if h["iteration"] <= iterations - 10][-1]
+    assert 0 < before["distance"] - stop < 1e-3 * float(m[3])
     an = _artefact("shortest_stop_analysis.json")
     m = re.search(r"The car-1 law stops car 1 in ([\d.]+) m in ([\d.]+) s\.", text)
     assert m, "the car-1 stop sentence changed: update this test"
