@@ -40,7 +40,8 @@ and car 1 creeps slowly through the friction band |v| ≲ 3 v_ε), stretched to 
 duration T, then sequential linear programming on the N B-spline weights: every 10 ms
 sample of both cars' acceleration and jerk and of both tensions in all nine scenarios
 is linearised through the solve (forward mode), and both cars' residual amplitudes once
-the comfort limits hold, and the LP shortens the stop within a trust region; each step is re-simulated and kept only if measured better. Run at
+the comfort limits hold, and the LP shortens the stop within a trust region; each
+step is re-simulated and kept only if measured better. Run at
 T = 12 and 13 s; the shortest feasible result is kept. The LP minimises the worst
 stop of both cars in all nine scenarios (linearised), and a point that meets the true
 limits but not the LP's margins is asked only to get no worse there.

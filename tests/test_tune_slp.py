@@ -52,7 +52,8 @@ def test_shortest_stop_meets_its_limits_and_shortens_the_start():
             return (max(h["comfort_violation"], 1.0), h["residual_violation"])
 
         assert res.feasible or key(last) < key(start)
-    assert last["violation"] == max(last["comfort_violation"], last["residual_violation"])
+    assert last["violation"] == max(last["comfort_violation"],
+                                    last["residual_violation"])
     assert len(res.history) == 4
     stop = float(jnp.max(jnp.maximum(m["car1_stop_distance"], m["car2_stop_distance"])))
     assert res.value == pytest.approx(stop, rel=1e-9)  # the worst of both cars' stops

@@ -15,7 +15,8 @@ radius halves on a rejection and grows by 1.5 on an acceptance.
 * :func:`polish_min_peak`: "min the worst peak car acceleration s.t. stop distances,
   tensions and residuals within their limits" for a tuned ``FreeFormStop``.
 * :func:`shortest_stop`: "min the worst stop distance s.t. peak car acceleration, peak
-  car jerk, tensions and residuals within their limits", for a law on car 1 or on the capstan,
+  car jerk, tensions and residuals within their limits", for a law on car 1 or on the
+  capstan,
   from a designed start shape with a slow ramp-in and a long ramp-down
   (:func:`tail_shape`), at each of a few fixed law durations; the shortest feasible
   result is kept.
@@ -319,7 +320,8 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         viol = max(v_comfort, v_res)
         return (y, d, res), {"ok": bool(ok), "feasible": bool(ok) and viol <= 1.0,
                              "distance": float(d.max()), "violation": viol,
-                             "comfort_violation": v_comfort, "residual_violation": v_res,
+                             "comfort_violation": v_comfort,
+                             "residual_violation": v_res,
                              "values": (float(acc), float(jerk), float(ten),
                                         float(res.max()))}
 
@@ -370,7 +372,8 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
 
     def better(cur, new):  # feasible and shorter, or (both infeasible) less violating
         return new["ok"] and (
-            (new["feasible"] and (not cur["feasible"] or new["distance"] < cur["distance"]))
+            (new["feasible"]
+             and (not cur["feasible"] or new["distance"] < cur["distance"]))
             or (not cur["feasible"] and not new["feasible"] and key(new) < key(cur)))
 
     def record(it, state, accepted, r, status):
@@ -446,7 +449,8 @@ def shortest_stop(
     sampled peaks to the limit at once, so a peak between two samples can be a little
     higher (re-simulated at 1 ms and rtol 1e-9, the laws of the tuning study were up
     to 0.8% above their 10 ms jerk peak). ``guard`` tightens the acceleration, jerk
-    and residual limits by that fraction for the whole run, ``feasible`` included, so that a
+    and residual limits by that fraction for the whole run, ``feasible`` included, so
+    that a
     feasible result meets the true limits when it is sampled finer.
     """
     if on not in _STOP_STARTS:
