@@ -192,8 +192,9 @@ def finish_metrics(maxima: dict, signals, names, final_speeds) -> dict:
     return mask_unstopped(out, signals.t[..., -1], signals.end_time, *final_speeds)
 
 
-def metrics(sol) -> dict:
-    """The core metrics of a run, as JAX scalars (batched under vmap).
+def metrics(sol, names=METRIC_NAMES) -> dict:
+    """The core metrics ``names`` of a run (default: all), as JAX scalars (batched
+    under vmap).
 
     Peaks are maxima of |·| over the samples of the whole run (during and after the
     stop). Jerk is the regular part (see ``Solution.car1_jerk``); the motor torque's
@@ -204,10 +205,10 @@ def metrics(sol) -> dict:
     ``Solution.car1_stopped``): lengthen the run. Names and units:
     :data:`METRIC_UNITS`.
     """
-    ops = metric_operands(sol)
+    ops = metric_operands(sol, names)
     maxima = {k: true_max(v, axis=-1) for k, v in ops.items()}
     speeds = (sol.car1_speed[..., -1], sol.car2_speed[..., -1])
-    return finish_metrics(maxima, sol, METRIC_NAMES, speeds)
+    return finish_metrics(maxima, sol, names, speeds)
 
 
 def power_balance(sol) -> dict:

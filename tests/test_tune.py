@@ -198,6 +198,8 @@ def test_tune_cli_falls_back_to_the_design_and_the_polish_is_never_worse(
     (["--cases", "D"], "--cases"),
     (["--loads", "0,-5"], "--loads"),
     (["--max-distance", "0"], "--max-distance"),
+    (["--max-residual", "0"], "--max-residual"),
+    (["--problem", "shortest-stop", "--max-residual", "-1"], "--max-residual"),
     (["--coefficients", "0"], "--coefficients"),
     (["--law", "bogus"], "--law"),
     (["--polish", "-1"], "--polish"),

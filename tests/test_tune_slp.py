@@ -73,7 +73,7 @@ def test_slp_routines_refuse_bad_input():
         df.shortest_stop(scen[:1], guard=1.0)
     with pytest.raises(df.DifffunInputError, match="max_residual must be > 0 m"):
         df.shortest_stop(scen[:1], max_residual=0.0)
-    with pytest.raises(df.DifffunInputError, match="margins four numbers"):
+    with pytest.raises(df.DifffunInputError, match="margins are four numbers"):
         df.shortest_stop(scen[:1], margins=(0.003, 0.01, 200.0))
     with pytest.raises(df.DifffunInputError, match="on must be one of"):
         df.shortest_stop(scen[:1], on="car2")

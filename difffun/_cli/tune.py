@@ -157,6 +157,9 @@ def _check_options(args) -> None:
             raise DifffunInputError("--coefficients must be >= 4 for shortest-stop")
     if not args.max_distance > 0:
         raise DifffunInputError("--max-distance must be > 0 m")
+    if not args.max_residual > 0:
+        raise DifffunInputError("--max-residual must be > 0 m (the residual "
+                                f"oscillation limit); got {args.max_residual}")
     if args.coefficients < 1:
         raise DifffunInputError("--coefficients must be >= 1 (B-spline weights)")
     if args.steps < 0 or not args.learning_rate > 0:

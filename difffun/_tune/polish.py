@@ -16,8 +16,7 @@ radius halves on a rejection and grows by 1.5 on an acceptance.
   tensions and residuals within their limits" for a tuned ``FreeFormStop``.
 * :func:`shortest_stop`: "min the worst stop distance s.t. peak car acceleration, peak
   car jerk, tensions and residuals within their limits", for a law on car 1 or on the
-  capstan,
-  from a designed start shape with a slow ramp-in and a long ramp-down
+  capstan, from a designed start shape with a slow ramp-in and a long ramp-down
   (:func:`tail_shape`), at each of a few fixed law durations; the shortest feasible
   result is kept.
 """
@@ -35,7 +34,7 @@ import numpy as np
 from .. import _laws
 from .._engine.solve import SolverOptions
 from .._errors import DifffunInputError
-from .._objectives import finish_metrics, metric_operands, metrics, true_max
+from .._objectives import metrics
 from .._scenario import Scenario
 from .tune import _smoothstep, fit_free_form_stop, run_batch, stack_scenarios
 
@@ -293,10 +292,7 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
                       duration=run_length(duration))
         # the stop and residual metrics alone (NaN for a car that has not stopped),
         # not all 13
-        maxima = {k: true_max(v, axis=-1)
-                  for k, v in metric_operands(s, _RESIDUALS).items()}
-        m = finish_metrics(maxima, s, _STOPS + _RESIDUALS,
-                           (s.car1_speed[..., -1], s.car2_speed[..., -1]))
+        m = metrics(s, _STOPS + _RESIDUALS)
         y = jnp.stack([s.car1_acceleration, s.car2_acceleration, s.car1_jerk,
                        s.car2_jerk, jnp.minimum(s.wire1_tension, s.wire2_tension)])
         d = jnp.stack([m[k] for k in _STOPS]).reshape(-1)
@@ -336,7 +332,8 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         # are its own.
         tg = (*_lp_targets(targets[:3], limits[:3], cur[:3], (True, True, False)),
               *_lp_targets(targets[3:], limits[3:], cur[3:], (True,)))
-        residual_phase = comfort(y) <= 1.0 and cur[3] > limits[3]
+        comfort_holds = comfort(y) <= 1.0
+        residual_phase = comfort_holds and cur[3] > limits[3]
         rows, rhs = [], []
         for q, lim in ((slice(0, 2), tg[0]), (slice(2, 4), tg[1])):
             yy, gg = y[q].reshape(-1), G[q].reshape(-1, n)
@@ -348,7 +345,7 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         rows.append(-gg[sel])
         rhs.append(yy[sel] - tg[2])
         n_comfort = sum(len(x) for x in rhs)
-        if comfort(y) <= 1.0:  # every car's residual amplitude in every scenario
+        if comfort_holds:  # every car's residual amplitude in every scenario
             rows.append(Gr)
             rhs.append(tg[3] - res)
         a_ub = np.concatenate(rows)
@@ -439,19 +436,17 @@ def shortest_stop(
     stop distances (the LP minimises the worst of them, linearised), with the limits
     tightened by ``margins`` (m/s², m/s³, N, m) for the LP, except that a point
     which meets the true limits but not a margin is only asked to get no worse
-    there. Each step is re-simulated and kept
-    only if measured better (feasible and shorter, or less violating: the comfort
-    limits first, then the residual, whose rows the LP gets once the comfort limits
-    hold). The shortest
-    feasible result is returned (the least violating if none is feasible).
+    there. Each step is re-simulated and kept only if measured better (feasible and
+    shorter, or less violating: the comfort limits first, then the residual, whose
+    rows the LP gets once the comfort limits hold). The shortest feasible result is
+    returned (the least violating if none is feasible).
 
     The SLP sees the signals only every ``dt_save`` s, and the optimum pushes many
     sampled peaks to the limit at once, so a peak between two samples can be a little
     higher (re-simulated at 1 ms and rtol 1e-9, the laws of the tuning study were up
     to 0.8% above their 10 ms jerk peak). ``guard`` tightens the acceleration, jerk
     and residual limits by that fraction for the whole run, ``feasible`` included, so
-    that a
-    feasible result meets the true limits when it is sampled finer.
+    that a feasible result meets the true limits when it is sampled finer.
     """
     if on not in _STOP_STARTS:
         raise DifffunInputError(f"shortest_stop: on must be one of "
@@ -460,11 +455,12 @@ def shortest_stop(
         raise DifffunInputError("shortest_stop: durations must be > 0 s")
     if coefficients < 4 or iterations < 0:
         raise DifffunInputError("shortest_stop: coefficients >= 4 and iterations >= 0")
-    if not max_residual > 0 or len(margins) != 4:
-        raise DifffunInputError(
-            "shortest_stop: max_residual must be > 0 m and margins four numbers "
-            f"(m/s^2, m/s^3, N, m); got max_residual={max_residual}, "
-            f"margins={tuple(margins)}")
+    if not max_residual > 0:
+        raise DifffunInputError(f"shortest_stop: max_residual must be > 0 m; got "
+                                f"{max_residual}")
+    if len(margins) != 4:
+        raise DifffunInputError("shortest_stop: margins are four numbers (m/s^2, "
+                                f"m/s^3, N, m); got {tuple(margins)}")
     if not 0.0 <= guard < 1.0:
         raise DifffunInputError(f"shortest_stop: guard is a fraction in [0, 1); got "
                                 f"{guard}")
