@@ -47,19 +47,23 @@ stop of both cars in all nine scenarios (linearised), and a point that meets the
 limits but not the LP's margins is asked only to get no worse there.
 
 Method, part 4: the same SLP with the law on the capstan's rim (``on="capstan"``), a
-3.5 s ramp-in and 8.5 s ramp-down start stretched to T = 10.5 s, 150 weights
-(``--capstan-coefficients``), 90 SLP iterations (``--capstan-iterations``), on samples
+3.5 s ramp-in and 8.5 s ramp-down start stretched to T = 9.5 s, 150 weights
+(``--capstan-coefficients``), 130 SLP iterations (``--capstan-iterations``), on samples
 every 5 ms with the limits tightened by 0.3% (``--capstan-dt-save``,
-``--capstan-guard``; part 3: 10 ms and 1%). Trials of 2026-12-17 without the
-residual limit (40 iterations): T = 12 s 13.096 m, 11.5 s 13.081 m, 11 s 13.051 m,
-10.5 s not yet feasible; the SLP spends most iterations making the start feasible
-(the start is shorter but above the limits), then shortens it slowly. With the
-residual limit, at T = 10.5 s: the comfort limits hold after 56 iterations (13.109 m,
-residual 10.6 mm), the residual limit after 61 (13.075 m, 3.4 mm), and the rest
-shortens the stop (13.008 m after 90). Imposing the law
+``--capstan-guard``; part 3: 10 ms and 1%). A shorter T starts shorter and further
+from feasible, and needs more iterations: with the residual limit (runs of
+2026-12-17, each converged to within 0.02 mm per ten steps except the first), T =
+10.5 s, 90 iterations: 13.008 m; T = 10 s, 120 iterations: 13.0004 m (13.0005 m with
+the limits tightened by 0.2% instead of 0.3%); T = 9.5 s, 130 iterations: 12.956 m
+(the comfort limits hold after 86 iterations, the residual limit after 90, and the
+rest shortens the stop). Imposing the law
 on car 1 fixes car 1's jerk but hands car 2 the capstan's jerk; on the capstan both
 cars are shaped through their wires, and the fine weights let the law cancel the ring
 of the start.
+
+Method, part 5: the minimax SLP (``df.polish_min_peak``) on the capstan, from part 4's
+law stretched in time to 14 s (``--capstan-one-law-duration``; from 12.5 s: 0.3135
+m/s² on the 10.5 s law and on the 10 s law, from 14 s: 0.3127 on either).
 
 Every figure is measured by simulation at a 10 ms grid (and checked at 1 ms).
 
@@ -138,14 +142,14 @@ def main(argv=None) -> int:
     ap.add_argument("--slp-iterations", type=int, default=40)
     ap.add_argument("--capstan-coefficients", type=int, default=150,
                     help="part 4: B-spline coefficients of the capstan law")
-    ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[10.5],
+    ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[9.5],
                     help="part 4: the fixed law durations T (s) the SLP is run at")
-    ap.add_argument("--capstan-iterations", type=int, default=90,
+    ap.add_argument("--capstan-iterations", type=int, default=130,
                     help="part 4: SLP iterations at each duration (part 3: "
                          "--slp-iterations)")
     ap.add_argument("--capstan-polish", type=int, default=40,
                     help="part 5: minimax SLP iterations of the capstan law")
-    ap.add_argument("--capstan-one-law-duration", type=float, default=12.5,
+    ap.add_argument("--capstan-one-law-duration", type=float, default=14.0,
                     help="part 5: part 4's law stretched in time to this duration, s")
     ap.add_argument("--capstan-residual-guard", type=float, default=0.01,
                     help="part 5: the SLP's tightening of the 5 mm residual limit")

@@ -130,6 +130,35 @@ def test_every_part_of_the_tuning_study_records_its_own_commit():
         assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", date), part
 
 
+def test_the_capstan_trials_match_their_artefact():
+    # The runs that chose the study's part-4 duration and part-5 start: each feasible
+    # at 1 ms, each recording its commit and date, and the README's figures theirs.
+    trials = _artefact("tune_deceleration_trials.json")["trials"]
+    for t in trials:
+        assert t["feasible"] and t["fine_check_feasible"], t["label"]
+        assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", t["commit"]), t["label"]
+        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", t["date"]), t["label"]
+    text = _flat("## Tuning")
+    m = re.search(r"at T = ([\d.]+) s and (\d+) steps the same SLP stopped in "
+                  r"([\d.]+) m, at ([\d.]+) s and (\d+) steps in ([\d.]+) m", text)
+    assert m, "the capstan trials' sentence changed: update this test"
+    for T, n, stop in ((m[1], m[2], m[3]), (m[4], m[5], m[6])):
+        runs = [t for t in trials if t["part"] == 4 and t["T"] == float(T)
+                and t["iterations"] == int(n) and t["guard"] == 0.003]
+        assert len(runs) == 1 and _same(stop, runs[0]["stop_distance"]), (T, n)
+        assert runs[0]["stop_distance"] > 13.0
+    m = re.search(r"part 4's laws of T = ([\d.]+) and ([\d.]+) s it reached "
+                  r"([\d.]+) m/s² from ([\d.]+) s on both, and ([\d.]+) m/s² from "
+                  r"([\d.]+) s on both", text)
+    assert m, "the capstan one-law trials' sentence changed: update this test"
+    for value, stretch in ((m[3], m[4]), (m[5], m[6])):
+        for start in (m[1], m[2]):
+            (run,) = [t for t in trials if t["part"] == 5
+                      and t["start_law_T"] == float(start)
+                      and t["duration"] == float(stretch)]
+            assert _same(value, run["peak_car_acceleration"]), (start, stretch)
+
+
 def test_one_law_on_the_capstan_matches_its_artefact():
     doc = _artefact("tune_deceleration.json")
     part = doc["one_law_capstan"]
@@ -198,21 +227,25 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
         assert w["residual"] <= 5e-3 and f["residual"] <= 5e-3, key
         tried = [float(x) for x in re.findall(r"[\d.]+", durs)]
         assert tried == [r["T"] for r in s["slp_runs"]]
-    assert re.search(r"goal is ≤ 13\.0 m: \*\*not met, ([\d.]+) m\*\*", text)[1] == (
-        f'{doc["shortest_stop_capstan"]["tuned_worst"]["stop_distance"]:.3f}')
+    # The goal's verdict follows the artefact: the sampled stop and its 1 ms / rtol
+    # 1e-9 re-simulation both within 13.0 m, or "not met".
     cap = doc["shortest_stop_capstan"]
-    m = re.search(r"not met, [\d.]+ m\*\* \(([\d.]+) m, ([\d.]+) mm over, at T = "
-                  r"([\d.]+) s: the SLP's last accepted step is its (\d+)th of (\d+); "
-                  r"the (\d+) after it were rejected", text)
-    assert m, "the capstan stop's sentence changed: update this test"
     stop = cap["tuned_worst"]["stop_distance"]
-    assert stop > 13.0 and _same(m[1], stop) and _same(m[2], stop - 13.0, 1e-3)
+    met = stop <= 13.0 and cap["fine_check"]["stop_distance"] <= 13.0
+    m = re.search(r"goal is ≤ 13\.0 m: \*\*(not met|met), ([\d.]+) m\*\* "
+                  r"\(([\d.]+) m, ([\d.]+) mm (over|under), at T = ([\d.]+) s: the "
+                  r"SLP's last accepted step is its (\d+)th of (\d+); the (\d+) after "
+                  r"it were rejected", text)
+    assert m, "the capstan stop's sentence changed: update this test"
+    assert (m[1] == "met") == met and (m[5] == "under") == (stop <= 13.0)
+    assert m[2] == f"{stop:.3f}" and _same(m[3], stop)
+    assert _same(m[4], abs(stop - 13.0), 1e-3)
+    T, last, iterations, rejected = float(m[6]), int(m[7]), int(m[8]), int(m[9])
     (run,) = cap["slp_runs"]
-    assert float(m[3]) == run["T"]
+    assert T == run["T"]
     accepted = [h["iteration"] for h in run["history"] if h["accepted"]]
-    assert int(m[4]) == accepted[-1] and int(m[5]) == run["history"][-1]["iteration"]
-    assert int(m[6]) == int(m[5]) - int(m[4])
-    iterations = int(m[5])
+    assert last == accepted[-1] and iterations == run["history"][-1]["iteration"]
+    assert rejected == iterations - last
     m = re.search(r"rejected, and (\d+) of its (\d+) steps were kept", text)
     assert m and int(m[1]) == len(accepted) - 1 and int(m[2]) == iterations
     m = re.search(r"the comfort limits held from step (\d+) on, the residual limit from "
