@@ -784,3 +784,21 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
             assert float(printed.replace("−", "-")) == float(f"{worst:.1e}"), (
                 label, key)
     assert all(v["steps_at_least_as_close_as_10ms"] for v in acc.values())
+
+
+def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
+    # The README's CLI spelling of the study's part 4 names the run's own settings.
+    doc = _artefact("tune_deceleration.json")
+    cap, run = doc["shortest_stop_capstan"], doc["runs"]["4"]
+    text = _flat("## Scenario files and the CLI")
+    m = re.search(r"The tuning study's capstan law \(([\d.]+) m\) is the same library "
+                  r"call as `difffun tune --problem shortest-stop --one-law "
+                  r"--coefficients (\d+) --stop-durations ([\d.]+) --polish (\d+) "
+                  r"--sample-interval ([\d.]+) --guard ([\d.]+)` \(the study's run of "
+                  r"it took (\d+) s here", text)
+    assert m, "the CLI spelling of the study's capstan law changed: update this test"
+    assert _same(m[1], cap["tuned_worst"]["stop_distance"])
+    assert int(m[2]) == run["coefficients"] == cap["coefficients"]
+    assert [float(m[3])] == run["durations"] and int(m[4]) == run["iterations"]
+    assert float(m[5]) == run["dt_save"] and float(m[6]) == run["guard"]
+    assert _same(m[7], cap["wall_time_s"])

@@ -105,6 +105,8 @@ def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
         assert max(w["car1_peak_jerk"], w["car2_peak_jerk"]) <= 1.0
         assert max(w["car1_residual_amplitude"], w["car2_residual_amplitude"]) <= 5e-3
     assert summary["limits"]["max_residual"] == 5e-3
+    assert summary["limits"]["sample_interval"] == 0.01
+    assert summary["limits"]["guard"] == 0.01
     assert "worst stop distance" in stdout and " mm; feasible" in stdout
     assert summary["parameters"]["C"]["on"] == "capstan"
     scen = df.load_scenario(str(out / "law_C.toml"))
@@ -117,3 +119,26 @@ def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
         x = np.asarray(log[f"car{car}_position"])
         assert abs(x[-1]) == pytest.approx(w[f"car{car}_stop_distance"], rel=1e-12)
     assert (out / "convergence_C.png").stat().st_size > 10_000
+
+
+def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, capsys,
+                                                                     monkeypatch):
+    """`--sample-interval` and `--guard` reach df.shortest_stop (the study's capstan
+    law: 5 ms and 0.3%); the defaults are the library's (10 ms, 1%). The SLP itself is
+    replaced by a stand-in that records its arguments and refuses, so nothing runs."""
+    from difffun._cli import tune as cli_tune  # the module the CLI calls (on purpose)
+
+    seen = []
+
+    def stand_in(scen, **kwargs):
+        seen.append(kwargs)
+        raise df.DifffunInputError("stand-in: not run")
+
+    monkeypatch.setattr(cli_tune, "shortest_stop", stand_in)
+    base = ["tune", "--problem", "shortest-stop", "--one-law", "--cases", "C",
+            "--loads", "150"]
+    for extra in ([], ["--sample-interval", "0.005", "--guard", "0.003"]):
+        out = tmp_path / f"run{len(seen)}"
+        rc, _, err = _cli([*base, *extra, "--out", str(out)], capsys)
+        assert rc == 2 and "stand-in" in err and not out.exists()
+    assert [(k["dt_save"], k["guard"]) for k in seen] == [(0.01, 0.01), (0.005, 0.003)]

@@ -60,6 +60,15 @@ def add_parser(sub) -> None:
     p.add_argument("--stop-durations", default=argparse.SUPPRESS, metavar="T,...",
                    help="shortest-stop: the law durations tried, s (default: 12 on "
                    "the capstan, 12,13 on car 1)")
+    p.add_argument("--sample-interval", type=float, default=argparse.SUPPRESS,
+                   metavar="S",
+                   help="shortest-stop: the SLP's sample interval, s (default: 0.01; "
+                   "the tuning study's capstan law: 0.005)")
+    p.add_argument("--guard", type=float, default=argparse.SUPPRESS,
+                   help="shortest-stop: the fraction by which the SLP tightens the "
+                   "acceleration, jerk and residual limits, so that the peaks between "
+                   "its samples meet them (default: 0.01; the study's capstan law: "
+                   "0.003 at 5 ms samples)")
     p.add_argument("--on", choices=("car1", "capstan"), default=argparse.SUPPRESS,
                    help="shortest-stop: where the law is imposed, car 1 (through the "
                    "planner) or the capstan (default: capstan)")
@@ -104,7 +113,7 @@ def _worst(metric_dicts: list[dict]) -> dict:
 _MIN_PEAK_ONLY = {"max_distance": 18.0, "steps": 60,
                   "learning_rate": 0.01, "design": True}
 _SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
-                  "on": "capstan"}
+                  "sample_interval": 0.01, "guard": 0.01, "on": "capstan"}
 
 
 def _problem_options(args) -> None:
@@ -150,6 +159,12 @@ def _check_options(args) -> None:
         if not args.max_acceleration > 0 or not args.max_jerk > 0:
             raise DifffunInputError("--max-acceleration (m/s^2) and --max-jerk "
                                     "(m/s^3) must be > 0")
+        if not (0 < args.sample_interval <= 0.1):
+            raise DifffunInputError("--sample-interval must be in (0, 0.1] s (the SLP's "
+                                    f"samples); got {args.sample_interval}")
+        if not (0 <= args.guard < 1):
+            raise DifffunInputError("--guard is a fraction in [0, 1) of the limits "
+                                    f"(e.g. 0.01 for 1%); got {args.guard}")
         if args.law != "free_form_stop":
             raise DifffunInputError("--problem shortest-stop tunes a free_form_stop "
                                     f"law; got --law {args.law}")
@@ -218,7 +233,8 @@ def main(args) -> int:
         "worst": {"baseline": _worst(all_base), "tuned": _worst(all_tuned)},
         "problem": args.problem,
         "limits": ({"max_acceleration": args.max_acceleration, "max_jerk": args.max_jerk,
-                    "min_tension": args.min_tension, "max_residual": args.max_residual}
+                    "min_tension": args.min_tension, "max_residual": args.max_residual,
+                    "sample_interval": args.sample_interval, "guard": args.guard}
                    if args.problem == "shortest-stop" else
                    {"max_distance": args.max_distance, "min_tension": args.min_tension,
                     "max_residual": args.max_residual}),
@@ -268,7 +284,8 @@ def _run_problem(args, scen) -> _Run:
                             durations=args.stop_durations, iterations=args.polish,
                             max_acceleration=args.max_acceleration,
                             max_jerk=args.max_jerk, min_tension=args.min_tension,
-                            max_residual=args.max_residual)
+                            max_residual=args.max_residual,
+                            dt_save=args.sample_interval, guard=args.guard)
         h = [r for r in res.history if r["accepted"]]  # the iterates, not the trials
         return _Run(res.law, res.feasible, f"SLP at T = {res.duration:g} s", {
             "step": [r["iteration"] for r in h],
