@@ -56,14 +56,17 @@ from feasible, and needs more iterations: with the residual limit (runs of
 10.5 s, 90 iterations: 13.008 m; T = 10 s, 120 iterations: 13.0004 m (13.0005 m with
 the limits tightened by 0.2% instead of 0.3%); T = 9.5 s, 130 iterations: 12.956 m
 (the comfort limits hold after 86 iterations, the residual limit after 90, and the
-rest shortens the stop). Imposing the law
+rest shortens the stop); the runs at 10.5 and 10 s are in
+``experiments/results/tune_deceleration_trials.json``. Imposing the law
 on car 1 fixes car 1's jerk but hands car 2 the capstan's jerk; on the capstan both
 cars are shaped through their wires, and the fine weights let the law cancel the ring
 of the start.
 
 Method, part 5: the minimax SLP (``df.polish_min_peak``) on the capstan, from part 4's
-law stretched in time to 14 s (``--capstan-one-law-duration``; from 12.5 s: 0.3135
-m/s² on the 10.5 s law and on the 10 s law, from 14 s: 0.3127 on either).
+law stretched in time to 14 s (``--capstan-one-law-duration``). Trials
+(``experiments/results/tune_deceleration_trials.json``): from 12.5 s, 0.3135 m/s² on
+the 10.5 s law and on the 10 s law; from 14 s, 0.3127 on both and on the 9.5 s law;
+the 9.5 s law from 12 s 0.3161, from 16 s (a 21.8 m start) no feasible point.
 
 Every figure is measured by simulation at a 10 ms grid (and checked at 1 ms).
 

@@ -131,11 +131,11 @@ def test_every_part_of_the_tuning_study_records_its_own_commit():
 
 
 def test_the_capstan_trials_match_their_artefact():
-    # The runs that chose the study's part-4 duration and part-5 start: each feasible
-    # at 1 ms, each recording its commit and date, and the README's figures theirs.
+    # The runs that chose the study's part-4 duration and part-5 start: each recording
+    # its commit and date; the README's figures are theirs, of feasible runs (also at
+    # 1 ms).
     trials = _artefact("tune_deceleration_trials.json")["trials"]
     for t in trials:
-        assert t["feasible"] and t["fine_check_feasible"], t["label"]
         assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", t["commit"]), t["label"]
         assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", t["date"]), t["label"]
     text = _flat("## Tuning")
@@ -146,6 +146,7 @@ def test_the_capstan_trials_match_their_artefact():
         runs = [t for t in trials if t["part"] == 4 and t["T"] == float(T)
                 and t["iterations"] == int(n) and t["guard"] == 0.003]
         assert len(runs) == 1 and _same(stop, runs[0]["stop_distance"]), (T, n)
+        assert runs[0]["feasible"] and runs[0]["fine_check_feasible"], (T, n)
         assert runs[0]["stop_distance"] > 13.0
     m = re.search(r"part 4's laws of T = ([\d.]+) and ([\d.]+) s it reached "
                   r"([\d.]+) m/s² from ([\d.]+) s on both, and ([\d.]+) m/s² from "
@@ -157,6 +158,7 @@ def test_the_capstan_trials_match_their_artefact():
                       and t["start_law_T"] == float(start)
                       and t["duration"] == float(stretch)]
             assert _same(value, run["peak_car_acceleration"]), (start, stretch)
+            assert run["feasible"] and run["fine_check_feasible"], (start, stretch)
 
 
 def test_one_law_on_the_capstan_matches_its_artefact():
