@@ -13,9 +13,9 @@ imposed on car 1 through the paper's planner; metrics over the whole 24 s run.
 4. The same with the law imposed on the capstan instead of car 1.
 5. Problem 2 (one law for all nine) with the law imposed on the capstan: the minimax
    SLP (``df.polish_min_peak(on="capstan")``) from part 4's law stretched to
-   T = 12.5 s (``--capstan-one-law-duration``; feasible for this problem: 13.6 m
-   ≤ 18 m, residual 4.3 mm), the residual limit tightened by
-   ``--capstan-residual-guard`` for the SLP so that the 1 ms check holds.
+   T = 14 s (``--capstan-one-law-duration``; the start stops beyond 18 m, so the SLP
+   starts infeasible), the residual limit tightened by ``--capstan-residual-guard``
+   for the SLP so that the 1 ms check holds.
 
 Method, parts 1 and 2: a forward-only search over a small family of designed
 deceleration shapes (a fast start, optionally ZV-shaped at a wire-span frequency and
@@ -53,7 +53,7 @@ every 5 ms with the limits tightened by 0.3% (``--capstan-dt-save``,
 ``--capstan-guard``; part 3: 10 ms and 1%). A shorter T starts shorter and further
 from feasible, and needs more iterations: with the residual limit (runs of
 2026-12-17, each converged to within 0.02 mm per ten steps except the first), T =
-10.5 s, 90 iterations: 13.008 m; T = 10 s, 120 iterations: 13.0004 m (13.0005 m with
+10.5 s, 90 iterations: 13.008 m (still shortening); T = 10 s, 120 iterations: 13.0004 m (13.0005 m with
 the limits tightened by 0.2% instead of 0.3%); T = 9.5 s, 130 iterations: 12.956 m
 (the comfort limits hold after 86 iterations, the residual limit after 90, and the
 rest shortens the stop); the runs at 10.5 and 10 s are in
@@ -159,8 +159,8 @@ def main(argv=None) -> int:
     ap.add_argument("--capstan-dt-save", type=float, default=0.005,
                     help="part 4: the SLP's sample interval, s (part 3: 10 ms)")
     ap.add_argument("--capstan-guard", type=float, default=0.003,
-                    help="part 4: the SLP's tightening of the acceleration and jerk "
-                         "limits (part 3: 0.01)")
+                    help="part 4: the SLP's tightening of the acceleration, jerk and "
+                         "residual limits, a fraction (part 3: 0.01)")
     ap.add_argument("--cases", default="ABC", help="part 1: the cases, e.g. C or ABC")
     ap.add_argument("--slp-polish", type=int, default=15,
                     help="minimax SLP iterations after the gradient tuning (parts 1-2)")

@@ -135,19 +135,35 @@ def test_the_capstan_trials_match_their_artefact():
     # its commit and date; the README's figures are theirs, of feasible runs (also at
     # 1 ms).
     trials = _artefact("tune_deceleration_trials.json")["trials"]
+    doc = _artefact("tune_deceleration.json")
     for t in trials:
+        assert t["versions"] and t["machine"], t["label"]
         assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", t["commit"]), t["label"]
         assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", t["date"]), t["label"]
     text = _flat("## Tuning")
-    m = re.search(r"at T = ([\d.]+) s and (\d+) steps the same SLP stopped in "
-                  r"([\d.]+) m, at ([\d.]+) s and (\d+) steps in ([\d.]+) m", text)
+    m = re.search(r"at T = ([\d.]+) s \(start ([\d.]+) m, comfort limits from step "
+                  r"(\d+)\) and (\d+) steps the same SLP stopped in ([\d.]+) m, still "
+                  r"shortening \(([\d.]+) mm over its last ten steps\); at ([\d.]+) s "
+                  r"\(start ([\d.]+) m, from step (\d+)\) and (\d+) steps in "
+                  r"([\d.]+) m; at ([\d.]+) s the start is ([\d.]+) m", text)
     assert m, "the capstan trials' sentence changed: update this test"
-    for T, n, stop in ((m[1], m[2], m[3]), (m[4], m[5], m[6])):
+    for T, start, comfort, n, stop in (m.group(1, 2, 3, 4, 5),
+                                       m.group(7, 8, 9, 10, 11)):
         runs = [t for t in trials if t["part"] == 4 and t["T"] == float(T)
                 and t["iterations"] == int(n) and t["guard"] == 0.003]
         assert len(runs) == 1 and _same(stop, runs[0]["stop_distance"]), (T, n)
         assert runs[0]["feasible"] and runs[0]["fine_check_feasible"], (T, n)
+        assert _same(start, runs[0]["start_distance"]), (T, n)
+        assert int(comfort) == runs[0]["comfort_holds_from_step"], (T, n)
         assert runs[0]["stop_distance"] > 13.0
+    (first,) = [t for t in trials if t["part"] == 4 and t["T"] == float(m[1])]
+    assert _same(m[6], first["last_ten_steps_shortening_m"], 1e-3)
+    kept = doc["shortest_stop_capstan"]
+    assert float(m[12]) == kept["stop_duration_s"]
+    assert _same(m[13], kept["slp_runs"][0]["start_distance"])
+    # shorter T: shorter starts, comfort later
+    assert float(m[1]) > float(m[7]) > float(m[12])
+    assert float(m[2]) > float(m[8]) > float(m[13]) and int(m[3]) < int(m[9])
     m = re.search(r"part 4's laws of T = ([\d.]+) and ([\d.]+) s it reached "
                   r"([\d.]+) m/s² from ([\d.]+) s on both, and ([\d.]+) m/s² from "
                   r"([\d.]+) s on both", text)
@@ -183,6 +199,22 @@ def test_one_law_on_the_capstan_matches_its_artefact():
     assert _same(m[1], w["peak_car_acceleration"])
     assert _same(m[2], f["peak_car_acceleration"]) and _same(m[3], f["residual"], 1e-3)
     assert _same(m[4], w["peak_jerk"])
+    m = re.search(r"stretched to T = ([\d.]+) s, the residual limit tightened by "
+                  r"(\d+)% for the SLP\)", text)
+    assert m, "the capstan one-law start sentence changed: update this test"
+    run = doc["runs"]["5"]
+    assert float(m[1]) == run["duration"] and round(part["stop_duration_s"], 9) == run[
+        "duration"]
+    assert int(m[2]) == round(100 * run["residual_guard"])
+    m = re.search(r"its last (\d+) steps were rejected while its trust region shrank "
+                  r"from ([\d.]+) to ([\d.]+), and it stopped after (\d+) of its (\d+) "
+                  r"steps", text)
+    assert m, "the capstan one-law stall sentence changed: update this test"
+    h = part["polish_history"]
+    tail = h[-int(m[1]):]
+    assert not any(x["accepted"] for x in tail) and h[-int(m[1]) - 1]["accepted"]
+    assert _same(m[2], tail[0]["radius"]) and _same(m[3], tail[-1]["radius"])
+    assert int(m[4]) == h[-1]["iteration"] < int(m[5]) == run["slp_polish"]
 
 
 def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
@@ -804,3 +836,20 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
     assert [float(m[3])] == run["durations"] and int(m[4]) == run["iterations"]
     assert float(m[5]) == run["dt_save"] and float(m[6]) == run["guard"]
     assert _same(m[7], cap["wall_time_s"])
+    m = re.search(r"fine B-spline \((\d+) weights over ([\d.]+) s\)",
+                  _flat("## Tuning"))
+    assert m and int(m[1]) == cap["coefficients"] and float(m[2]) == cap[
+        "stop_duration_s"]
+    # the CLI's defaults as the README gives them
+    import inspect
+
+    import difffun as df
+    from difffun._cli import tune as cli_tune  # the CLI's own defaults (on purpose)
+
+    m = re.search(r"`--polish 40` SLP steps on samples every `--sample-interval "
+                  r"([\d.]+)` s, with the limits tightened by `--guard ([\d.]+)`", text)
+    assert m, "the shortest-stop CLI defaults sentence changed: update this test"
+    lib = inspect.signature(df.shortest_stop).parameters
+    assert float(m[1]) == cli_tune._SHORTEST_ONLY["sample_interval"] == lib[
+        "dt_save"].default
+    assert float(m[2]) == cli_tune._SHORTEST_ONLY["guard"] == lib["guard"].default

@@ -210,7 +210,9 @@ def test_tune_cli_falls_back_to_the_design_and_the_polish_is_never_worse(
     (["--problem", "shortest-stop", "--sample-interval", "nan"], "--sample-interval"),
     (["--problem", "shortest-stop", "--guard", "1"], "--guard"),
     (["--problem", "shortest-stop", "--guard", "-0.1"], "--guard"),
-    (["--guard", "0.01"], "--guard"),  # an option of shortest-stop only
+    (["--problem", "shortest-stop", "--sample-interval", "0.5"], "--sample-interval"),
+    (["--guard", "0.01"], "--guard"),  # options of shortest-stop only
+    (["--sample-interval", "0.005"], "--sample-interval"),
     (["--problem", "shortest-stop", "--law", "cycloidal"], "--law"),
     # An option the problem would ignore is refused, naming it and its problem.
     (["--problem", "shortest-stop", "--max-distance", "17"], "--max-distance"),

@@ -141,4 +141,8 @@ def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, c
         out = tmp_path / f"run{len(seen)}"
         rc, _, err = _cli([*base, *extra, "--out", str(out)], capsys)
         assert rc == 2 and "stand-in" in err and not out.exists()
-    assert [(k["dt_save"], k["guard"]) for k in seen] == [(0.01, 0.01), (0.005, 0.003)]
+    import inspect
+
+    lib = inspect.signature(df.shortest_stop).parameters
+    assert [(k["dt_save"], k["guard"]) for k in seen] == [
+        (lib["dt_save"].default, lib["guard"].default), (0.005, 0.003)]

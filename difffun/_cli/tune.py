@@ -62,13 +62,15 @@ def add_parser(sub) -> None:
                    "the capstan, 12,13 on car 1)")
     p.add_argument("--sample-interval", type=float, default=argparse.SUPPRESS,
                    metavar="S",
-                   help="shortest-stop: the SLP's sample interval, s (default: 0.01; "
-                   "the tuning study's capstan law: 0.005)")
+                   help="shortest-stop: the SLP's sample interval, s, in (0, 0.1]; the "
+                   "run is split into equal intervals, the nearest to S (default: "
+                   "0.01; the tuning study's capstan law: 0.005)")
     p.add_argument("--guard", type=float, default=argparse.SUPPRESS,
-                   help="shortest-stop: the fraction by which the SLP tightens the "
-                   "acceleration, jerk and residual limits, so that the peaks between "
-                   "its samples meet them (default: 0.01; the study's capstan law: "
-                   "0.003 at 5 ms samples)")
+                   metavar="FRACTION",
+                   help="shortest-stop: the fraction in [0, 1) by which the SLP "
+                   "tightens the acceleration, jerk and residual limits, so that the "
+                   "peaks between its samples meet them (default: 0.01; the study's "
+                   "capstan law: 0.003 at 5 ms samples)")
     p.add_argument("--on", choices=("car1", "capstan"), default=argparse.SUPPRESS,
                    help="shortest-stop: where the law is imposed, car 1 (through the "
                    "planner) or the capstan (default: capstan)")
@@ -160,8 +162,8 @@ def _check_options(args) -> None:
             raise DifffunInputError("--max-acceleration (m/s^2) and --max-jerk "
                                     "(m/s^3) must be > 0")
         if not (0 < args.sample_interval <= 0.1):
-            raise DifffunInputError("--sample-interval must be in (0, 0.1] s (the SLP's "
-                                    f"samples); got {args.sample_interval}")
+            raise DifffunInputError("--sample-interval must be in (0, 0.1] s (the "
+                                    f"SLP's samples); got {args.sample_interval}")
         if not (0 <= args.guard < 1):
             raise DifffunInputError("--guard is a fraction in [0, 1) of the limits "
                                     f"(e.g. 0.01 for 1%); got {args.guard}")
