@@ -119,15 +119,21 @@ def test_tuning_table_matches_its_artefact():
             assert _same(text, value, scale), (name, text, value / scale)
 
 
+def _records_its_run(entry: dict, what) -> None:
+    """A run's own commit (40 hex digits, ``+dirty`` for uncommitted changes) and UTC
+    date, as the study writes them."""
+    assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", entry.get("commit") or ""), what
+    date = entry.get("date") or ""
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", date), what
+
+
 def test_every_part_of_the_tuning_study_records_its_own_commit():
     # A partial run (--parts 4,5) keeps the other parts' results, computed at other
     # commits: the top-level provenance is the last run's, each part's is its own.
     doc = _artefact("tune_deceleration.json")
     assert set(doc["runs"]) == {"1", "2", "3", "4", "5"}
     for part, run in doc["runs"].items():
-        assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", run.get("commit") or ""), part
-        date = run.get("date") or ""
-        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", date), part
+        _records_its_run(run, part)
 
 
 def test_the_capstan_trials_match_their_artefact():
@@ -138,8 +144,7 @@ def test_the_capstan_trials_match_their_artefact():
     doc = _artefact("tune_deceleration.json")
     for t in trials:
         assert t["versions"] and t["machine"], t["label"]
-        assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", t["commit"]), t["label"]
-        assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", t["date"]), t["label"]
+        _records_its_run(t, t["label"])
     text = _flat("## Tuning")
     m = re.search(r"at T = ([\d.]+) s \(start ([\d.]+) m, comfort limits from step "
                   r"(\d+)\) and (\d+) steps the same SLP stopped in ([\d.]+) m, still "

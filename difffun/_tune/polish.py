@@ -303,16 +303,19 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
     fwd = jax.jit(outputs)
     jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
 
-    def comfort(y):
+    def worst(y):
+        """The worst peak car acceleration, peak jerk and least tension of ``y``."""
+        return np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
+
+    def comfort(acc, jerk, ten):
         """The worst of the acceleration, jerk and tension limits' ratios (≤ 1: met)."""
-        acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
         return max(acc / max_acc, jerk / max_jerk, min_tension / max(ten, 1.0))
 
     def measure(w):
         (y, d, res), ok = fwd(jnp.asarray(w))
         y, d, res = np.asarray(y), np.asarray(d), np.asarray(res)
-        acc, jerk, ten = np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
-        v_comfort, v_res = comfort(y), res.max() / max_residual
+        acc, jerk, ten = worst(y)
+        v_comfort, v_res = comfort(acc, jerk, ten), res.max() / max_residual
         viol = max(v_comfort, v_res)
         return (y, d, res), {"ok": bool(ok), "feasible": bool(ok) and viol <= 1.0,
                              "distance": float(d.max()), "violation": viol,
@@ -326,13 +329,13 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
 
     def step_of(yd, G, w, r):
         (y, d, res), (G, Gd, Gr) = yd, (np.asarray(g) for g in G)
-        cur = (np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min(), res.max())
+        cur = (*worst(y), res.max())
         # Once the comfort limits hold, their targets are those of a feasible point
         # (no worse than now inside a margin) whatever the residual; the residual's
         # are its own.
         tg = (*_lp_targets(targets[:3], limits[:3], cur[:3], (True, True, False)),
               *_lp_targets(targets[3:], limits[3:], cur[3:], (True,)))
-        comfort_holds = comfort(y) <= 1.0
+        comfort_holds = comfort(*cur[:3]) <= 1.0
         residual_phase = comfort_holds and cur[3] > limits[3]
         rows, rhs = [], []
         for q, lim in ((slice(0, 2), tg[0]), (slice(2, 4), tg[1])):
