@@ -322,13 +322,18 @@ def test_shortest_stop_mechanism_matches_its_artefact():
     w = an["worst_jerk"]
     m = re.search(r"\(binding: ([\d.]+) m/s³ at t = ([\d.]+) s, case ([ABC]);", text)
     assert m and _same(m[1], w["peak_jerk"]) and _same(m[2], w["t"]) and m[3] == w["case"]
-    b = an["worst_jerk_after_5s"]["B"]
-    m = re.search(r"case B: ([\d.]+) m/s³ at t = ([\d.]+) s\)", text)
-    assert m and _same(m[1], b["peak_jerk"]) and _same(m[2], b["t"])
-    hi = an["friction_speed_sensitivity"]["2"]
-    m = re.search(r"car 2 on its 39 m wire follows \(([\d.]+) m/s³ at t = ([\d.]+) s, "
-                  r"case ([ABC]), the worst jerk with v_ε = 0\.02", text)
-    assert m and _same(m[1], hi["peak_jerk"]) and _same(m[2], hi["t"]) and m[3] == hi["case"]
+    assert w["t"] < 5.0  # the start's jerk: "at the start ... (binding: ..."
+    assert re.search(r"at the start, the capstan's jerk above, which car 2 on its 39 m "
+                     r"wire follows \(binding: ", text)
+    hi = an["friction_speed_sensitivity"]["2"]  # "the same with v_ε = 0.02 m/s"
+    assert re.search(r"s, case [ABC]; the same with v_ε = 0\.02 m/s", text)
+    assert (hi["peak_jerk"], hi["t"], hi["case"]) == (w["peak_jerk"], w["t"], w["case"])
+    a, b = (an["worst_jerk_after_5s"][c] for c in "AB")
+    m = re.search(r"\(after 5 s: ([\d.]+) m/s³ at t = ([\d.]+) s, case A; case B: "
+                  r"([\d.]+) m/s³ at t = ([\d.]+) s\)", text)
+    assert m and _same(m[1], a["peak_jerk"]) and _same(m[2], a["t"])
+    assert _same(m[3], b["peak_jerk"]) and _same(m[4], b["t"])
+    assert max(a["peak_jerk"], b["peak_jerk"]) <= w["peak_jerk"]
     lo, hi = (an["friction_speed_sensitivity"][k] for k in ("0.5", "2"))
     m = re.search(r"with v_ε = ([\d.]+) m/s the same law reaches ([\d.]+) m/s³ \(case "
                   r"([ABC]), (\d+) passengers, car (\d) at t = ([\d.]+) s, the friction "
@@ -766,8 +771,8 @@ def test_friction_model_table_matches_its_artefact():
             (ss["jacfwd_run_s"], 1e-3), (th["jacfwd_run_s"], 1e-3)]
     for got, (value, scale) in zip(m.groups(), want, strict=True):
         assert _same(got, value, scale), (got, value)
-    assert "reaches 0.5852 m/s²" in text
-    assert _same("0.5852", doc["one_law"]["tanh_0.005"]["peak_acceleration"])
+    m = re.search(r"\(the one law reaches ([\d.]+) m/s²\)", text)
+    assert m and _same(m[1], doc["one_law"]["tanh_0.005"]["peak_acceleration"])
     m = re.search(r"regular jerk ([\d.]+) / ([\d.]+) / ([\d.]+) m/s³", text)
     for got, key in zip(m.groups(), ("tanh_0.005", "tanh_0.01", "tanh_0.02"), strict=True):
         assert _same(got, doc["one_law"][key]["peak_jerk"])
@@ -785,8 +790,7 @@ def test_friction_model_table_matches_its_artefact():
     m = re.search(r"The largest move of a stop is ([\d.]+) mm \(case B and the one "
                   r"law stop at ([\d.]+) m under stick–slip: ([\d.]+) mm beyond "
                   r"the 18 m they were tuned for under tanh\); the shortest stop's "
-                  r"worst jerk goes "
-                  r"from ([\d.]+) to ([\d.]+) m/s³", text)
+                  r"worst jerk stays ([\d.]+) m/s³ \(it is at the start", text)
     assert m, "the stop-shift sentence changed: update this test"
     # the move: stick–slip against the v_ε = 0.01 the laws were tuned for
     assert _same(m[1], max(abs(r["stick_slip"]["stop_distance"]
@@ -797,7 +801,7 @@ def test_friction_model_table_matches_its_artefact():
         assert _same(m[2], stop) and _same(m[3], stop - 18.0, 1e-3), law
     ss = doc["shortest_stop"]
     assert _same(m[4], ss["tanh_0.01"]["peak_jerk"])
-    assert _same(m[5], ss["stick_slip"]["peak_jerk"])
+    assert _same(m[4], ss["stick_slip"]["peak_jerk"])
 
 
 #: The README's groups of peaks in the accuracy table of the peaks along the steps.
