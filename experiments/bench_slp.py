@@ -20,7 +20,7 @@ and ``_trust_lp`` (constraint generation). The table gives both times, their rat
 the rows solved, and the largest difference of the two optima. With ``--end-to-end``
 it also runs ``difffun tune --problem shortest-stop --one-law`` in fresh processes:
 with the defaults it had before constraint generation (100 weights, T = 12 s, 40
-steps) once with the full LP and once with constraint generation, then with today's
+steps, a 1% guard) once with the full LP and once with constraint generation, then with today's
 defaults (whose law is re-simulated at 1 ms / rtol 1e-9): the stop distance each
 reaches and its wall time.
 
@@ -198,7 +198,8 @@ w = s["worst"]["tuned"]
 out = {{"rc": rc, "wall_s": wall, "flags": {flags!r},
     "resolved": {{"coefficients": resolved.coefficients,
                  "stop_durations": resolved.stop_durations,
-                 "polish": resolved.polish}},
+                 "polish": resolved.polish, "guard": resolved.guard,
+                 "warm_start": resolved.warm_start}},
     "stop_distance_m": max(w["car1_stop_distance"], w["car2_stop_distance"]),
     "peak_acceleration": max(w["car1_peak_acceleration"], w["car2_peak_acceleration"]),
     "peak_jerk": max(w["car1_peak_jerk"], w["car2_peak_jerk"]),
@@ -223,8 +224,10 @@ print("RESULT " + json.dumps(out))
 """
 
 #: The CLI's shortest-stop defaults before 2026-12-17's constraint generation (100
-#: weights, T = 12 s, 40 steps), run with each LP; then the CLI's defaults of today.
-_OLD_DEFAULTS = ["--coefficients", "100", "--stop-durations", "12", "--polish", "40"]
+#: weights, T = 12 s, 40 steps, a 1% guard), run with each LP; then the CLI's defaults
+#: of today.
+_OLD_DEFAULTS = ["--coefficients", "100", "--stop-durations", "12", "--polish", "40",
+                 "--guard", "0.01"]
 _RUNS = (("full_lp", True, _OLD_DEFAULTS, False),
          ("constraint_generation", False, _OLD_DEFAULTS, False),
          ("defaults", False, [], True))

@@ -866,11 +866,12 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
     doc = _artefact("tune_deceleration.json")
     cap, run = doc["shortest_stop_capstan"], doc["runs"]["4"]
     text = _flat("## Scenario files and the CLI")
-    m = re.search(r"The tuning study's capstan law \(([\d.]+) m\) is the same library "
-                  r"call as `difffun tune --problem shortest-stop --one-law "
+    m = re.search(r"The tuning study's capstan law \(([\d.]+) m\) was the library "
+                  r"call of `difffun tune --problem shortest-stop --one-law "
                   r"--coefficients (\d+) --stop-durations ([\d.]+) --polish (\d+) "
-                  r"--sample-interval ([\d.]+) --guard ([\d.]+)` \(the study's run of "
-                  r"it took (\d+) s here", text)
+                  r"--sample-interval ([\d.]+) --guard ([\d.]+)` before the SLP saw "
+                  r"the peaks between its samples \(the study's run of it took (\d+) s "
+                  r"here", text)
     assert m, "the CLI spelling of the study's capstan law changed: update this test"
     assert _same(m[1], cap["tuned_worst"]["stop_distance"])
     assert int(m[2]) == run["coefficients"] == cap["coefficients"]
@@ -887,28 +888,34 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
     import difffun as df
     from difffun._cli import tune as cli_tune  # the CLI's own defaults (on purpose)
 
-    m = re.search(r"SLP steps on samples every `--sample-interval ([\d.]+)` s, with "
-                  r"the limits tightened by `--guard ([\d.]+)`\) with the law on the "
-                  r"capstan \(`--on capstan`, the default: (\d+) coefficients, "
-                  r"`--stop-durations ([\d.]+)`, `--polish (\d+)` SLP steps\) or on "
-                  r"car 1 through the planner \(`--on car1`: (\d+) coefficients, "
-                  r"`--stop-durations ([\d.,]+)`, `--polish (\d+)`\)", text)
+    m = re.search(r"SLP steps on samples every `--sample-interval ([\d.]+)` s and on "
+                  r"the peaks between them\) with the law on the capstan \(`--on "
+                  r"capstan`, the default: (\d+) coefficients, `--stop-durations "
+                  r"([\d.,]+)`, `--polish (\d+)` SLP steps at each, each duration "
+                  r"started from the result of the one before \(`--warm-start`\), the "
+                  r"limits tightened by `--guard ([\d.]+)`\) or on car 1 through the "
+                  r"planner \(`--on car1`: (\d+) coefficients, `--stop-durations "
+                  r"([\d.,]+)`, `--polish (\d+)`, `--guard ([\d.]+)`, "
+                  r"`--no-warm-start`\)", text)
     assert m, "the shortest-stop CLI defaults sentence changed: update this test"
     lib = inspect.signature(df.shortest_stop).parameters
     assert float(m[1]) == cli_tune._SHORTEST_ONLY["sample_interval"] == lib[
         "dt_save"].default
-    assert float(m[2]) == cli_tune._SHORTEST_ONLY["guard"] == lib["guard"].default
-    # the per-place defaults, as the CLI resolves them
-    for on, (n, durations, polish) in (("capstan", m.group(3, 4, 5)),
-                                       ("car1", m.group(6, 7, 8))):
+    # the per-place defaults, as the CLI resolves them (car 1: the library's)
+    assert float(m[9]) == lib["guard"].default and not lib["warm_start"].default
+    for on, (n, durations, polish, guard), warm in (
+            ("capstan", m.group(2, 3, 4, 5), True), ("car1", m.group(6, 7, 8, 9), False)):
         args = _tune_options("--problem", "shortest-stop", "--on", on)
         assert args.coefficients == int(n) and args.polish == int(polish), on
         assert args.stop_durations == [float(x) for x in durations.split(",")], on
+        assert args.guard == float(guard) and args.warm_start is warm, on
         if on == "capstan":  # the tuning section says it too
-            said = re.search(r"--one-law` runs the capstan law with (\d+) weights at "
-                             r"T = ([\d.]+) s by default", _flat("## Tuning"))
+            said = re.search(r"--one-law` runs the capstan law with (\d+) weights, "
+                             r"shortened from T = ([\d.]+) s to ([\d.]+) s by warm "
+                             r"starts, by default", _flat("## Tuning"))
             assert said and int(said[1]) == args.coefficients
-            assert [float(said[2])] == args.stop_durations
+            assert [float(said[2]), float(said[3])] == args.stop_durations[::len(
+                args.stop_durations) - 1]
 
 
 def test_slp_step_paragraph_matches_its_artefact():

@@ -37,13 +37,28 @@ def test_shortest_stop_meets_its_limits_and_shortens_the_start():
                                         m["wire2_min_tension"])))
     residual = float(jnp.max(jnp.maximum(m["car1_residual_amplitude"],
                                          m["car2_residual_amplitude"])))
+    # the SLP's peaks include those between the samples (each sampled peak's
+    # parabolic vertex), never below the samples'
+    from difffun._tune.polish import _peak_vertices
+
+    def between(*signals):
+        return max(_peak_vertices(np.stack([np.asarray(x) for x in signals]))[0])
+
+    peak = max(peak, between(sol.car1_acceleration, sol.car2_acceleration))
+    jerk = max(jerk, between(sol.car1_jerk, sol.car2_jerk))
     start, last = res.history[0], [h for h in res.history if h["accepted"]][-1]
-    g = 0.01  # the default guard: the limits the SLP holds sampled peaks to
+    # the SLP's own jitted runs against this re-simulation: the same peaks to 1e-4
+    # (the jerk, a derivative of the state, differs by 1.6e-5 here)
+    assert last["peak_acceleration"] == pytest.approx(peak, rel=1e-4)
+    assert last["peak_jerk"] == pytest.approx(jerk, rel=1e-4)
+    g = 0.01  # the default guard: the limits the SLP holds the peaks to
     assert res.feasible == (peak <= 0.5 * (1 - g) and jerk <= 1.0 * (1 - g)
                             and tension >= 5e3 and residual <= 5e-3 * (1 - g))
-    # the SLP's own runs (rtol 1e-7, the law's run length) against run_batch's
-    # defaults here: the same residual to 0.05 µm
-    assert last["residual"] == pytest.approx(residual, abs=5e-8)
+    # the SLP's own jitted runs (rtol 1e-7, the law's run length) against
+    # run_batch's defaults here, not jitted: the residual is a difference of two
+    # positions of ~13 m, each good to rtol 1e-7 (1.3 µm), so the same to 2 µm (0.05
+    # µm with the SLP before its vertex rows, 1.7 µm after: another law)
+    assert last["residual"] == pytest.approx(residual, abs=2e-6)
     if start["violation"] <= 1.0:  # a feasible start: only shorter steps are kept
         assert res.value <= start["distance"] + 1e-12
     else:  # an infeasible start: only less violating steps are kept (the comfort
@@ -107,7 +122,8 @@ def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
         assert max(w["car1_residual_amplitude"], w["car2_residual_amplitude"]) <= 5e-3
     assert summary["limits"]["max_residual"] == 5e-3
     assert summary["limits"]["sample_interval"] == 0.01
-    assert summary["limits"]["guard"] == 0.01
+    assert summary["limits"]["guard"] == 0.003  # the capstan's default
+    assert summary["limits"]["warm_start"] is True
     assert "worst stop distance" in stdout and " mm; feasible" in stdout
     assert summary["parameters"]["C"]["on"] == "capstan"
     scen = df.load_scenario(str(out / "law_C.toml"))
@@ -124,9 +140,11 @@ def test_tune_cli_shortest_stop_problem(tmp_path, capsys):
 
 def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, capsys,
                                                                      monkeypatch):
-    """`--sample-interval` and `--guard` reach df.shortest_stop (the study's capstan
-    law: 5 ms and 0.3%); the defaults are the library's (10 ms, 1%). The SLP itself is
-    replaced by a stand-in that records its arguments and refuses, so nothing runs."""
+    """`--sample-interval`, `--guard` and `--warm-start` reach df.shortest_stop; the
+    defaults: 10 ms, on the capstan a 0.3% guard and 30 steps at each of 12, 11, 10
+    and 9.5 s with warm starts, on car 1 the library's 1% guard, 40 steps at 12 and
+    13 s, without. The SLP itself is replaced by a
+    stand-in that records its arguments and refuses, so nothing runs."""
     from difffun._cli import tune as cli_tune  # the module the CLI calls (on purpose)
 
     seen = []
@@ -138,15 +156,21 @@ def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, c
     monkeypatch.setattr(cli_tune, "shortest_stop", stand_in)
     base = ["tune", "--problem", "shortest-stop", "--one-law", "--cases", "C",
             "--loads", "150"]
-    for extra in ([], ["--sample-interval", "0.005", "--guard", "0.003"]):
+    for extra in ([], ["--on", "car1"],
+                  ["--sample-interval", "0.005", "--guard", "0.002", "--no-warm-start"]):
         out = tmp_path / f"run{len(seen)}"
         rc, _, err = _cli([*base, *extra, "--out", str(out)], capsys)
         assert rc == 2 and "stand-in" in err and not out.exists()
     import inspect
 
     lib = inspect.signature(df.shortest_stop).parameters
-    assert [(k["dt_save"], k["guard"]) for k in seen] == [
-        (lib["dt_save"].default, lib["guard"].default), (0.005, 0.003)]
+    got = [(k["dt_save"], k["guard"], k["warm_start"], k["durations"], k["iterations"])
+           for k in seen]
+    capstan = [12.0, 11.0, 10.0, 9.5]
+    assert got == [(lib["dt_save"].default, cli_tune._CAPSTAN_GUARD, True, capstan, 30),
+                   (lib["dt_save"].default, lib["guard"].default,
+                    lib["warm_start"].default, [12.0, 13.0], 40),
+                   (0.005, 0.002, False, capstan, 30)]
 
 
 @pytest.mark.parametrize("seed,first,rounds", [(0, 500, 8), (1, 500, 8), (2, 500, 8),
@@ -221,3 +245,83 @@ def test_trust_lp_keeps_rows_an_extra_variable_pushes_up_and_reports_infeasible(
     assert status == 0 and step[0] == pytest.approx(-0.1)  # z = 0.3 <= 0.5 at best
     with pytest.raises(ValueError, match="non-finite"):
         polish._trust_lp(cost, rows, np.array([np.nan, 0.5]), w, r, 1)
+
+
+def test_peak_vertices_find_the_peaks_between_samples_and_their_gradient_rows():
+    """The SLP's peaks between samples (_peak_vertices): on smooth signals sampled
+    every 10 ms the parabolic vertices reach the true peaks far closer than the samples
+    do (error O(h³) against O(h²)); one vertex per local maximum of |y|, negative
+    peaks included; their gradient rows are the vertex formula's chain rule (checked
+    against central differences); at a kink the vertex exceeds the sample by at most
+    an eighth of the two sides' drops."""
+    from difffun._tune.polish import _peak_vertices
+
+    t = np.arange(0.0, 3.0, 0.01) + 0.0037  # samples off the peaks
+
+    def f(p):  # two signals of three parameters; peaks of ±1 and ±0.7
+        return np.stack([np.sin(p[0] * t + p[1]), -0.7 * np.cos(p[2] * t)])
+
+    p0 = np.array([7.3, 0.4, 5.1])
+    y = f(p0)
+    v, rows = _peak_vertices(y[:1])  # the sine: every peak of |y| is 1
+    assert rows is None
+    r = np.abs(y[0])
+    at_peaks = r[1:-1][(r[1:-1] >= r[:-2]) & (r[1:-1] > r[2:])]
+    assert v.size == at_peaks.size == 7
+    sample_err = np.max(1.0 - at_peaks)
+    assert sample_err > 1e-4  # the samples miss the peaks ...
+    assert np.all(v <= 1.0 + 1e-12) and np.all(v >= at_peaks)
+    assert np.max(1.0 - v) < 1e-2 * sample_err  # ... the vertices hit them
+    v, rows = _peak_vertices(y)
+    # one vertex per local maximum of |y| in each row: sin(7.3 t) has 7 extrema of
+    # |.| on [0, 3], cos(5.1 t) 5 (t = 0 is a sample, not an interior maximum)
+    n_extrema = [np.sum((np.abs(r[1:-1]) >= np.abs(r[:-2]))
+                        & (np.abs(r[1:-1]) > np.abs(r[2:]))) for r in y]
+    assert v.size == sum(n_extrema) and n_extrema == [7, 4]
+    assert np.all(v >= 0.69)  # the negative peaks come out as |y|'s
+    eps = 1e-6
+    g = np.stack([(f(p0 + eps * e) - f(p0 - eps * e)) / (2 * eps) for e in np.eye(3)],
+                 axis=-1)
+    v, rows = _peak_vertices(y, g)
+    assert rows.shape == (v.size, 3)
+    for k, e in enumerate(np.eye(3)):
+        fd = (_peak_vertices(f(p0 + eps * e))[0]
+              - _peak_vertices(f(p0 - eps * e))[0]) / (2 * eps)
+        np.testing.assert_allclose(rows[:, k], fd, atol=1e-7)
+    kink = np.array([[0.0, 0.5, 1.0, 0.2, 0.0]])  # a tent, not a parabola
+    v, _ = _peak_vertices(kink)
+    assert v.size == 1 and 1.0 <= v[0] <= 1.0 + (0.5 + 0.8) / 8
+
+
+def test_shortest_stop_warm_start_starts_each_duration_from_the_one_before(monkeypatch):
+    """df.shortest_stop(warm_start=True): the first duration starts from the tail
+    shape, the next from the first's result, its deceleration cut at the new
+    duration (the same shape there, scaled to ∫a dt = |v0|; its stop distance is
+    ∫t·a dt); the shortest feasible of the runs is returned (else the least
+    violating)."""
+    from difffun._tune import polish
+
+    real, calls = polish._stop_slp, []
+
+    def recording(*args, **kwargs):
+        out = real(*args, **kwargs)
+        calls.append((args[4], kwargs["seed"], out))
+        return out
+
+    monkeypatch.setattr(polish, "_stop_slp", recording)
+    scen = [df.Scenario(*df.paper_case("C", passengers_1=150.0))]
+    res = df.shortest_stop(scen, on="capstan", coefficients=8, durations=(12.0, 11.0),
+                           iterations=1, warm_start=True)
+    assert [c[0] for c in calls] == [12.0, 11.0] and calls[0][1] is None
+    t, a, d = calls[1][1]
+    first = calls[0][2][0].law
+    assert t[0] == 0.0 and t[-1] == 11.0
+    assert np.trapezoid(a, t) == pytest.approx(3.0, rel=1e-12)
+    assert d == pytest.approx(np.trapezoid(t * a, t), rel=1e-12)
+    shape = -np.asarray(first.profile(jnp.asarray(t), 3.0).acceleration)
+    np.testing.assert_allclose(a, shape * a.max() / shape.max(), rtol=1e-9, atol=1e-12)
+    runs = [c[2] for c in calls]
+    feasible = [r for r, _ in runs if r.feasible]
+    best = (min(feasible, key=lambda r: r.value) if feasible
+            else min(runs, key=lambda rv: rv[1])[0])
+    assert res is best

@@ -51,16 +51,16 @@ def add_parser(sub) -> None:
                    "20 on car 1)")
     p.add_argument("--polish", type=int, default=None, metavar="N",
                    help="SLP iterations: the minimax polish after Adam (min-peak, "
-                   "default 15; 0 for none) or the shortest-stop search (default "
-                   "100 on the capstan, 40 on car 1)")
+                   "default 15; 0 for none) or the shortest-stop search at each of "
+                   "--stop-durations (default 30 on the capstan, 40 on car 1)")
     p.add_argument("--max-acceleration", type=float, default=argparse.SUPPRESS,
                    help="shortest-stop: peak car acceleration limit, m/s^2 "
                    "(default: 0.5)")
     p.add_argument("--max-jerk", type=float, default=argparse.SUPPRESS,
                    help="shortest-stop: peak car jerk limit, m/s^3 (default: 1.0)")
     p.add_argument("--stop-durations", default=argparse.SUPPRESS, metavar="T,...",
-                   help="shortest-stop: the law durations tried, s (default: 9.5 "
-                   "on the capstan, 12,13 on car 1)")
+                   help="shortest-stop: the law durations tried, s, in turn (default: "
+                   "12,11,10,9.5 on the capstan, 12,13 on car 1)")
     p.add_argument("--sample-interval", type=float, default=argparse.SUPPRESS,
                    metavar="S",
                    help="shortest-stop: the SLP's sample interval, s, in (0, 0.1]; the "
@@ -70,8 +70,14 @@ def add_parser(sub) -> None:
                    metavar="FRACTION",
                    help="shortest-stop: the fraction in [0, 1) by which the SLP "
                    "tightens the acceleration, jerk and residual limits, so that the "
-                   "peaks between its samples meet them (default: 0.01; the study's "
-                   "capstan law: 0.003 at 5 ms samples)")
+                   "peaks between its samples meet them (default: 0.003 on the "
+                   "capstan, 0.01 on car 1)")
+    p.add_argument("--warm-start", action=argparse.BooleanOptionalAction,
+                   default=argparse.SUPPRESS,
+                   help="shortest-stop: start each of --stop-durations after the first "
+                   "from the result of the one before (cut to its duration) instead of "
+                   "the designed shape (default: on for the capstan, whose defaults "
+                   "shorten the law from 12 s to 9.5 s; off on car 1)")
     p.add_argument("--on", choices=("car1", "capstan"), default=argparse.SUPPRESS,
                    help="shortest-stop: where the law is imposed, car 1 (through the "
                    "planner) or the capstan (default: capstan)")
@@ -115,8 +121,13 @@ def _worst(metric_dicts: list[dict]) -> dict:
 #: them: an option that would be ignored is an error, not a silent no-op).
 _MIN_PEAK_ONLY = {"max_distance": 18.0, "steps": 60,
                   "learning_rate": 0.01, "design": True}
+#: The capstan's shortest-stop guard: the SLP sees the peaks between its samples
+#: (their parabolic vertices), and its capstan laws were at most 0.03% above their
+#: 10 ms peaks at 1 ms / rtol 1e-9 (2026-12-17); on car 1 the library's 1%.
+_CAPSTAN_GUARD = 0.003
 _SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
-                  "sample_interval": 0.01, "guard": 0.01, "on": "capstan"}
+                  "sample_interval": 0.01, "guard": None, "warm_start": None,
+                  "on": "capstan"}
 
 
 def _problem_options(args) -> None:
@@ -143,10 +154,15 @@ def _check_options(args) -> None:
     shortest = args.problem == "shortest-stop"
     if args.coefficients is None:
         args.coefficients = (150 if args.on == "capstan" else 20) if shortest else 30
+    capstan = shortest and args.on == "capstan"
     if shortest and args.stop_durations is None:
-        args.stop_durations = "9.5" if args.on == "capstan" else "12,13"
+        args.stop_durations = "12,11,10,9.5" if capstan else "12,13"
+    if shortest and args.guard is None:
+        args.guard = _CAPSTAN_GUARD if capstan else 0.01
+    if shortest and args.warm_start is None:
+        args.warm_start = capstan
     if args.polish is None:
-        args.polish = (100 if args.on == "capstan" else 40) if shortest else 15
+        args.polish = (30 if capstan else 40) if shortest else 15
     if args.polish < 0:
         raise DifffunInputError("--polish must be >= 0 SLP iterations")
     if shortest:
@@ -237,7 +253,8 @@ def main(args) -> int:
         "problem": args.problem,
         "limits": ({"max_acceleration": args.max_acceleration, "max_jerk": args.max_jerk,
                     "min_tension": args.min_tension, "max_residual": args.max_residual,
-                    "sample_interval": args.sample_interval, "guard": args.guard}
+                    "sample_interval": args.sample_interval, "guard": args.guard,
+                    "warm_start": args.warm_start}
                    if args.problem == "shortest-stop" else
                    {"max_distance": args.max_distance, "min_tension": args.min_tension,
                     "max_residual": args.max_residual}),
@@ -288,7 +305,8 @@ def _run_problem(args, scen) -> _Run:
                             max_acceleration=args.max_acceleration,
                             max_jerk=args.max_jerk, min_tension=args.min_tension,
                             max_residual=args.max_residual,
-                            dt_save=args.sample_interval, guard=args.guard)
+                            dt_save=args.sample_interval, guard=args.guard,
+                            warm_start=args.warm_start)
         h = [r for r in res.history if r["accepted"]]  # the iterates, not the trials
         return _Run(res.law, res.feasible, f"SLP at T = {res.duration:g} s", {
             "step": [r["iteration"] for r in h],

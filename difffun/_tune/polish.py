@@ -161,6 +161,37 @@ def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
             active[cand[worst[add[worst]]]] = True
 
 
+def _peak_vertices(y, g=None):
+    """The peaks of |y| between its samples, for the SLP's rows and its measure.
+
+    At every sample i where |y| has a local maximum along the last axis (|yᵢ| ≥
+    |yᵢ₋₁| and |yᵢ| > |yᵢ₊₁|), the vertex of the parabola through the samples i−1, i,
+    i+1 of sign(yᵢ)·y: p = b − (a − c)²/(8q) with q = a − 2b + c < 0, which lies
+    within half a sample of i and is at least |yᵢ| (by at most (|q|)/8, so a kink
+    cannot blow it up). On a smooth peak it is off by O(h³) where the sample is off
+    by O(h²): on a capstan law of the shortest stop, the jerk peak at 10 ms samples
+    was 0.34% below its 1 ms value, the vertex 0.06% (2026-12-17).
+
+    ``y``: (..., T); ``g``: its Jacobian (..., T, n) or None. Returns the vertex
+    values (m,) and, given ``g``, their gradient rows (m, n), else None.
+    """
+    y = np.asarray(y).reshape(-1, np.shape(y)[-1])
+    s = np.sign(y[:, 1:-1])
+    a, b, c = s * y[:, :-2], s * y[:, 1:-1], s * y[:, 2:]
+    q = a - 2.0 * b + c
+    i, j = np.nonzero((b >= a) & (b > c) & (q < 0))
+    a, b, c, q, s = a[i, j], b[i, j], c[i, j], q[i, j], s[i, j]
+    u = (a - c) / q
+    p = b - (a - c) * u / 8.0
+    if g is None:
+        return p, None
+    g = np.asarray(g).reshape(y.shape[0], y.shape[1], -1)
+    da, db, dc = -u / 4.0 + u * u / 8.0, 1.0 - u * u / 4.0, u / 4.0 + u * u / 8.0
+    rows = s[:, None] * (da[:, None] * g[i, j] + db[:, None] * g[i, j + 1]
+                         + dc[:, None] * g[i, j + 2])
+    return p, rows
+
+
 def _trust_region(w, y, cur, *, iterations, radius, jac, step_of, measure, better,
                   grows, record, early_stop):
     """The sequential-LP loop of :func:`polish_min_peak` and :func:`shortest_stop`.
@@ -332,9 +363,10 @@ def _lp_targets(targets, limits, current, upper):
 
 
 def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins,
-              radius, dt_save, start):
+              radius, dt_save, start, seed=None):
     """One :func:`shortest_stop` run at a fixed law duration T (``limits`` already
-    guarded).
+    guarded). ``seed``: the start as samples (t, deceleration, stop distance) on
+    [0, duration] (:func:`_resampled`) instead of the :func:`tail_shape` ``start``.
 
     The residual limit comes in once the comfort limits (acceleration, jerk, tension)
     hold: until then the LP has no residual rows and a step is judged on the comfort
@@ -363,8 +395,12 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
     jac = jax.jit(jax.jacfwd(lambda w: outputs(w)[0]))
 
     def worst(y):
-        """The worst peak car acceleration, peak jerk and least tension of ``y``."""
-        return np.abs(y[:2]).max(), np.abs(y[2:4]).max(), y[4].min()
+        """The worst peak car acceleration and peak jerk of ``y`` (the samples' and
+        their peaks' parabolic vertices, :func:`_peak_vertices`) and its least
+        tension."""
+        return (max(np.abs(y[:2]).max(), _peak_vertices(y[:2])[0].max(initial=0.0)),
+                max(np.abs(y[2:4]).max(), _peak_vertices(y[2:4])[0].max(initial=0.0)),
+                y[4].min())
 
     def comfort(acc, jerk, ten):
         """The worst of the acceleration, jerk and tension limits' ratios (≤ 1: met)."""
@@ -402,6 +438,10 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
             sel = np.abs(yy) > 0.5 * lim  # the rows that can become active
             rows += [gg[sel], -gg[sel]]
             rhs += [lim - yy[sel], lim + yy[sel]]
+            p, gp = _peak_vertices(y[q], G[q])  # the peaks between the samples
+            sel = p > 0.5 * lim
+            rows.append(gp[sel])
+            rhs.append(lim - p[sel])
         yy, gg = y[4].reshape(-1), G[4].reshape(-1, n)
         sel = yy < 3 * tg[2]
         rows.append(-gg[sel])
@@ -450,9 +490,12 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
                 "peak_acceleration": acc, "peak_jerk": jerk, "min_tension": ten,
                 "residual": res, "accepted": accepted, "radius": r}
 
-    t, a, d = tail_shape(*start, v0=speed)
-    stretch = duration / t[-1]
-    start_law = fit_free_form_stop(t * stretch, a, n, d * stretch)
+    if seed is None:
+        t, a, d = tail_shape(*start, v0=speed)
+        stretch = duration / t[-1]
+        start_law = fit_free_form_stop(t * stretch, a, n, d * stretch)
+    else:
+        start_law = fit_free_form_stop(*seed[:2], n, seed[2])
     w = np.asarray(jax.nn.softplus(start_law.coefficients))
     y, state = measure(w)
     w, y, state, history = _trust_region(
@@ -463,6 +506,16 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
     return (PolishResult(_stop_law(w, duration, speed), state["distance"],
                          state["feasible"], duration, start_law, history, on),
             state["violation"])
+
+
+def _resampled(law, duration: float, speed: float, n: int = 6001):
+    """``law``'s deceleration sampled on [0, ``duration``] s (cut there, or zero after
+    the law's end), scaled to ∫a dt = ``speed`` (m/s): (t, deceleration, its stop
+    distance ∫t·a dt), a start for :func:`_stop_slp` at that duration."""
+    t = np.linspace(0.0, float(duration), n)
+    a = np.maximum(-np.asarray(law.profile(jnp.asarray(t), speed).acceleration), 0.0)
+    a = a * speed / np.trapezoid(a, t)
+    return t, a, float(np.trapezoid(t * a, t))
 
 
 #: The start shapes of :func:`shortest_stop` (ramp-in s, plateau s, ramp-down s,
@@ -477,7 +530,7 @@ def shortest_stop(
     max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3,
     max_residual: float = 5e-3, margins=(0.003, 0.01, 200.0, 2e-4),
     guard: float = 0.01, radius: float = 0.1,
-    dt_save: float = 0.01, start=None,
+    dt_save: float = 0.01, start=None, warm_start: bool = False,
 ) -> PolishResult:
     """The shortest comfortable stop over ``scenarios``: the least worst stop distance
     of both cars (m) with every car's peak acceleration ≤ ``max_acceleration``
@@ -501,14 +554,21 @@ def shortest_stop(
     there. Each step is re-simulated and kept only if measured better (feasible and
     shorter, or less violating: the comfort limits first, then the residual, whose
     rows the LP gets once the comfort limits hold). The shortest feasible result is
-    returned (the least violating if none is feasible).
+    returned (the least violating if none is feasible). With ``warm_start``, each
+    duration after the first starts instead from the result of the one before it,
+    its deceleration cut at (or extended with zero to) the new duration and refitted:
+    a run at a long T becomes feasible in few steps, and its law then starts the
+    short T near the limits (on the capstan, T = 12 s then 9.5 s: the 12 s law's
+    deceleration after 9.5 s was 0.04% of it, 2026-12-17).
 
-    The SLP sees the signals only every ``dt_save`` s, and the optimum pushes many
-    sampled peaks to the limit at once, so a peak between two samples can be a little
-    higher (re-simulated at 1 ms and rtol 1e-9, the laws of the tuning study were up
-    to 0.8% above their 10 ms jerk peak). ``guard`` tightens the acceleration, jerk
-    and residual limits by that fraction for the whole run, ``feasible`` included, so
-    that a feasible result meets the true limits when it is sampled finer.
+    The SLP sees the signals every ``dt_save`` s and, for the acceleration and jerk,
+    the peaks between the samples by each sampled peak's parabolic vertex
+    (:func:`_peak_vertices`: on a capstan law at 10 ms samples the jerk peak was
+    0.34% below its 1 ms value, the vertex 0.06%). The optimum pushes many peaks to
+    the limit at once, so ``guard`` tightens the acceleration, jerk and residual
+    limits by that fraction for the whole run, ``feasible`` included, so that a
+    feasible result meets the true limits when it is sampled finer and solved more
+    tightly (1 ms, rtol 1e-9).
     """
     if on not in _STOP_STARTS:
         raise DifffunInputError(f"shortest_stop: on must be one of "
@@ -530,10 +590,12 @@ def shortest_stop(
     start = _STOP_STARTS[on] if start is None else start
     limits = (max_acceleration * (1 - guard), max_jerk * (1 - guard), min_tension,
               max_residual * (1 - guard))
-    runs = [_stop_slp(params, v0, speed, coefficients, float(T), on=on,
-                      iterations=iterations,
-                      limits=limits, margins=margins,
-                      radius=radius, dt_save=dt_save, start=start) for T in durations]
+    runs = []
+    for T in durations:
+        seed = (_resampled(runs[-1][0].law, T, speed) if warm_start and runs else None)
+        runs.append(_stop_slp(params, v0, speed, coefficients, float(T), on=on,
+                              iterations=iterations, limits=limits, margins=margins,
+                              radius=radius, dt_save=dt_save, start=start, seed=seed))
     feasible = [r for r, _ in runs if r.feasible]
     if feasible:
         return min(feasible, key=lambda r: r.value)
