@@ -20,9 +20,9 @@ and ``_trust_lp`` (constraint generation). The table gives both times, their rat
 the rows solved, and the largest difference of the two optima. With ``--end-to-end``
 it also runs ``difffun tune --problem shortest-stop --one-law`` in fresh processes:
 with the defaults it had before constraint generation (100 weights, T = 12 s, 40
-steps, a 1% guard) once with the full LP and once with constraint generation, then with today's
-defaults (whose law is re-simulated at 1 ms / rtol 1e-9): the stop distance each
-reaches and its wall time.
+steps, a 1% guard) once with the full LP and once with constraint generation, then
+with today's defaults (whose law is re-simulated at 1 ms / rtol 1e-9): the stop
+distance each reaches and its wall time.
 
 Writes ``experiments/results/bench_slp.json``.
 """

@@ -320,14 +320,11 @@ def test_shortest_stop_mechanism_matches_its_artefact():
     an = _artefact("shortest_stop_analysis.json")
     text = _flat("## Tuning")
     w = an["worst_jerk"]
-    m = re.search(r"\(binding: ([\d.]+) m/s³ at t = ([\d.]+) s, case ([ABC]);", text)
+    m = re.search(r"\(binding: ([\d.]+) m/s³ at t = ([\d.]+) s, case ([ABC])\)", text)
     assert m and _same(m[1], w["peak_jerk"]) and _same(m[2], w["t"]) and m[3] == w["case"]
     assert w["t"] < 5.0  # the start's jerk: "at the start ... (binding: ..."
     assert re.search(r"at the start, the capstan's jerk above, which car 2 on its 39 m "
                      r"wire follows \(binding: ", text)
-    hi = an["friction_speed_sensitivity"]["2"]  # "the same with v_ε = 0.02 m/s"
-    assert re.search(r"s, case [ABC]; the same with v_ε = 0\.02 m/s", text)
-    assert (hi["peak_jerk"], hi["t"], hi["case"]) == (w["peak_jerk"], w["t"], w["case"])
     a, b = (an["worst_jerk_after_5s"][c] for c in "AB")
     m = re.search(r"\(after 5 s: ([\d.]+) m/s³ at t = ([\d.]+) s, case A; case B: "
                   r"([\d.]+) m/s³ at t = ([\d.]+) s\)", text)
@@ -343,6 +340,8 @@ def test_shortest_stop_mechanism_matches_its_artefact():
     assert (m[3], int(m[4]), int(m[5])) == (lo["case"], lo["passengers_1"], lo["car"])
     assert _same(m[6], lo["t"])
     assert _same(m[7], hi["friction_speed"]) and _same(m[8], hi["peak_jerk"])
+    m = re.search(r"with 0\.02 m/s, [\d.]+ m/s³ \(case ([ABC]) at t = ([\d.]+) s", text)
+    assert m and m[1] == hi["case"] and _same(m[2], hi["t"])
 
 
 _DRIVE_ROW = (r"^\| ([ABC]) \| (\d+) / (\d+) N m \| ([\d.]+) / ([\d.]+) kW \| ([\d.]+) / "
@@ -904,7 +903,8 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
     # the per-place defaults, as the CLI resolves them (car 1: the library's)
     assert float(m[9]) == lib["guard"].default and not lib["warm_start"].default
     for on, (n, durations, polish, guard), warm in (
-            ("capstan", m.group(2, 3, 4, 5), True), ("car1", m.group(6, 7, 8, 9), False)):
+            ("capstan", m.group(2, 3, 4, 5), True),
+            ("car1", m.group(6, 7, 8, 9), False)):
         args = _tune_options("--problem", "shortest-stop", "--on", on)
         assert args.coefficients == int(n) and args.polish == int(polish), on
         assert args.stop_durations == [float(x) for x in durations.split(",")], on
@@ -914,8 +914,8 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
                              r"shortened from T = ([\d.]+) s to ([\d.]+) s by warm "
                              r"starts, by default", _flat("## Tuning"))
             assert said and int(said[1]) == args.coefficients
-            assert [float(said[2]), float(said[3])] == args.stop_durations[::len(
-                args.stop_durations) - 1]
+            d = args.stop_durations
+            assert [float(said[2]), float(said[3])] == [d[0], d[-1]]
 
 
 def test_slp_step_paragraph_matches_its_artefact():

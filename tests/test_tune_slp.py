@@ -156,20 +156,21 @@ def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, c
     monkeypatch.setattr(cli_tune, "shortest_stop", stand_in)
     base = ["tune", "--problem", "shortest-stop", "--one-law", "--cases", "C",
             "--loads", "150"]
-    for extra in ([], ["--on", "car1"],
-                  ["--sample-interval", "0.005", "--guard", "0.002", "--no-warm-start"]):
+    for extra in ([], ["--on", "car1"], ["--sample-interval", "0.005", "--guard",
+                                          "0.002", "--no-warm-start"]):
         out = tmp_path / f"run{len(seen)}"
         rc, _, err = _cli([*base, *extra, "--out", str(out)], capsys)
         assert rc == 2 and "stand-in" in err and not out.exists()
     import inspect
 
     lib = inspect.signature(df.shortest_stop).parameters
-    got = [(k["dt_save"], k["guard"], k["warm_start"], k["durations"], k["iterations"])
-           for k in seen]
+    got = [(k["dt_save"], k["guard"], k["warm_start"], k["durations"],
+            k["iterations"]) for k in seen]
     capstan = [12.0, 11.0, 10.0, 9.5]
-    assert got == [(lib["dt_save"].default, cli_tune._CAPSTAN_GUARD, True, capstan, 30),
-                   (lib["dt_save"].default, lib["guard"].default,
-                    lib["warm_start"].default, [12.0, 13.0], 40),
+    dt = lib["dt_save"].default
+    assert got == [(dt, cli_tune._CAPSTAN_GUARD, True, capstan, 30),
+                   (dt, lib["guard"].default, lib["warm_start"].default,
+                    [12.0, 13.0], 40),
                    (0.005, 0.002, False, capstan, 30)]
 
 
@@ -273,8 +274,8 @@ def test_peak_vertices_find_the_peaks_between_samples_and_their_gradient_rows():
     assert np.all(v <= 1.0 + 1e-12) and np.all(v >= at_peaks)
     assert np.max(1.0 - v) < 1e-2 * sample_err  # ... the vertices hit them
     v, rows = _peak_vertices(y)
-    # one vertex per local maximum of |y| in each row: sin(7.3 t) has 7 extrema of
-    # |.| on [0, 3], cos(5.1 t) 5 (t = 0 is a sample, not an interior maximum)
+    # one vertex per interior local maximum of |y| in each row: sin(7.3 t) has 7 on
+    # [0, 3], cos(5.1 t) 4 (its fifth, at t = 0, is no interior sample)
     n_extrema = [np.sum((np.abs(r[1:-1]) >= np.abs(r[:-2]))
                         & (np.abs(r[1:-1]) > np.abs(r[2:]))) for r in y]
     assert v.size == sum(n_extrema) and n_extrema == [7, 4]
@@ -293,35 +294,69 @@ def test_peak_vertices_find_the_peaks_between_samples_and_their_gradient_rows():
     assert v.size == 1 and 1.0 <= v[0] <= 1.0 + (0.5 + 0.8) / 8
 
 
-def test_shortest_stop_warm_start_starts_each_duration_from_the_one_before(monkeypatch):
-    """df.shortest_stop(warm_start=True): the first duration starts from the tail
-    shape, the next from the first's result, its deceleration cut at the new
-    duration (the same shape there, scaled to ∫a dt = |v0|; its stop distance is
-    ∫t·a dt); the shortest feasible of the runs is returned (else the least
-    violating)."""
+def test_resampled_cuts_or_extends_a_law_to_a_duration():
+    """The warm start's seed (_resampled): the law's deceleration on [0, T], cut at a
+    shorter T (then scaled to ∫a dt = |v0|) or extended with zero deceleration to a
+    longer one (then unchanged), with its stop distance ∫t·a dt; for the law's own
+    duration, the law's own stop distance."""
+    from difffun._tune.polish import _resampled
+
+    law = df.FreeFormStop(jnp.asarray([0.5, 1.5, 2.0, 1.0, 0.3, -1.0]), 16.0)
+    end = float(law.end_time(3.0))
+    t, a, d = _resampled(law, end, 3.0)
+    assert t[-1] == end and d == pytest.approx(16.0, rel=1e-6)
+    longer = _resampled(law, end + 3.0, 3.0)
+    assert np.trapezoid(longer[1], longer[0]) == pytest.approx(3.0, rel=1e-12)
+    assert np.all(longer[1][longer[0] > end] == 0.0)
+    assert longer[2] == pytest.approx(d, rel=1e-6)
+    t, a, d_cut = _resampled(law, 0.8 * end, 3.0)
+    assert t[-1] == 0.8 * end and np.trapezoid(a, t) == pytest.approx(3.0, rel=1e-12)
+    shape = -np.asarray(law.profile(jnp.asarray(t), 3.0).acceleration)
+    assert np.all(shape >= 0.0) and shape[-1] > 0.0  # cut while still decelerating
+    np.testing.assert_allclose(a, shape * a.max() / shape.max(), rtol=1e-9, atol=1e-12)
+    assert d_cut == pytest.approx(np.trapezoid(t * a, t), rel=1e-12) and d_cut < d
+
+
+def test_shortest_stop_warm_start_seeds_each_duration_with_the_one_before(
+        monkeypatch):
+    """df.shortest_stop(warm_start=True) wiring, with the SLP replaced by a stand-in:
+    the first duration starts from the tail shape (no seed), each later one from the
+    result before it (feasible or not), resampled to its duration; without
+    warm_start none is seeded; the shortest feasible run is returned."""
     from difffun._tune import polish
 
-    real, calls = polish._stop_slp, []
+    calls = []
+    outcome = {12.0: (False, 13.5), 11.0: (True, 13.2), 10.0: (True, 13.4)}
 
-    def recording(*args, **kwargs):
-        out = real(*args, **kwargs)
-        calls.append((args[4], kwargs["seed"], out))
-        return out
+    def stand_in(params, v0, speed, n, duration, **kw):
+        feasible, value = outcome[duration]
+        law = df.FreeFormStop(jnp.full(n, 1.0 + duration / 100), value)
+        calls.append((duration, kw["seed"], law))
+        return polish.PolishResult(law, value, feasible, duration, law, [], "capstan"), 1.0
 
-    monkeypatch.setattr(polish, "_stop_slp", recording)
+    monkeypatch.setattr(polish, "_stop_slp", stand_in)
     scen = [df.Scenario(*df.paper_case("C", passengers_1=150.0))]
-    res = df.shortest_stop(scen, on="capstan", coefficients=8, durations=(12.0, 11.0),
-                           iterations=1, warm_start=True)
-    assert [c[0] for c in calls] == [12.0, 11.0] and calls[0][1] is None
-    t, a, d = calls[1][1]
-    first = calls[0][2][0].law
-    assert t[0] == 0.0 and t[-1] == 11.0
-    assert np.trapezoid(a, t) == pytest.approx(3.0, rel=1e-12)
-    assert d == pytest.approx(np.trapezoid(t * a, t), rel=1e-12)
-    shape = -np.asarray(first.profile(jnp.asarray(t), 3.0).acceleration)
-    np.testing.assert_allclose(a, shape * a.max() / shape.max(), rtol=1e-9, atol=1e-12)
-    runs = [c[2] for c in calls]
-    feasible = [r for r, _ in runs if r.feasible]
-    best = (min(feasible, key=lambda r: r.value) if feasible
-            else min(runs, key=lambda rv: rv[1])[0])
-    assert res is best
+    res = df.shortest_stop(scen, on="capstan", coefficients=8,
+                           durations=(12.0, 11.0, 10.0), warm_start=True)
+    assert [c[0] for c in calls] == [12.0, 11.0, 10.0] and calls[0][1] is None
+    for (_, _, before), (T, seed, _) in zip(calls, calls[1:]):
+        want = polish._resampled(before, T, 3.0)
+        for got, w in zip(seed, want, strict=True):
+            np.testing.assert_array_equal(got, w)
+    assert res.duration == 11.0 and res.value == 13.2  # the shortest feasible
+    calls.clear()
+    df.shortest_stop(scen, on="capstan", coefficients=8, durations=(12.0, 11.0))
+    assert [c[1] for c in calls] == [None, None]
+
+
+@pytest.mark.parametrize("flag", [["--guard", "0.01"], ["--warm-start"],
+                                  ["--no-warm-start"]])
+def test_tune_cli_min_peak_refuses_the_shortest_stop_options(tmp_path, capsys, flag):
+    """An option of the other problem is an error (exit 2, one line, nothing
+    written), not silently ignored."""
+    out = tmp_path / "o"
+    rc, _, err = _cli(["tune", "--problem", "min-peak", *flag, "--out", str(out)],
+                      capsys)
+    name = "--[no-]warm-start" if "warm" in flag[0] else flag[0]
+    assert rc == 2 and f"{name} is an option of --problem shortest-stop" in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()

@@ -122,8 +122,8 @@ def _worst(metric_dicts: list[dict]) -> dict:
 _MIN_PEAK_ONLY = {"max_distance": 18.0, "steps": 60,
                   "learning_rate": 0.01, "design": True}
 #: The capstan's shortest-stop guard: the SLP sees the peaks between its samples
-#: (their parabolic vertices), and its capstan laws were at most 0.03% above their
-#: 10 ms peaks at 1 ms / rtol 1e-9 (2026-12-17); on car 1 the library's 1%.
+#: (their parabolic vertices); a warm-started capstan law's jerk peak at 1 ms / rtol
+#: 1e-9 was 0.025% above its 10 ms one (2026-12-17). On car 1 the library's 1%.
 _CAPSTAN_GUARD = 0.003
 _SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
                   "sample_interval": 0.01, "guard": None, "warm_start": None,
@@ -137,7 +137,8 @@ def _problem_options(args) -> None:
         _MIN_PEAK_ONLY, _SHORTEST_ONLY)
     for name in other:
         if hasattr(args, name):
-            flag = "--no-design" if name == "design" else "--" + name.replace("_", "-")
+            flag = {"design": "--no-design", "warm_start": "--[no-]warm-start"}.get(
+                name, "--" + name.replace("_", "-"))
             other_problem = "min-peak" if shortest else "shortest-stop"
             raise DifffunInputError(
                 f"{flag} is an option of --problem {other_problem}, not of "
@@ -260,7 +261,9 @@ def main(args) -> int:
                     "max_residual": args.max_residual}),
         "feasible": {name: r[1].feasible for name, r in results.items()},
         "chosen": {name: r[1].chosen for name, r in results.items()},
-        "start": ("tail shape" if args.problem == "shortest-stop" else "designed"
+        "start": (("tail shape, then warm starts" if args.warm_start
+                   and len(args.stop_durations) > 1 else "tail shape")
+                  if args.problem == "shortest-stop" else "designed"
                   if args.law == "free_form_stop" and args.design else "default"),
         "wall_time_s": wall,
     }

@@ -164,12 +164,13 @@ def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
 def _peak_vertices(y, g=None):
     """The peaks of |y| between its samples, for the SLP's rows and its measure.
 
-    At every sample i where |y| has a local maximum along the last axis (|yᵢ| ≥
-    |yᵢ₋₁| and |yᵢ| > |yᵢ₊₁|), the vertex of the parabola through the samples i−1, i,
-    i+1 of sign(yᵢ)·y: p = b − (a − c)²/(8q) with q = a − 2b + c < 0, which lies
-    within half a sample of i and is at least |yᵢ| (by at most (|q|)/8, so a kink
-    cannot blow it up). On a smooth peak it is off by O(h³) where the sample is off
-    by O(h²): on a capstan law of the shortest stop, the jerk peak at 10 ms samples
+    At every interior sample i where sign(yᵢ)·y has a local maximum along the last
+    axis (a = sign(yᵢ)·yᵢ₋₁ ≤ b = |yᵢ| > c = sign(yᵢ)·yᵢ₊₁, every peak of |y|
+    included), the vertex of the parabola through a, b, c: p = b − (a − c)²/(8q) with
+    q = a − 2b + c < 0, which lies within half a sample of i and is at least |yᵢ| (by
+    at most |q|/8, so a kink cannot blow it up; next to a sign change it can exceed the
+    signal, on the safe side). On a smooth peak it is off by O(h³) where the sample is
+    off by O(h²): on a capstan law of the shortest stop, the jerk peak at 10 ms samples
     was 0.34% below its 1 ms value, the vertex 0.06% (2026-12-17).
 
     ``y``: (..., T); ``g``: its Jacobian (..., T, n) or None. Returns the vertex
@@ -559,7 +560,8 @@ def shortest_stop(
     its deceleration cut at (or extended with zero to) the new duration and refitted:
     a run at a long T becomes feasible in few steps, and its law then starts the
     short T near the limits (on the capstan, T = 12 s then 9.5 s: the 12 s law's
-    deceleration after 9.5 s was 0.04% of it, 2026-12-17).
+    deceleration after 9.5 s was 0.04% of it, 2026-12-17). The result before is used
+    feasible or not.
 
     The SLP sees the signals every ``dt_save`` s and, for the acceleration and jerk,
     the peaks between the samples by each sampled peak's parabolic vertex
