@@ -967,41 +967,51 @@ def test_slp_step_paragraph_matches_its_artefact():
     for got, key in zip(mfig.groups()[1:], keys, strict=True):
         assert _same(got, q[key]), (key, got, q[key])
     e = doc["end_to_end"]
-    run = re.search(r"with (\d+) weights, T = ([\d.]+) s and (\d+) steps \(the "
-                    r"defaults until then\) took (\d+) s with the full LP and (\d+) s "
-                    r"with constraint generation; .*?: ([\d.]+) m and ([\d.]+) m, "
-                    r"both feasible", flat)
+    run = re.search(r"with (\d+) weights, T = ([\d.]+) s, (\d+) steps and a ([\d.]+)% "
+                    r"guard \(the defaults before constraint generation\) took (\d+) s "
+                    r"with the full LP and (\d+) s with constraint generation, both at "
+                    r"([\d.]+) m and (feasible|infeasible)", flat)
     assert run, flat
     full, cg = e["full_lp"], e["constraint_generation"]
-    flags = ["--coefficients", run[1], "--stop-durations", run[2], "--polish", run[3]]
+    flags = ["--coefficients", run[1], "--stop-durations", run[2], "--polish", run[3],
+             "--guard", f"{float(run[4]) / 100:g}"]
     assert full["flags"] == cg["flags"] == flags
-    assert _same(run[4], full["wall_s"]) and _same(run[5], cg["wall_s"])
-    assert _same(run[6], full["stop_distance_m"])
+    assert _same(run[5], full["wall_s"]) and _same(run[6], cg["wall_s"])
+    assert _same(run[7], full["stop_distance_m"])
     assert _same(run[7], cg["stop_distance_m"])
-    assert full["feasible"] and cg["feasible"] and full["rc"] == cg["rc"] == 0
+    assert full["feasible"] == cg["feasible"] == (run[8] == "feasible")
+    assert full["rc"] == cg["rc"] == 0
     # today's defaults: the run's figures and its 1 ms / rtol 1e-9 re-simulation
     dft = e["defaults"]
     assert dft["flags"] == [] and dft["rc"] == 0
-    now = re.search(r"went into the defaults \((\d+) weights, T = ([\d.]+) s, (\d+) "
-                    r"steps\): ([\d.]+) m, feasible re-simulated at 1 ms / rtol 1e-9 "
-                    r"\(([\d.]+) m, jerk ([\d.]+) m/s³, residual ([\d.]+) mm\), in "
-                    r"(\d+) s \((\d+) s for the whole process\): (within|beyond) "
-                    r"issue 14's 5 minutes, but its 13.0 m is not reached", flat)
+    now = re.search(r"Today's defaults \((\d+) weights, (\d+) steps at each of T = "
+                    r"([\d., and]+) s with warm starts, a ([\d.]+)% guard\): "
+                    r"([\d.]+) m, feasible re-simulated at 1 ms / rtol 1e-9 \(([\d.]+) "
+                    r"m, jerk ([\d.]+) m/s³, residual ([\d.]+) mm\), in (\d+) s "
+                    r"\((\d+) s for the whole process\): (within|beyond) issue 14's 5 "
+                    r"minutes, and its 13\.0 m is (reached|not reached)"
+                    r"(?: \(([\d.]+) mm under)?", flat)
     assert now, flat
     args = _tune_options("--problem", "shortest-stop", "--one-law")
-    assert (args.coefficients, args.stop_durations, args.polish) == (
-        int(now[1]), [float(now[2])], int(now[3]))
+    durations = [float(x) for x in re.split(r", | and ", now[3])]
+    assert (args.coefficients, args.polish, args.stop_durations) == (
+        int(now[1]), int(now[2]), durations)
+    assert args.warm_start and _same(now[4], 100 * args.guard)
     fine = dft["fine_1ms_rtol1e-9"]
     assert dft["feasible"] and dft["fine_feasible"]
-    assert _same(now[4], dft["stop_distance_m"])
-    assert _same(now[5], fine["stop_distance"])
-    assert _same(now[6], fine["peak_jerk"]) and _same(now[7], fine["residual"], 1e-3)
-    assert _same(now[8], dft["wall_s"]) and fine["stop_distance"] > 13.0
-    assert _same(now[9], dft["process_wall_s"])
-    assert now[10] == ("within" if dft["process_wall_s"] <= 300 else "beyond")
+    assert _same(now[5], dft["stop_distance_m"])
+    assert _same(now[6], fine["stop_distance"])
+    assert _same(now[7], fine["peak_jerk"]) and _same(now[8], fine["residual"], 1e-3)
+    assert _same(now[9], dft["wall_s"])
+    assert _same(now[10], dft["process_wall_s"])
+    assert now[11] == ("within" if dft["process_wall_s"] <= 300 else "beyond")
+    assert now[12] == ("reached" if fine["stop_distance"] <= 13.0 else "not reached")
+    if now[13] is not None:
+        assert _same(now[13], 1e3 * (13.0 - fine["stop_distance"]))
     assert dft["resolved"] == {"coefficients": args.coefficients,
                                "stop_durations": args.stop_durations,
-                               "polish": args.polish}
+                               "polish": args.polish, "guard": args.guard,
+                               "warm_start": args.warm_start}
 
 
 def test_one_law_refitted_by_more_weights_matches_its_artefact():

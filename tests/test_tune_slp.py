@@ -332,7 +332,8 @@ def test_shortest_stop_warm_start_seeds_each_duration_with_the_one_before(
         feasible, value = outcome[duration]
         law = df.FreeFormStop(jnp.full(n, 1.0 + duration / 100), value)
         calls.append((duration, kw["seed"], law))
-        return polish.PolishResult(law, value, feasible, duration, law, [], "capstan"), 1.0
+        res = polish.PolishResult(law, value, feasible, duration, law, [], "capstan")
+        return res, 1.0
 
     monkeypatch.setattr(polish, "_stop_slp", stand_in)
     scen = [df.Scenario(*df.paper_case("C", passengers_1=150.0))]
