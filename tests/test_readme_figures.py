@@ -729,6 +729,11 @@ def test_cli_times_match_their_artefact():
     m = re.search(r"A warm `simulate` is the import \(([\d.]+) s\) plus", text)
     assert m, "the warm-simulate sentence changed: update this test"
     assert _same(m[1], jobs["import difffun"]["wall_s"])
+    m = re.search(r"warm goals \(simulate ≤ 4 s, identify ≤ 6 s\) are met \(([\d.]+) s "
+                  r"and ([\d.]+) s in this run\)", text)
+    assert m, "the warm-goals sentence changed: update this test"
+    sim, ident = (jobs[k]["cache_warm"]["wall_s"] for k in ("simulate", "identify"))
+    assert _same(m[1], sim) and _same(m[2], ident) and sim <= 4 and ident <= 6
 
 
 def test_friction_model_table_matches_its_artefact():
