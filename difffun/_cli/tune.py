@@ -122,8 +122,8 @@ def _worst(metric_dicts: list[dict]) -> dict:
 _MIN_PEAK_ONLY = {"max_distance": 18.0, "steps": 60,
                   "learning_rate": 0.01, "design": True}
 #: The capstan's shortest-stop guard: the SLP sees the peaks between its samples
-#: (their parabolic vertices); a warm-started capstan law's jerk peak at 1 ms / rtol
-#: 1e-9 was 0.025% above its 10 ms one (2026-12-17). On car 1 the library's 1%.
+#: (their parabolic vertices); the defaults' law's jerk peak at 1 ms / rtol 1e-9 was
+#: 0.06% above its 10 ms one (bench_slp.json, 2026-12-17). On car 1 the library's 1%.
 _CAPSTAN_GUARD = 0.003
 _SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
                   "sample_interval": 0.01, "guard": None, "warm_start": None,
