@@ -153,17 +153,18 @@ def _check_options(args) -> None:
     the problem's defaults."""
     _problem_options(args)
     shortest = args.problem == "shortest-stop"
-    if args.coefficients is None:
-        args.coefficients = (150 if args.on == "capstan" else 20) if shortest else 30
     capstan = shortest and args.on == "capstan"
-    if shortest and args.stop_durations is None:
-        args.stop_durations = "12,11,10,9.5" if capstan else "12,13"
-    if shortest and args.guard is None:
-        args.guard = _CAPSTAN_GUARD if capstan else 0.01
-    if shortest and args.warm_start is None:
-        args.warm_start = capstan
+    if args.coefficients is None:
+        args.coefficients = (150 if capstan else 20) if shortest else 30
     if args.polish is None:
         args.polish = (30 if capstan else 40) if shortest else 15
+    if shortest:  # the per-place defaults (on car 1 the library's)
+        if args.stop_durations is None:
+            args.stop_durations = "12,11,10,9.5" if capstan else "12,13"
+        if args.guard is None:
+            args.guard = _CAPSTAN_GUARD if capstan else 0.01
+        if args.warm_start is None:
+            args.warm_start = capstan
     if args.polish < 0:
         raise DifffunInputError("--polish must be >= 0 SLP iterations")
     if shortest:

@@ -491,12 +491,11 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
                 "peak_acceleration": acc, "peak_jerk": jerk, "min_tension": ten,
                 "residual": res, "accepted": accepted, "radius": r}
 
-    if seed is None:
+    if seed is None:  # the tail shape stretched to the duration
         t, a, d = tail_shape(*start, v0=speed)
         stretch = duration / t[-1]
-        start_law = fit_free_form_stop(t * stretch, a, n, d * stretch)
-    else:
-        start_law = fit_free_form_stop(*seed[:2], n, seed[2])
+        seed = (t * stretch, a, d * stretch)
+    start_law = fit_free_form_stop(seed[0], seed[1], n, seed[2])
     w = np.asarray(jax.nn.softplus(start_law.coefficients))
     y, state = measure(w)
     w, y, state, history = _trust_region(
