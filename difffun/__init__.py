@@ -101,6 +101,7 @@ from ._scenario import parse_drive_tables as parse_drive_tables  # noqa: E402
 from ._scenario import parse_scenario as parse_scenario  # noqa: E402
 from ._tune.gains import tune_gains as tune_gains  # noqa: E402
 from ._tune.polish import PolishResult as PolishResult  # noqa: E402
+from ._tune.polish import lowest_peak as lowest_peak  # noqa: E402
 from ._tune.polish import polish_min_peak as polish_min_peak  # noqa: E402
 from ._tune.polish import shortest_stop as shortest_stop  # noqa: E402
 from ._tune.polish import tail_shape as tail_shape  # noqa: E402

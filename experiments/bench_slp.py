@@ -6,8 +6,8 @@ passengers), each for a few SLP steps:
 * ``shortest-stop``: ``df.shortest_stop`` with the CLI's defaults until 2026-12-17
   (law on the capstan, 100 weights, T = 12 s, samples every 10 ms);
 * ``min-peak``: ``df.polish_min_peak`` of a 30-weight ``FreeFormStop`` on car 1 (the
-  CLI's default law size), stop ≤ 18 m, from a flat start (no design, no Adam: its
-  LPs are not the CLI's).
+  law size of the CLI's car-1 pipeline), stop ≤ 18 m, from a flat start (no design,
+  no Adam: its LPs are not the CLI's).
 
 The step's figures are medians: the LPs over every step, the linearisation and the
 re-simulation over the steps after the first (which compiles); a step is their sum
@@ -22,7 +22,12 @@ it also runs ``difffun tune --problem shortest-stop --one-law`` in fresh process
 with the defaults it had before constraint generation (100 weights, T = 12 s, 40
 steps, a 1% guard) once with the full LP and once with constraint generation, then
 with today's defaults (whose law is re-simulated at 1 ms / rtol 1e-9): the stop
-distance each reaches and its wall time.
+distance each reaches and its wall time; and ``difffun tune --one-law`` (min-peak)
+with today's defaults (on the capstan, SLP stages of 150 and 300 weights since
+2026-12-24), its law re-simulated at 1 ms / rtol 1e-9: the worst peak car
+acceleration it reaches and its wall time; and ``difffun tune`` (min-peak, per case,
+the CLI's default problem) with today's defaults: each case's worst peak car
+acceleration (10 ms samples) and the wall time.
 
 Writes ``experiments/results/bench_slp.json``.
 """
@@ -187,7 +192,7 @@ assert difffun.__file__.startswith({root!r}), difffun.__file__
 from difffun._cli import main
 from difffun._cli import tune as cli_tune
 from difffun._cli.main import _build_parser
-argv = ["tune", "--problem", "shortest-stop", "--one-law", "--out", {out!r}, *{flags!r}]
+argv = ["tune", "--problem", {problem!r}, "--out", {out!r}, *{flags!r}]
 resolved = _build_parser().parse_args(argv)
 cli_tune._check_options(resolved)  # the options as the CLI resolves them
 t0 = time.perf_counter()
@@ -197,14 +202,20 @@ s = json.load(open({out!r} + "/summary.json"))
 w = s["worst"]["tuned"]
 out = {{"rc": rc, "wall_s": wall, "flags": {flags!r},
     "resolved": {{"coefficients": resolved.coefficients,
-                 "stop_durations": resolved.stop_durations,
-                 "polish": resolved.polish, "guard": resolved.guard,
-                 "warm_start": resolved.warm_start}},
+                 "stop_durations": getattr(resolved, "stop_durations", None),
+                 "polish": resolved.polish, "guard": getattr(resolved, "guard", None),
+                 "warm_start": getattr(resolved, "warm_start", None),
+                 "on": resolved.on}},
     "stop_distance_m": max(w["car1_stop_distance"], w["car2_stop_distance"]),
     "peak_acceleration": max(w["car1_peak_acceleration"], w["car2_peak_acceleration"]),
     "peak_jerk": max(w["car1_peak_jerk"], w["car2_peak_jerk"]),
     "residual_m": max(w["car1_residual_amplitude"], w["car2_residual_amplitude"]),
-    "feasible": all(s["feasible"].values()), "limits": s["limits"]}}
+    "feasible": all(s["feasible"].values()), "limits": s["limits"],
+    "chosen": s["chosen"],
+    "peak_acceleration_per_group": {{g: max(max(x["tuned"]["car1_peak_acceleration"],
+                                               x["tuned"]["car2_peak_acceleration"])
+                                           for x in s["scenarios"] if x["group"] == g)
+                                    for g in s["feasible"]}}}}
 if {fine!r}:  # the law re-simulated at 1 ms / rtol 1e-9, as the tuning study checks
     import difffun as df
     from difffun._plant.params import CASES
@@ -217,20 +228,29 @@ if {fine!r}:  # the law re-simulated at 1 ms / rtol 1e-9, as the tuning study ch
     out["fine_1ms_rtol1e-9"] = {{k: f[k] for k in ("stop_distance",
         "peak_car_acceleration", "peak_jerk", "min_tension", "residual")}}
     lim = s["limits"]  # the true limits (the guard tightens only the SLP's samples)
-    out["fine_feasible"] = bool(f["peak_car_acceleration"] <= lim["max_acceleration"]
-        and f["peak_jerk"] <= lim["max_jerk"] and f["min_tension"] >= lim["min_tension"]
-        and f["residual"] <= lim["max_residual"])
+    if {problem!r} == "shortest-stop":
+        out["fine_feasible"] = bool(
+            f["peak_car_acceleration"] <= lim["max_acceleration"]
+            and f["peak_jerk"] <= lim["max_jerk"]
+            and f["min_tension"] >= lim["min_tension"]
+            and f["residual"] <= lim["max_residual"])
+    else:
+        out["fine_feasible"] = bool(f["stop_distance"] <= lim["max_distance"]
+            and f["min_tension"] >= lim["min_tension"]
+            and f["residual"] <= lim["max_residual"])
 print("RESULT " + json.dumps(out))
 """
 
 #: The CLI's shortest-stop defaults before 2026-12-17's constraint generation (100
 #: weights, T = 12 s, 40 steps, a 1% guard), run with each LP; then the CLI's defaults
 #: of today.
-_OLD_DEFAULTS = ["--coefficients", "100", "--stop-durations", "12", "--polish", "40",
-                 "--guard", "0.01"]
-_RUNS = (("full_lp", True, _OLD_DEFAULTS, False),
-         ("constraint_generation", False, _OLD_DEFAULTS, False),
-         ("defaults", False, [], True))
+_OLD_DEFAULTS = ["--one-law", "--coefficients", "100", "--stop-durations", "12",
+                 "--polish", "40", "--guard", "0.01"]
+_RUNS = (("full_lp", "shortest-stop", True, _OLD_DEFAULTS, False),
+         ("constraint_generation", "shortest-stop", False, _OLD_DEFAULTS, False),
+         ("defaults", "shortest-stop", False, ["--one-law"], True),
+         ("min_peak_defaults", "min-peak", False, ["--one-law"], True),
+         ("min_peak_per_case_defaults", "min-peak", False, ["--per-case"], False))
 
 
 def end_to_end() -> dict:
@@ -241,22 +261,24 @@ def end_to_end() -> dict:
     env = {**os.environ, "DIFFFUN_NO_CACHE": "1",
            "PYTHONPATH": os.pathsep.join(
                [root, *filter(None, [os.environ.get("PYTHONPATH")])])}
-    for name, full, flags, fine in _RUNS:
+    for name, problem, full, flags, fine in _RUNS:
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
             run = subprocess.run(
                 [sys.executable, "-c", _END_TO_END.format(
                     full=full, here=here, root=root, out=os.path.join(d, "o"),
-                    flags=flags, fine=fine)],
+                    flags=flags, fine=fine, problem=problem)],
                 capture_output=True, text=True, env=env, check=True)
             line = [x for x in run.stdout.splitlines() if x.startswith("RESULT ")][-1]
             out[name] = json.loads(line[len("RESULT "):])
             out[name]["process_wall_s"] = time.perf_counter() - t0
-        r = out[name]
-        print(f"  CLI shortest-stop {' '.join(flags) or 'defaults'}, {name}: "
-              f"{r['stop_distance_m']:.3f} m (feasible {r['feasible']}), "
-              f"{r['wall_s']:.0f} s"
-              + (f"; at 1 ms / 1e-9 {r['fine_1ms_rtol1e-9']['stop_distance']:.3f} m, "
+        r, key = out[name], ("stop_distance" if problem == "shortest-stop"
+                             else "peak_car_acceleration")
+        got = r["stop_distance_m" if problem == "shortest-stop"
+                else "peak_acceleration"]
+        print(f"  CLI {problem} {' '.join(flags) or 'defaults'}, {name}: "
+              f"{got:.4f} (feasible {r['feasible']}), {r['wall_s']:.0f} s"
+              + (f"; at 1 ms / 1e-9 {r['fine_1ms_rtol1e-9'][key]:.4f}, "
                  f"feasible {r['fine_feasible']}" if fine else ""), flush=True)
     return out
 
@@ -266,7 +288,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=6, help="SLP steps per problem")
     ap.add_argument("--repeat", type=int, default=2, help="solves of each LP (best)")
     ap.add_argument("--end-to-end", action="store_true",
-                    help="also run the CLI's shortest-stop defaults with each LP")
+                    help="also run the CLI's one-law problems in fresh processes")
     ap.add_argument("--out", default=os.path.join("experiments", "results",
                                                   "bench_slp.json"))
     args = ap.parse_args()

@@ -110,8 +110,8 @@ def test_tune_cli_writes_the_summary_csvs_figures_and_a_law_simulate_runs(
     import numpy as np
 
     out = tmp_path / "tune"
-    rc, stdout, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "3",
-                            "--polish", "0", "--out", str(out)], capsys)
+    rc, stdout, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--on", "car1",
+                            "--steps", "3", "--polish", "0", "--out", str(out)], capsys)
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["law"] == "free_form_stop" and summary["start"] == "designed"
@@ -174,9 +174,9 @@ def test_tune_cli_falls_back_to_the_design_and_the_polish_is_never_worse(
 
     law0, m0 = designed_start_C
     out = tmp_path / "tune"
-    rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--steps", "1",
-                       "--learning-rate", "0.5", "--polish", "2", "--out", str(out)],
-                      capsys)
+    rc, _, err = _cli(["tune", "--cases", "C", "--loads", "0,150", "--on", "car1",
+                       "--steps", "1", "--learning-rate", "0.5", "--polish", "2",
+                       "--out", str(out)], capsys)
     assert rc == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["chosen"]["C"] in ("design", "design + SLP")
@@ -217,12 +217,23 @@ def test_tune_cli_falls_back_to_the_design_and_the_polish_is_never_worse(
     # An option the problem would ignore is refused, naming it and its problem.
     (["--problem", "shortest-stop", "--max-distance", "17"], "--max-distance"),
     (["--problem", "shortest-stop", "--no-design"], "--no-design"),
-    (["--on", "capstan"], "--on"),  # min-peak imposes its law on car 1
     (["--max-jerk", "2"], "--max-jerk"),
+    # min-peak on the capstan: SLP stages, no Adam
+    (["--on", "capstan", "--steps", "5"], "--steps"),
+    (["--on", "capstan", "--no-design"], "--no-design"),
+    (["--on", "capstan", "--law", "cycloidal"], "--law"),
+    (["--on", "capstan", "--coefficients", "150,x"], "--coefficients"),
+    (["--on", "capstan", "--coefficients", "150,3"], "--coefficients"),
+    (["--on", "capstan", "--coefficients", "150,300", "--polish", "30"], "--polish"),
+    (["--on", "capstan", "--polish", "30,-1"], "--polish"),
+    (["--on", "car1", "--coefficients", "30,60"], "--coefficients"),
+    (["--problem", "shortest-stop", "--polish", "30,15"], "--polish"),
 ])
 def test_tune_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, field):
     out = tmp_path / "tune"
-    steps = [] if "shortest-stop" in argv else ["--steps", "1"]  # min-peak's option
+    # min-peak on car 1, one Adam step, were it to run
+    steps = [] if "shortest-stop" in argv or "--on" in argv else [
+        "--on", "car1", "--steps", "1"]
     rc, _, err = _cli(["tune", *argv, *steps, "--out", str(out)], capsys)
     assert rc == 2
     assert len(err.strip().splitlines()) == 1 and field in err

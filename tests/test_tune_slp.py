@@ -350,6 +350,52 @@ def test_shortest_stop_warm_start_seeds_each_duration_with_the_one_before(
     assert [c[1] for c in calls] == [None, None]
 
 
+def test_lowest_peak_runs_its_stages_on_refitted_laws_and_keeps_the_best(monkeypatch):
+    """df.lowest_peak wiring, with the SLP replaced by a stand-in: the start is the
+    tail shape fitted by the first stage's weights at 14 s (for 18 m from 3 m/s; 28 s
+    for 36 m), each later stage starts from the stage before's result refitted by its
+    own weights (same duration and distance), the SLP gets the guarded residual
+    limit, the lowest feasible stage is returned (an infeasible later stage does not
+    replace it) with every stage's history tagged."""
+    from difffun._tune import polish
+
+    calls = []
+    outcome = iter([(False, 0.40), (True, 0.32), (False, 0.29), (True, 0.33)])
+
+    def stand_in(law, scenarios, *, iterations, max_residual, on, **kw):
+        feasible, value = next(outcome)
+        calls.append((law, iterations, max_residual, on))
+        # a result of the law's duration, 2% shorter (as the SLP moves the distance)
+        out = df.FreeFormStop(law.coefficients, 0.98 * float(law.distance))
+        return polish.PolishResult(out, value, feasible, float(law.end_time(3.0)),
+                                   law, [{"iteration": 0, "accepted": True}], on)
+
+    monkeypatch.setattr(polish, "polish_min_peak", stand_in)
+    scen = [df.Scenario(*df.paper_case("C", passengers_1=150.0))]
+    res = df.lowest_peak(scen, coefficients=(8, 12, 16, 20), iterations=(3, 2, 1, 0))
+    assert [c[0].coefficients.shape[0] for c in calls] == [8, 12, 16, 20]
+    assert [c[1] for c in calls] == [3, 2, 1, 0]
+    assert all(c[2] == pytest.approx(5e-3 * 0.99) and c[3] == "capstan"
+               for c in calls)
+    # (an 8-weight fit of the shape ends within 1% of the shape's 14 s)
+    assert float(calls[0][0].end_time(3.0)) == pytest.approx(14.0, rel=1e-2)
+    for before, after in zip(calls, calls[1:]):  # refitted: same distance, duration
+        assert float(after[0].distance) == pytest.approx(
+            0.98 * float(before[0].distance), rel=1e-12)
+        assert float(after[0].end_time(3.0)) == pytest.approx(  # the result's
+            0.98 * float(before[0].end_time(3.0)), rel=1e-2)
+    assert res.value == 0.32 and res.feasible  # stage 1; stage 3 is feasible, higher
+    assert res.start is calls[0][0]
+    assert [h["stage"] for h in res.history] == [0, 1, 2, 3]
+    assert [h["coefficients"] for h in res.history] == [8, 12, 16, 20]
+    outcome = iter([(False, 0.40)])
+    res = df.lowest_peak(scen, coefficients=(8,), iterations=(1,), max_distance=36.0)
+    assert float(calls[-1][0].end_time(3.0)) == pytest.approx(28.0, rel=1e-2)
+    assert not res.feasible and res.value == 0.40
+    with pytest.raises(df.DifffunInputError, match="one number per stage"):
+        df.lowest_peak(scen, coefficients=(8, 12), iterations=(1,))
+
+
 @pytest.mark.parametrize("flag", [["--guard", "0.01"], ["--warm-start"],
                                   ["--no-warm-start"]])
 def test_tune_cli_min_peak_refuses_the_shortest_stop_options(tmp_path, capsys, flag):

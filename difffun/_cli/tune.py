@@ -16,7 +16,7 @@ from .._io import OutputSet
 from .._laws import ConstantDeceleration
 from .._plant.params import CASES, paper_case
 from .._scenario import LAW_KINDS, Scenario, law_to_table, law_to_toml
-from .._tune.polish import shortest_stop
+from .._tune.polish import lowest_peak, shortest_stop
 from .._tune.stop import tune_stop
 from .._tune.tune import run_batch, stack_scenarios
 from ..plotting import plot_before_after, plot_convergence
@@ -33,26 +33,30 @@ def add_parser(sub) -> None:
     p.add_argument("--max-residual", type=float, default=5e-3,
                    help="residual oscillation limit after the law's end, m")
     p.add_argument("--steps", type=int, default=argparse.SUPPRESS,
-                   help="min-peak: Adam steps (default: 60)")
+                   help="min-peak on car 1: Adam steps (default: 60)")
     p.add_argument("--learning-rate", type=float, default=argparse.SUPPRESS,
-                   help="min-peak: initial Adam step; cosine decay to a tenth over "
-                   "--steps (default: 0.01)")
+                   help="min-peak on car 1: initial Adam step; cosine decay to a tenth "
+                   "over --steps (default: 0.01)")
     p.add_argument("--problem", choices=("min-peak", "shortest-stop"),
                    default="min-peak",
                    help="min-peak: the lowest worst peak car acceleration within "
-                   "--max-distance, --min-tension, --max-residual (design, Adam, SLP "
-                   "polish); shortest-stop: the shortest stop with peak car "
-                   "acceleration <= --max-acceleration, jerk <= --max-jerk, "
+                   "--max-distance, --min-tension, --max-residual (on the capstan: "
+                   "designed start + SLP stages on more and more weights; on car 1: "
+                   "design, Adam, SLP polish); shortest-stop: the shortest stop with "
+                   "peak car acceleration <= --max-acceleration, jerk <= --max-jerk, "
                    "tensions >= --min-tension and residuals <= --max-residual "
                    "(designed start + SLP at each of --stop-durations)")
-    p.add_argument("--coefficients", type=int, default=None,
-                   help="B-spline coefficients of free_form_stop / free_form laws "
-                   "(default 30 for min-peak; for shortest-stop 150 on the capstan, "
-                   "20 on car 1)")
-    p.add_argument("--polish", type=int, default=None, metavar="N",
-                   help="SLP iterations: the minimax polish after Adam (min-peak, "
-                   "default 15; 0 for none) or the shortest-stop search at each of "
-                   "--stop-durations (default 30 on the capstan, 40 on car 1)")
+    p.add_argument("--coefficients", default=None, metavar="N[,N...]",
+                   help="B-spline coefficients of free_form_stop / free_form laws; "
+                   "min-peak on the capstan: one per SLP stage (default 150,300; "
+                   "min-peak on car 1: 30; shortest-stop: 150 on the capstan, 20 on "
+                   "car 1)")
+    p.add_argument("--polish", default=None, metavar="N[,N...]",
+                   help="SLP iterations: min-peak on the capstan, one per stage of "
+                   "--coefficients (default 30,15); min-peak on car 1, the minimax "
+                   "polish after Adam (default 15; 0 for none); shortest-stop, the "
+                   "search at each of --stop-durations (default 30 on the capstan, 40 "
+                   "on car 1)")
     p.add_argument("--max-acceleration", type=float, default=argparse.SUPPRESS,
                    help="shortest-stop: peak car acceleration limit, m/s^2 "
                    "(default: 0.5)")
@@ -79,12 +83,14 @@ def add_parser(sub) -> None:
                    "the designed shape (default: on for the capstan, whose defaults "
                    "shorten the law from 12 s to 9.5 s; off on car 1)")
     p.add_argument("--on", choices=("car1", "capstan"), default=argparse.SUPPRESS,
-                   help="shortest-stop: where the law is imposed, car 1 (through the "
-                   "planner) or the capstan (default: capstan)")
+                   help="where the law is imposed: car 1 (through the planner) or the "
+                   "capstan's rim (default: capstan for free_form_stop; car1 for the "
+                   "other laws, which only min-peak's Adam tunes)")
     p.add_argument("--no-design", dest="design", action="store_false",
                    default=argparse.SUPPRESS,
-                   help="min-peak with free_form_stop: start from a flat shape instead "
-                        "of the best designed stop (difffun.design_free_form_stop)")
+                   help="min-peak on car 1 with free_form_stop: start from a flat "
+                   "shape instead of the best designed stop "
+                   "(difffun.design_free_form_stop)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--per-case", dest="per_case", action="store_true", default=True)
     mode.add_argument("--one-law", dest="per_case", action="store_false")
@@ -126,8 +132,30 @@ _MIN_PEAK_ONLY = {"max_distance": 18.0, "steps": 60,
 #: 0.06% above its 10 ms one (bench_slp.json, 2026-12-17). On car 1 the library's 1%.
 _CAPSTAN_GUARD = 0.003
 _SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
-                  "sample_interval": 0.01, "guard": None, "warm_start": None,
-                  "on": "capstan"}
+                  "sample_interval": 0.01, "guard": None, "warm_start": None}
+#: The options of min-peak's pipeline on car 1 (design, Adam, polish) that the
+#: capstan's SLP stages do not have.
+_CAR1_PIPELINE_ONLY = ("steps", "learning_rate", "design")
+
+
+def _flag(name: str) -> str:
+    return {"design": "--no-design", "warm_start": "--[no-]warm-start"}.get(
+        name, "--" + name.replace("_", "-"))
+
+
+def _counts(text, flag: str, one: bool) -> list[int]:
+    """``--coefficients`` / ``--polish``: integers, comma-separated (one only where
+    ``one``)."""
+    try:
+        values = [int(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise DifffunInputError(f"{flag}: give whole numbers like 150,300; got "
+                                f"{text!r}") from None
+    if not values or (one and len(values) != 1):
+        raise DifffunInputError(
+            f"{flag}: give one number" + ("" if one else " or one per SLP stage")
+            + f" (a list is for --problem min-peak on the capstan); got {text!r}")
+    return values
 
 
 def _problem_options(args) -> None:
@@ -137,12 +165,19 @@ def _problem_options(args) -> None:
         _MIN_PEAK_ONLY, _SHORTEST_ONLY)
     for name in other:
         if hasattr(args, name):
-            flag = {"design": "--no-design", "warm_start": "--[no-]warm-start"}.get(
-                name, "--" + name.replace("_", "-"))
             other_problem = "min-peak" if shortest else "shortest-stop"
             raise DifffunInputError(
-                f"{flag} is an option of --problem {other_problem}, not of "
+                f"{_flag(name)} is an option of --problem {other_problem}, not of "
                 f"--problem {args.problem}; leave it out")
+    if not hasattr(args, "on"):
+        args.on = "capstan" if args.law == "free_form_stop" else "car1"
+    if not shortest and args.on == "capstan":
+        for name in _CAR1_PIPELINE_ONLY:
+            if hasattr(args, name):
+                raise DifffunInputError(
+                    f"{_flag(name)} is an option of --problem min-peak --on car1 (its "
+                    "Adam pipeline), not of the capstan's SLP stages; leave it out "
+                    "or add --on car1")
     for name, value in {**own, **other}.items():
         if not hasattr(args, name):
             setattr(args, name, value)
@@ -153,11 +188,26 @@ def _check_options(args) -> None:
     the problem's defaults."""
     _problem_options(args)
     shortest = args.problem == "shortest-stop"
-    capstan = shortest and args.on == "capstan"
+    capstan = args.on == "capstan"
+    stages = capstan and not shortest  # min-peak's SLP stages on the capstan
+    if args.on == "capstan" and args.law != "free_form_stop":
+        raise DifffunInputError(f"--on capstan tunes a free_form_stop law; got --law "
+                                f"{args.law} (add --on car1 for Adam on car 1)")
     if args.coefficients is None:
-        args.coefficients = (150 if capstan else 20) if shortest else 30
+        args.coefficients = ("150,300" if stages else 30 if not shortest
+                             else 150 if capstan else 20)
     if args.polish is None:
-        args.polish = (30 if capstan else 40) if shortest else 15
+        args.polish = ("30,15" if stages else 15 if not shortest
+                       else 30 if capstan else 40)
+    args.coefficients = _counts(args.coefficients, "--coefficients", not stages)
+    args.polish = _counts(args.polish, "--polish", not stages)
+    if stages and len(args.coefficients) != len(args.polish):
+        raise DifffunInputError(
+            "--coefficients and --polish: one number per SLP stage each, as many of "
+            f"one as of the other; got {len(args.coefficients)} and "
+            f"{len(args.polish)}")
+    if not stages:
+        args.coefficients, args.polish = args.coefficients[0], args.polish[0]
     if shortest:  # the per-place defaults (on car 1 the library's)
         if args.stop_durations is None:
             args.stop_durations = "12,11,10,9.5" if capstan else "12,13"
@@ -165,7 +215,7 @@ def _check_options(args) -> None:
             args.guard = _CAPSTAN_GUARD if capstan else 0.01
         if args.warm_start is None:
             args.warm_start = capstan
-    if args.polish < 0:
+    if min(np.atleast_1d(args.polish)) < 0:
         raise DifffunInputError("--polish must be >= 0 SLP iterations")
     if shortest:
         try:
@@ -196,8 +246,9 @@ def _check_options(args) -> None:
     if not args.max_residual > 0:
         raise DifffunInputError("--max-residual must be > 0 m (the residual "
                                 f"oscillation limit); got {args.max_residual}")
-    if args.coefficients < 1:
-        raise DifffunInputError("--coefficients must be >= 1 (B-spline weights)")
+    if min(np.atleast_1d(args.coefficients)) < (4 if stages else 1):
+        raise DifffunInputError("--coefficients must be >= 1 (B-spline weights; >= 4 "
+                                "per SLP stage on the capstan)")
     if args.steps < 0 or not args.learning_rate > 0:
         raise DifffunInputError("--steps must be >= 0 and --learning-rate > 0")
     if args.law not in LAW_KINDS:
@@ -260,11 +311,13 @@ def main(args) -> int:
                    if args.problem == "shortest-stop" else
                    {"max_distance": args.max_distance, "min_tension": args.min_tension,
                     "max_residual": args.max_residual}),
+        "on": args.on,
         "feasible": {name: r[1].feasible for name, r in results.items()},
         "chosen": {name: r[1].chosen for name, r in results.items()},
         "start": (("tail shape, then warm starts" if args.warm_start
                    and len(args.stop_durations) > 1 else "tail shape")
-                  if args.problem == "shortest-stop" else "designed"
+                  if args.problem == "shortest-stop" else "tail shape"
+                  if args.on == "capstan" else "designed"
                   if args.law == "free_form_stop" and args.design else "default"),
         "wall_time_s": wall,
     }
@@ -316,6 +369,18 @@ def _run_problem(args, scen) -> _Run:
             "step": [r["iteration"] for r in h],
             "objective": [r["distance"] for r in h],
             "max_violation": [r["violation"] - 1.0 for r in h]}, res.on)
+    if args.on == "capstan":  # the SLP stages from the designed start
+        res = lowest_peak(scen, coefficients=args.coefficients,
+                          iterations=args.polish, max_distance=args.max_distance,
+                          min_tension=args.min_tension, max_residual=args.max_residual)
+        h = [r for r in res.history if r["accepted"]]
+        return _Run(res.law, res.feasible,
+                    "SLP stages of " + ", ".join(map(str, args.coefficients))
+                    + f" weights at T = {res.duration:.3f} s", {
+                        "step": list(range(len(h))),
+                        "objective": [r["peak_acceleration"] for r in h],
+                        "max_violation": [np.nan if r["violation"] is None
+                                          else r["violation"] for r in h]}, res.on)
     run = tune_stop(scen, law=args.law, max_distance=args.max_distance,
                     min_tension=args.min_tension, max_residual=args.max_residual,
                     design=args.design, coefficients=args.coefficients,

@@ -15,6 +15,8 @@ radius halves on a rejection and grows by 1.5 on an acceptance.
 
 * :func:`polish_min_peak`: "min the worst peak car acceleration s.t. stop distances,
   tensions and residuals within their limits" for a tuned ``FreeFormStop``.
+* :func:`lowest_peak`: the same problem for a law on the capstan (or car 1) from a
+  designed start shape, by SLP stages on more and more weights.
 * :func:`shortest_stop`: "min the worst stop distance s.t. peak car acceleration, peak
   car jerk, tensions and residuals within their limits", for a law on car 1 or on the
   capstan, from a designed start shape with a slow ramp-in and a long ramp-down
@@ -39,7 +41,8 @@ from .._objectives import metrics
 from .._scenario import Scenario
 from .tune import _smoothstep, fit_free_form_stop, run_batch, stack_scenarios
 
-__all__ = ["PolishResult", "polish_min_peak", "shortest_stop", "tail_shape"]
+__all__ = ["PolishResult", "lowest_peak", "polish_min_peak", "shortest_stop",
+           "tail_shape"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -285,7 +288,11 @@ def polish_min_peak(
         y = tuple(np.asarray(q) for q in (acc, ten, dist, res))
         feas = bool(ok) and (y[1].min() >= min_tension and y[2].max() <= max_distance
                              and y[3].max() <= max_residual)
-        return y, (feas, float(np.abs(y[0]).max()))
+        # the worst limit's ratio − 1 (≤ 0: met; None where a car has not stopped)
+        viol = np.max([min_tension / max(y[1].min(), 1.0), y[2].max() / max_distance,
+                       y[3].max() / max_residual]) - 1.0
+        return y, (feas, float(np.abs(y[0]).max()),
+                   float(viol) if np.isfinite(viol) else None)
 
     def step_of(y, G, w, r):
         G = [np.asarray(g) for g in G]
@@ -312,16 +319,16 @@ def polish_min_peak(
                          np.concatenate(rhs), w, r, 2)
 
     def record(it, state, accepted, r, status):
-        feas, peak = state if state is not None else (False, None)
+        feas, peak, viol = state if state is not None else (False, None, None)
         entry = {"iteration": it, "peak_acceleration": peak, "feasible": feas,
-                 "accepted": accepted, "radius": r}
+                 "violation": viol, "accepted": accepted, "radius": r}
         if status is not None:
             entry["lp_status"] = status
         return entry
 
     w = np.asarray(jax.nn.softplus(law.coefficients))
     y, cur = measure(w)
-    w, y, (feas, peak), history = _trust_region(
+    w, y, (feas, peak, _), history = _trust_region(
         w, y, cur, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
         measure=measure, grows=lambda new: True, record=record, early_stop=True,
         better=lambda cur, new: new[0] and (not cur[0] or new[1] < cur[1]))
@@ -601,3 +608,84 @@ def shortest_stop(
     if feasible:
         return min(feasible, key=lambda r: r.value)
     return min(runs, key=lambda rv: rv[1])[0]
+
+
+#: The start shape of :func:`lowest_peak` (ramp-in s, plateau s, ramp-down s,
+#: exponent: 14 s, a 19.0 m stop from 3 m/s, beyond the 18 m limit; the first SLP step
+#: brings it in). Runs of 2026-12-24 (nine scenarios, 150 weights, 30 iterations): this
+#: shape and (3, 4, 7, 2) both 0.3127 m/s²; (3, 4, 6, 2) at 13 s 0.3289; (3, 6, 6, 3)
+#: at 15 s (19.5 m) found no feasible step.
+_PEAK_START = (3.0, 5.0, 6.0, 2)
+
+
+def lowest_peak(
+    scenarios: Sequence[Scenario], *, on: str = "capstan",
+    coefficients: Sequence[int] = (150, 300), iterations: Sequence[int] = (30, 15),
+    duration: float | None = None, start=_PEAK_START, max_distance: float = 18.0,
+    min_tension: float = 5e3, max_residual: float = 5e-3, residual_guard: float = 0.01,
+    radius: float = 0.1, dt_save: float = 0.01,
+) -> PolishResult:
+    """The lowest worst peak car acceleration over ``scenarios`` with both cars
+    stopping within ``max_distance`` (m), both tensions ≥ ``min_tension`` (N) and
+    both residual amplitudes ≤ ``max_residual`` (m), for a law imposed ``on`` the
+    capstan's rim (default) or car 1, from a designed start and no gradient descent.
+
+    The start is :func:`tail_shape` (``start``) stretched to ``duration`` s (default:
+    14 s for an 18 m limit at 3 m/s, in proportion to ``max_distance`` / speed, so
+    that the start stops 5% beyond the limit) and fitted by ``coefficients[0]``
+    B-spline weights; the SLP keeps that duration; then one stage per entry of
+    ``coefficients`` / ``iterations``: :func:`polish_min_peak` for that many
+    iterations, each stage after the first from the result of the one before refitted
+    by its number of weights (same duration and stop distance: the finer weights let
+    the LP shape the law where the coarser ones could not). The SLP works on the
+    residual limit tightened by ``residual_guard`` (a fraction) so that the law meets
+    the true limit when sampled finer and solved more tightly; ``feasible`` is of that
+    tightened limit. Returns the lowest feasible stage's result (the last stage's if
+    none is feasible); ``history`` holds every stage's iterations, each entry with its
+    ``stage`` and ``coefficients``.
+
+    On the paper's nine scenarios (cases A, B, C × 0, 75, 150 passengers) the defaults
+    reached 0.3127 m/s² after the first stage and 0.3076 after the second
+    (2026-12-24, 83 s and 167 s on 2 cores); the same problem with the law on car 1
+    (:func:`~difffun.tune_stop`) 0.3303.
+    """
+    if on not in ("car1", "capstan"):
+        raise DifffunInputError(f"lowest_peak: on must be 'car1' or 'capstan'; got "
+                                f"{on!r}")
+    coefficients, iterations = list(coefficients), list(iterations)
+    if not coefficients or len(coefficients) != len(iterations):
+        raise DifffunInputError(
+            "lowest_peak: coefficients and iterations are one number per stage, of one "
+            f"length; got {coefficients} and {iterations}")
+    if any(int(n) < 4 for n in coefficients) or any(int(k) < 0 for k in iterations):
+        raise DifffunInputError("lowest_peak: coefficients >= 4 and iterations >= 0 "
+                                "per stage")
+    if not max_distance > 0 or not max_residual > 0 or not (
+            duration is None or duration > 0):
+        raise DifffunInputError("lowest_peak: duration (s), max_distance (m) and "
+                                "max_residual (m) must be > 0")
+    if not 0.0 <= residual_guard < 1.0:
+        raise DifffunInputError(f"lowest_peak: residual_guard is a fraction in [0, 1); "
+                                f"got {residual_guard}")
+    _, _, speed = _common_speed(scenarios)
+    if duration is None:
+        duration = 14.0 * (max_distance / 18.0) * (3.0 / speed)
+    t, a, d = tail_shape(*start, v0=speed)
+    stretch = float(duration) / t[-1]
+    law = first = fit_free_form_stop(t * stretch, a, int(coefficients[0]), d * stretch)
+    best, history = None, []
+    for stage, (n, its) in enumerate(zip(coefficients, iterations, strict=True)):
+        if stage:  # the stage before's law refitted by this stage's weights
+            law = fit_free_form_stop(
+                *_resampled(law, float(law.end_time(speed)), speed)[:2], int(n),
+                float(law.distance))
+        res = polish_min_peak(law, scenarios, on=on, iterations=int(its),
+                              radius=radius, dt_save=dt_save, max_distance=max_distance,
+                              min_tension=min_tension,
+                              max_residual=max_residual * (1.0 - residual_guard))
+        history += [{**h, "stage": stage, "coefficients": int(n)} for h in res.history]
+        law = res.law
+        if best is None or not best.feasible or (res.feasible
+                                                 and res.value < best.value):
+            best = res
+    return dataclasses.replace(best, start=first, history=history)
