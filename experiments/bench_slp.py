@@ -11,7 +11,10 @@ passengers), each for a few SLP steps:
 
 The step's figures are medians: the LPs over every step, the linearisation and the
 re-simulation over the steps after the first (which compiles); a step is their sum
-(building the LP's rows is left out).
+(building the LP's rows is left out). Since 2026-12-24 a step after a rejected one
+reuses the Jacobian (the weights did not move), so such a step costs its LP and
+re-simulation only; where fewer than three linearisations were computed, the last is
+repeated, compiled, to time one.
 
 Each step's linearisation (``jax.jacfwd`` through the solve) and re-simulation are
 timed, and every LP the steps posed is kept and solved again two ways in this run:
@@ -98,8 +101,11 @@ def record_steps(problem: str, steps: int) -> dict:
     lps = []
     orig_region, orig_lp = polish._trust_region, polish._trust_lp
 
+    last = {}
+
     def region(w, y, cur, *, jac, measure, **kw):
         def timed_jac(x):
+            last.update(jac=jac, x=x)
             t0 = time.perf_counter()
             out = jax.block_until_ready(jac(x))
             times["jacobian_s"].append(time.perf_counter() - t0)
@@ -130,6 +136,12 @@ def record_steps(problem: str, steps: int) -> dict:
             law = starting_law("free_form_stop", 3.0, 18.0, 30)
             res = polish.polish_min_peak(law, scen, iterations=steps)
         wall = time.perf_counter() - t0
+        # A step after a rejection reuses the Jacobian (the weights did not move): if
+        # fewer than three were computed, the last one again, compiled, to time it.
+        while len(times["jacobian_s"]) < 3:
+            t1 = time.perf_counter()
+            jax.block_until_ready(last["jac"](last["x"]))
+            times["jacobian_s"].append(time.perf_counter() - t1)
     finally:
         polish._trust_region, polish._trust_lp = orig_region, orig_lp
     return {"times": times, "lps": lps, "wall_s": wall,

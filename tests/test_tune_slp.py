@@ -47,10 +47,18 @@ def test_shortest_stop_meets_its_limits_and_shortens_the_start():
     peak = max(peak, between(sol.car1_acceleration, sol.car2_acceleration))
     jerk = max(jerk, between(sol.car1_jerk, sol.car2_jerk))
     start, last = res.history[0], [h for h in res.history if h["accepted"]][-1]
-    # the SLP's own jitted runs against this re-simulation: the same peaks to 1e-4
-    # (the jerk, a derivative of the state, differs by 1.6e-5 here)
+    # the SLP's own jitted runs against this re-simulation: the same acceleration
+    # peak to 1e-4; the jerk, a derivative of the state, to the accuracy of a jerk
+    # at rtol 1e-7, 1e-3: on an AMD EPYC (2026-12-24) this re-simulation, the same
+    # run jitted and the SLP's forward-mode program gave 0.53277, 0.53281 and
+    # 0.53264 m/s³ where rtol 1e-10 gives 0.53302 (earlier machines: within 1.6e-5)
     assert last["peak_acceleration"] == pytest.approx(peak, rel=1e-4)
-    assert last["peak_jerk"] == pytest.approx(jerk, rel=1e-4)
+    assert last["peak_jerk"] == pytest.approx(jerk, rel=1e-3)
+    tight = df.run_batch(res.law, *df.stack_scenarios(scen), dt_save=0.01,
+                         options=df.SolverOptions(rtol=1e-10, atol=1e-10))
+    truth = max(np.abs(np.stack([tight.car1_jerk, tight.car2_jerk])).max(),
+                between(tight.car1_jerk, tight.car2_jerk))
+    assert last["peak_jerk"] == pytest.approx(truth, rel=1e-3)
     g = 0.01  # the default guard: the limits the SLP holds the peaks to
     assert res.feasible == (peak <= 0.5 * (1 - g) and jerk <= 1.0 * (1 - g)
                             and tension >= 5e3 and residual <= 5e-3 * (1 - g))

@@ -204,14 +204,17 @@ def _trust_region(w, y, cur, *, iterations, radius, jac, step_of, measure, bette
     (outputs ``y``, Jacobian ``G = jac(w)``, trust radius ``r``): ``(Δw or None,
     status)``; ``measure(w)`` re-simulates: ``(y, state)``; ``better(cur, new)``
     decides whether a step is kept; after a kept step the radius grows (×1.5, at most
-    0.3) if ``grows(new)``, after a rejected step or a failed LP it halves;
+    0.3) if ``grows(new)``, after a rejected step or a failed LP it halves (and the
+    next LP reuses the Jacobian: the weights did not move);
     ``early_stop``: stop once it is below 1e-3. ``record(iteration, state or None,
     accepted, r, lp_status or None)`` is one history entry. Returns ``(w, y, cur,
     history)``."""
     history = [record(0, cur, True, radius, None)]
-    r = radius
+    r, G = radius, None
     for it in range(1, iterations + 1):
-        step, status = step_of(y, jac(jnp.asarray(w)), w, r)
+        if G is None:  # the weights moved: linearise again (else the same Jacobian)
+            G = jac(jnp.asarray(w))
+        step, status = step_of(y, G, w, r)
         if step is None:
             history.append(record(it, None, False, r, status))
             r *= 0.5
@@ -222,7 +225,7 @@ def _trust_region(w, y, cur, *, iterations, radius, jac, step_of, measure, bette
         keep = better(cur, new)
         history.append(record(it, new, keep, r, None))
         if keep:
-            w, y, cur = w + step, y_new, new
+            w, y, cur, G = w + step, y_new, new, None
             if grows(new):
                 r = min(1.5 * r, 0.3)
         else:
