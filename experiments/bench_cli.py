@@ -14,8 +14,9 @@ Jobs:
   ``wire_length_1`` (stop position) × ``passengers_1`` with the heatmap, goal ≤ 60 s
   (issue 5);
 * ``drive``: case C with a gearbox, the energy-shaping stop controller;
-* ``tune``: 10 gradient steps of the default min-peak problem, case C with 150
-  passengers, no design search, no polish;
+* ``tune``: 10 gradient steps of the min-peak problem on car 1 (``--on car1``, the
+  default until 2026-12-24; the default since, on the capstan, has no gradient
+  steps), case C with 150 passengers, no design search, no polish;
 * ``crane``: the slides' first run;
 * ``export``: the paper preset's capstan set-points at a 10 ms cycle, Structured Text.
 
@@ -140,8 +141,9 @@ def prepare(root: str) -> dict[str, list[str]]:
                   os.path.join(root, "sweep"), "--no-progress"],
         "drive": ["drive", drive_toml, "--controller", "energy", "--out",
                   os.path.join(root, "drive")],
-        "tune": ["tune", "--cases", "C", "--loads", "150", "--steps", "10",
-                 "--no-design", "--polish", "0", "--out", os.path.join(root, "tune")],
+        "tune": ["tune", "--cases", "C", "--loads", "150", "--on", "car1", "--steps",
+                 "10", "--no-design", "--polish", "0", "--out",
+                 os.path.join(root, "tune")],
         "crane": ["crane", "--run", "1", "--out", os.path.join(root, "crane")],
         "export": ["export", paper_toml, "--cycle", "0.01", "--format", "st", "--out",
                    os.path.join(root, "paper_A.st")],

@@ -978,8 +978,8 @@ def test_slp_step_paragraph_matches_its_artefact():
                     r"([\d.]+) m and (feasible|infeasible)", flat)
     assert run, flat
     full, cg = e["full_lp"], e["constraint_generation"]
-    flags = ["--coefficients", run[1], "--stop-durations", run[2], "--polish", run[3],
-             "--guard", f"{float(run[4]) / 100:g}"]
+    flags = ["--one-law", "--coefficients", run[1], "--stop-durations", run[2],
+             "--polish", run[3], "--guard", f"{float(run[4]) / 100:g}"]
     assert full["flags"] == cg["flags"] == flags
     assert _same(run[5], full["wall_s"]) and _same(run[6], cg["wall_s"])
     assert _same(run[7], full["stop_distance_m"])
@@ -988,7 +988,7 @@ def test_slp_step_paragraph_matches_its_artefact():
     assert full["rc"] == cg["rc"] == 0
     # today's defaults: the run's figures and its 1 ms / rtol 1e-9 re-simulation
     dft = e["defaults"]
-    assert dft["flags"] == [] and dft["rc"] == 0
+    assert dft["flags"] == ["--one-law"] and dft["rc"] == 0
     now = re.search(r"Today's defaults \((\d+) weights, (\d+) steps at each of T = "
                     r"([\d., and]+) s with warm starts, a ([\d.]+)% guard\): "
                     r"([\d.]+) m, feasible re-simulated at 1 ms / rtol 1e-9 \(([\d.]+) "
@@ -1016,7 +1016,60 @@ def test_slp_step_paragraph_matches_its_artefact():
     assert dft["resolved"] == {"coefficients": args.coefficients,
                                "stop_durations": args.stop_durations,
                                "polish": args.polish, "guard": args.guard,
-                               "warm_start": args.warm_start}
+                               "warm_start": args.warm_start, "on": "capstan"}
+
+
+def test_cli_min_peak_defaults_paragraph_matches_its_artefact():
+    """The tuning section's paragraph on df.lowest_peak (the CLI's min-peak default):
+    the defaults it names are the CLI's, its figures are bench_slp.json's end-to-end
+    runs (one law: 10 ms, its 1 ms / rtol 1e-9 re-simulation, wall times; per case),
+    and its verdicts (the 0.31 m/s² goal, the 5 minutes) follow from them."""
+    e = _artefact("bench_slp.json")["end_to_end"]
+    one, per = e["min_peak_defaults"], e["min_peak_per_case_defaults"]
+    text = _flat("## Tuning")
+    m = re.search(r"runs the minimax SLP in two stages, (\d+) iterations on (\d+) "
+                  r"weights and (\d+) on the result refitted by (\d+), the residual "
+                  r"limit tightened by 1%\. `difffun tune --one-law` with its defaults "
+                  r"\(.*?\): \*\*([\d.]+) m/s²\*\*, at 1 ms / rtol 1e-9 ([\d.]+) "
+                  r"m/s² with a ([\d.]+) mm residual and a ([\d.]+) m stop "
+                  r"\((feasible|infeasible)\), in (\d+) s \((\d+) s for the whole "
+                  r"process\): issue 14's ≤ 0\.31 m/s² is (reached|not reached) from "
+                  r"the CLI's defaults, (within|beyond) its 5 minutes\. Per case "
+                  r"\(`difffun tune`, the default problem\): A ([\d.]+), B ([\d.]+) "
+                  r"and C ([\d.]+) m/s² at the 10 ms grid \(feasible\), against the "
+                  r"car-1 laws' ([\d.]+) / ([\d.]+) / ([\d.]+), in (\d+) s for the "
+                  r"three", text)
+    assert m, "the lowest_peak paragraph changed: update this test"
+    args = _tune_options("--one-law")
+    assert args.on == "capstan" and args.problem == "min-peak"
+    assert [int(m[2]), int(m[4])] == args.coefficients == one["resolved"][
+        "coefficients"]
+    assert [int(m[1]), int(m[3])] == args.polish == one["resolved"]["polish"]
+    fine = one["fine_1ms_rtol1e-9"]
+    assert one["rc"] == 0 and one["flags"] == ["--one-law"]
+    assert _same(m[5], one["peak_acceleration"])
+    assert _same(m[6], fine["peak_car_acceleration"])
+    assert _same(m[7], fine["residual"], 1e-3) and _same(m[8], fine["stop_distance"])
+    assert m[9] == ("feasible" if one["feasible"] and one["fine_feasible"]
+                    else "infeasible")
+    assert _same(m[10], one["wall_s"]) and _same(m[11], one["process_wall_s"])
+    reached = (one["feasible"] and one["fine_feasible"]
+               and max(one["peak_acceleration"], fine["peak_car_acceleration"]) <= 0.31)
+    assert m[12] == ("reached" if reached else "not reached")
+    assert m[13] == ("within" if one["process_wall_s"] <= 300 else "beyond")
+    assert per["rc"] == 0 and per["flags"] == ["--per-case"] and per["feasible"]
+    groups = per["peak_acceleration_per_group"]
+    for got, case in zip((m[14], m[15], m[16]), "ABC", strict=True):
+        assert _same(got, groups[case]), case
+    car1 = _artefact("tune_deceleration.json")["per_case"]
+    for got, case in zip((m[17], m[18], m[19]), "ABC", strict=True):
+        assert _same(got, car1[case]["tuned_worst"]["peak_car_acceleration"]), case
+    assert _same(m[20], per["wall_s"])
+    took = re.search(r"in \d+ s for the three \(the car-1 pipeline's, `--on car1`, in "
+                     r"the study: (\d+), (\d+) and (\d+) s\)", text)
+    assert took, "the car-1 wall times after the per-case figures: update this test"
+    for got, case in zip(took.groups(), "ABC", strict=True):
+        assert _same(got, car1[case]["wall_time_s"]), case
 
 
 def test_one_law_refitted_by_more_weights_matches_its_artefact():

@@ -615,9 +615,9 @@ def shortest_stop(
 
 #: The start shape of :func:`lowest_peak` (ramp-in s, plateau s, ramp-down s,
 #: exponent: 14 s, a 19.0 m stop from 3 m/s, beyond the 18 m limit; the first SLP step
-#: brings it in). Runs of 2026-12-24 (nine scenarios, 150 weights, 30 iterations): this
-#: shape and (3, 4, 7, 2) both 0.3127 m/s²; (3, 4, 6, 2) at 13 s 0.3289; (3, 6, 6, 3)
-#: at 15 s (19.5 m) found no feasible step.
+#: brings it in). Trial runs of 2026-12-24, not kept as artefacts (nine scenarios, 150
+#: weights, 30 iterations): this shape and (3, 4, 7, 2) both 0.3127 m/s²; (3, 4, 6, 2)
+#: at 13 s 0.3289; (3, 6, 6, 3) at 15 s (19.5 m) found no feasible step.
 _PEAK_START = (3.0, 5.0, 6.0, 2)
 
 
@@ -647,10 +647,10 @@ def lowest_peak(
     none is feasible); ``history`` holds every stage's iterations, each entry with its
     ``stage`` and ``coefficients``.
 
-    On the paper's nine scenarios (cases A, B, C × 0, 75, 150 passengers) the defaults
-    reached 0.3127 m/s² after the first stage and 0.3076 after the second
-    (2026-12-24, 83 s and 167 s on 2 cores); the same problem with the law on car 1
-    (:func:`~difffun.tune_stop`) 0.3303.
+    On the paper's nine scenarios (cases A, B, C × 0, 75, 150 passengers) the
+    README's tuning section has what the defaults reach (`difffun tune --one-law`,
+    ``experiments/results/bench_slp.json``) against the law on car 1
+    (:func:`~difffun.tune_stop`).
     """
     if on not in ("car1", "capstan"):
         raise DifffunInputError(f"lowest_peak: on must be 'car1' or 'capstan'; got "
