@@ -223,30 +223,35 @@ class StepPeaks:
         h = t1 - t0
         end = _end_time(lane)
         theta_end = _window_start(end, t0, h)
-        windows = sorted({v[2] for v in self.spec.values()})
-        est = jnp.stack([  # (windows, value/rate, max/θ/min/θ, signals)
-            jnp.stack([jnp.stack(x) for x in step_estimates(
-                s0, d0, s1, d1, h, theta_end if after else 0.0)])
-            for after in windows])
-        # Every operand at once (one gather; the kinds as constant masks): a few
-        # vector operations instead of a dozen scalar ones per operand.
+        est = {after: step_estimates(s0, d0, s1, d1, h, theta_end if after else 0.0)
+               for after in sorted({v[2] for v in self.spec.values()})}
+        # Per operand, its signal's entries by static indices (slices, not a gather:
+        # under vmap a gather by index arrays was the loop's costliest kernel,
+        # profile_batch_peaks.json of 2026-12-17; all 13 metrics went from 0.26x to
+        # 0.33x the stop-only rate in trial runs of 2026-12-24), its kind's formula
+        # chosen here.
         j, rate, kind, after = self._index
-        window = after.astype(np.int32) if len(windows) > 1 else 0
-        hi, th_hi, lo, th_lo = est[window, rate, :, j].T
-        e0, e1 = jnp.stack([jnp.stack([s0, d0]), jnp.stack([s1, d1])])[:, rate, j]
-
-        def op(x):
-            return jnp.where(kind == 0, jnp.abs(x), jnp.where(kind == 1, -x, x))
-
-        v_end = jnp.maximum(op(e0), op(e1))
-        guess = jnp.where(kind == 0, jnp.maximum(hi, -lo),
-                          jnp.where(kind == 1, -lo, hi))
-        theta = jnp.where(kind == 0, jnp.where(hi >= -lo, th_hi, th_lo),
-                          jnp.where(kind == 1, th_lo, th_hi))
-        if after.any():
-            v_end = jnp.where(after & (t0 < end),
-                              jnp.where(t1 >= end, op(e1), -jnp.inf), v_end)
-            guess = jnp.where(after & (t1 < end), -jnp.inf, guess)
+        guesses, thetas, ends = [], [], []
+        for i in range(j.size):
+            ji, ri, ki, ai = int(j[i]), int(rate[i]), int(kind[i]), bool(after[i])
+            hi, th_hi, lo, th_lo = (x[ji] for x in est[ai][ri])
+            e0, e1 = (d0 if ri else s0)[ji], (d1 if ri else s1)[ji]
+            if ki == 0:  # |s|
+                guess = jnp.maximum(hi, -lo)
+                theta = jnp.where(hi >= -lo, th_hi, th_lo)
+                v0, v1 = jnp.abs(e0), jnp.abs(e1)
+            elif ki == 1:  # −s
+                guess, theta, v0, v1 = -lo, th_lo, -e0, -e1
+            else:  # s
+                guess, theta, v0, v1 = hi, th_hi, e0, e1
+            v_end = jnp.maximum(v0, v1)
+            if ai:  # after the law's end only
+                v_end = jnp.where(t0 < end, jnp.where(t1 >= end, v1, -jnp.inf), v_end)
+                guess = jnp.where(t1 < end, -jnp.inf, guess)
+            guesses.append(guess)
+            thetas.append(theta)
+            ends.append(v_end)
+        guess, theta, v_end = jnp.stack(guesses), jnp.stack(thetas), jnp.stack(ends)
         best = S["best"]
         better = accept & (guess > best["estimate"])
         data = {"estimate": guess, "theta": theta, "t0": t0, "t1": t1,
