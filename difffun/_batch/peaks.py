@@ -21,8 +21,9 @@ of the step either side and the vertex of the parabola through those three. Ever
 value is the signal at a point of the dense output (as a sample is), so a peak is
 never above the supremum along it. Measured (``experiments/bench_batch.py``): at
 rtol 1e-10, where only the estimators differ, at least 4.6x closer to 1 ms sampling
-than 10 ms sampling; all 13 metrics at 0.27x the stop-distance-only throughput (10 ms
-sampling: 0.07x). Where it goes (one device, 1024 points, each addition measured in
+than 10 ms sampling; all 13 metrics at 0.29x the stop-distance-only throughput (10 ms
+sampling: 0.06x; bench_batch.json of 2026-12-24; 0.27x and 0.07x before the estimates
+were taken by static indices). Where it goes (one device, 1024 points, each addition measured in
 its own process): the carried state alone 0.84x, with ``drive.motion`` at every step
 end 0.56x, with its JVP 0.45x, with the estimates and kept steps 0.41x, with the
 refinement 0.25-0.30x.
