@@ -964,9 +964,12 @@ def test_slp_step_paragraph_matches_its_artefact():
     assert ss["largest_hard_row_violation"] == 0.0
     assert f"from a flat start, whose {doc['steps']} steps were all rejected" in flat
     assert mp["accepted_steps"] == 0
+    # all rejected: one linearisation, the rest timed again by the bench
+    assert len(mp["jacobian_s"]) == 3
+    assert f"those {doc['steps']} steps needed one linearisation" in flat
     mfig = re.search(r"\((\d+) weights, from a flat start, .*?\): LP ([\d.]+) s → "
                      r"([\d.]+) s \(([\d.]+)×\), its step being the linearisation "
-                     r"\(([\d.]+) s\)", flat)
+                     r"\(([\d.]+) s, timed again by the bench", flat)
     assert int(mfig[1]) == mp["lps"][0]["weights"]
     keys = ("lp_full_s", "lp_generation_s", "lp_speedup", "jacobian_s")
     for got, key in zip(mfig.groups()[1:], keys, strict=True):

@@ -220,11 +220,15 @@ def test_tune_cli_falls_back_to_the_design_and_the_polish_is_never_worse(
     (["--max-jerk", "2"], "--max-jerk"),
     # min-peak on the capstan: SLP stages, no Adam
     (["--on", "capstan", "--steps", "5"], "--steps"),
+    (["--on", "capstan", "--learning-rate", "0.1"], "--learning-rate"),
+    (["--on", "capstan", "--law", "free_from_stop"], "free_form_stop"),  # did you mean
+    (["--on", "capstan", "--coefficients", "150,300", "--polish", "30,15,5"],
+     "--polish"),
     (["--on", "capstan", "--no-design"], "--no-design"),
     (["--on", "capstan", "--law", "cycloidal"], "--law"),
     (["--on", "capstan", "--coefficients", "150,x"], "--coefficients"),
     (["--on", "capstan", "--coefficients", "150,3"], "--coefficients"),
-    (["--on", "capstan", "--coefficients", "150,300", "--polish", "30"], "--polish"),
+    (["--on", "capstan", "--coefficients", "150", "--polish", "30,15"], "--polish"),
     (["--on", "capstan", "--polish", "30,-1"], "--polish"),
     (["--on", "car1", "--coefficients", "30,60"], "--coefficients"),
     (["--problem", "shortest-stop", "--polish", "30,15"], "--polish"),

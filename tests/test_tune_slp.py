@@ -404,6 +404,85 @@ def test_lowest_peak_runs_its_stages_on_refitted_laws_and_keeps_the_best(monkeyp
         df.lowest_peak(scen, coefficients=(8, 12), iterations=(1,))
 
 
+def test_tune_cli_min_peak_runs_lowest_peak_on_the_capstan(tmp_path, capsys,
+                                                          monkeypatch):
+    """`difffun tune` (min-peak) with a free_form_stop runs df.lowest_peak on the
+    capstan by default, with the CLI's stages, and writes what it ran (on, start,
+    the stages and the winning stage, the law on the capstan); a violation of None
+    (a car that has not stopped) is plotted as NaN, not as 0. The stand-in returns a
+    plain law, so the run is the CLI's own re-simulation and writing only."""
+    import json
+
+    from difffun._cli import tune as cli_tune
+    from difffun._tune import polish
+
+    seen = {}
+
+    def stand_in(scen, **kw):
+        seen.update(kw, n=len(scen))
+        law = df.FreeFormStop(jnp.zeros(12), 17.5)
+        hist = [{"iteration": 0, "peak_acceleration": 0.4, "violation": None,
+                 "accepted": True, "stage": 0, "coefficients": 12},
+                {"iteration": 1, "peak_acceleration": 0.3, "violation": -0.01,
+                 "accepted": True, "stage": 1, "coefficients": 12}]
+        return polish.PolishResult(law, 0.3, True, 14.0, law, hist, "capstan")
+
+    monkeypatch.setattr(cli_tune, "lowest_peak", stand_in)
+    plotted = {}
+    monkeypatch.setattr(cli_tune, "plot_convergence",
+                        lambda h, path, title="": plotted.update(h))
+    out = tmp_path / "o"
+    rc, stdout, err = _cli(["tune", "--cases", "C", "--loads", "150", "--one-law",
+                            "--polish", "7", "--out", str(out)], capsys)
+    assert rc == 0, err
+    assert seen["coefficients"] == [150, 300] and seen["iterations"] == [7, 7]
+    assert seen["max_distance"] == 18.0 and seen["n"] == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["on"] == "capstan" and summary["start"] == "tail shape"
+    assert summary["chosen"] == {"all": "SLP stages of 150, 300 weights (the 12-weight "
+                                        "stage's law) at T = 14.000 s"}
+    assert summary["parameters"]["on"] == "capstan"
+    assert np.isnan(plotted["max_violation"][0])
+    assert plotted["max_violation"][1] == -0.01
+    # another law kind stays on car 1 (Adam); one --coefficients number is one stage
+    from difffun._cli.main import _build_parser
+
+    args = _build_parser().parse_args(["tune", "--law", "cycloidal"])
+    cli_tune._check_options(args)
+    assert args.on == "car1"
+    args = _build_parser().parse_args(["tune", "--coefficients", "200"])
+    cli_tune._check_options(args)
+    assert (args.on, args.coefficients, args.polish) == ("capstan", [200], [30])
+
+
+def test_trust_region_reuses_the_jacobian_after_a_rejected_step():
+    """The SLP linearises again only after an accepted step (the weights moved): three
+    iterations of which the first is rejected need two linearisations, at the
+    weights each LP then gets."""
+    from difffun._tune import polish
+
+    jac_at, lp_at = [], []
+
+    def jac(w):
+        jac_at.append(np.asarray(w).copy())
+        return np.asarray(w) * 0.0
+
+    def step_of(y, G, w, r):
+        lp_at.append(np.asarray(w).copy())
+        return np.full(w.size, 0.1), 0
+
+    verdicts = iter([False, True, True])
+    w, y, cur, hist = polish._trust_region(
+        np.ones(3), None, 0, iterations=3, radius=0.1, jac=jac, step_of=step_of,
+        measure=lambda w: (None, 0), better=lambda cur, new: next(verdicts),
+        grows=lambda new: False, record=lambda *a: a[2], early_stop=False)
+    assert len(jac_at) == 2 and len(lp_at) == 3
+    np.testing.assert_array_equal(jac_at[0], np.ones(3))
+    np.testing.assert_array_equal(jac_at[1], np.full(3, 1.1))  # after the acceptance
+    assert hist == [True, False, True, True]
+    np.testing.assert_allclose(w, np.full(3, 1.2))
+
+
 @pytest.mark.parametrize("flag", [["--guard", "0.01"], ["--warm-start"],
                                   ["--no-warm-start"]])
 def test_tune_cli_min_peak_refuses_the_shortest_stop_options(tmp_path, capsys, flag):

@@ -22,11 +22,11 @@ value is the signal at a point of the dense output (as a sample is), so a peak i
 never above the supremum along it. Measured (``experiments/bench_batch.py``): at
 rtol 1e-10, where only the estimators differ, at least 4.6x closer to 1 ms sampling
 than 10 ms sampling; all 13 metrics at 0.29x the stop-distance-only throughput (10 ms
-sampling: 0.06x; bench_batch.json of 2026-12-24; 0.27x and 0.07x before the estimates
-were taken by static indices). Where it goes (one device, 1024 points, each addition measured in
-its own process): the carried state alone 0.84x, with ``drive.motion`` at every step
-end 0.56x, with its JVP 0.45x, with the estimates and kept steps 0.41x, with the
-refinement 0.25-0.30x.
+sampling: 0.06x; bench_batch.json of 2026-12-24; 0.27x and 0.07x on 2026-12-16's
+machine, before the estimates were taken by static indices). Where it goes (one
+device, 1024 points, each addition measured in its own process, 2026-12-16): the
+carried state alone 0.84x, with ``drive.motion`` at every step end 0.56x, with its
+JVP 0.45x, with the estimates and kept steps 0.41x, with the refinement 0.25-0.30x.
 """
 
 from __future__ import annotations
@@ -228,9 +228,9 @@ class StepPeaks:
                for after in sorted({v[2] for v in self.spec.values()})}
         # Per operand, its signal's entries by static indices (slices, not a gather:
         # under vmap a gather by index arrays was the loop's costliest kernel,
-        # profile_batch_peaks.json of 2026-12-17; all 13 metrics went from 0.26x to
-        # 0.33x the stop-only rate in trial runs of 2026-12-24), its kind's formula
-        # chosen here.
+        # profile_batch_peaks.json of 2026-12-17; in trial runs of 2026-12-24, not
+        # artefacts, all 13 metrics went from 0.26x to 0.33x the stop-only rate), its
+        # kind's formula chosen here.
         j, rate, kind, after = self._index
         guesses, thetas, ends = [], [], []
         for i in range(j.size):

@@ -23,7 +23,8 @@ from ..plotting import plot_before_after, plot_convergence
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("tune", help="tune a deceleration law by gradient descent")
+    p = sub.add_parser("tune", help="tune a deceleration law (SLP on the capstan, or "
+                       "gradient descent and SLP on car 1)")
     p.add_argument("--law", default="free_form_stop", help="law kind (see [law] kinds)")
     p.add_argument("--cases", default="A,B,C")
     p.add_argument("--loads", default="0,75,150", help="passengers_1 values")
@@ -190,9 +191,14 @@ def _check_options(args) -> None:
     shortest = args.problem == "shortest-stop"
     capstan = args.on == "capstan"
     stages = capstan and not shortest  # min-peak's SLP stages on the capstan
-    if args.on == "capstan" and args.law != "free_form_stop":
+    if args.law not in LAW_KINDS:
+        raise DifffunInputError(f"--law: unknown kind {args.law!r}"
+                                f"{did_you_mean(args.law, LAW_KINDS)}; use one of "
+                                f"{', '.join(LAW_KINDS)}")
+    if stages and args.law != "free_form_stop":
         raise DifffunInputError(f"--on capstan tunes a free_form_stop law; got --law "
                                 f"{args.law} (add --on car1 for Adam on car 1)")
+    polish_given = args.polish is not None
     if args.coefficients is None:
         args.coefficients = ("150,300" if stages else 30 if not shortest
                              else 150 if capstan else 20)
@@ -201,6 +207,10 @@ def _check_options(args) -> None:
                        else 30 if capstan else 40)
     args.coefficients = _counts(args.coefficients, "--coefficients", not stages)
     args.polish = _counts(args.polish, "--polish", not stages)
+    if stages and len(args.polish) == 1:  # one number: every stage's
+        args.polish = args.polish * len(args.coefficients)
+    elif stages and not polish_given and len(args.coefficients) == 1:
+        args.polish = args.polish[:1]  # one stage: the first stage's default
     if stages and len(args.coefficients) != len(args.polish):
         raise DifffunInputError(
             "--coefficients and --polish: one number per SLP stage each, as many of "
@@ -247,14 +257,11 @@ def _check_options(args) -> None:
         raise DifffunInputError("--max-residual must be > 0 m (the residual "
                                 f"oscillation limit); got {args.max_residual}")
     if min(np.atleast_1d(args.coefficients)) < (4 if stages else 1):
-        raise DifffunInputError("--coefficients must be >= 1 (B-spline weights; >= 4 "
-                                "per SLP stage on the capstan)")
+        raise DifffunInputError(
+            "--coefficients must be >= 4 B-spline weights per SLP stage on the capstan"
+            if stages else "--coefficients must be >= 1 (B-spline weights)")
     if args.steps < 0 or not args.learning_rate > 0:
         raise DifffunInputError("--steps must be >= 0 and --learning-rate > 0")
-    if args.law not in LAW_KINDS:
-        raise DifffunInputError(f"--law: unknown kind {args.law!r}"
-                                f"{did_you_mean(args.law, LAW_KINDS)}; use one of "
-                                f"{', '.join(LAW_KINDS)}")
 
 
 def main(args) -> int:
@@ -376,7 +383,8 @@ def _run_problem(args, scen) -> _Run:
         h = [r for r in res.history if r["accepted"]]
         return _Run(res.law, res.feasible,
                     "SLP stages of " + ", ".join(map(str, args.coefficients))
-                    + f" weights at T = {res.duration:.3f} s", {
+                    + f" weights (the {res.law.coefficients.shape[0]}-weight stage's "
+                    f"law) at T = {res.duration:.3f} s", {
                         "step": list(range(len(h))),
                         "objective": [r["peak_acceleration"] for r in h],
                         "max_violation": [np.nan if r["violation"] is None

@@ -636,7 +636,8 @@ def lowest_peak(
     The start is :func:`tail_shape` (``start``) stretched to ``duration`` s (default:
     14 s for an 18 m limit at 3 m/s, in proportion to ``max_distance`` / speed, so
     that the start stops 5% beyond the limit) and fitted by ``coefficients[0]``
-    B-spline weights; the SLP keeps that duration; then one stage per entry of
+    B-spline weights (the fit ends near that duration, e.g. 13.96 s for 14 s); the SLP
+    keeps the fitted law's duration; then one stage per entry of
     ``coefficients`` / ``iterations``: :func:`polish_min_peak` for that many
     iterations, each stage after the first from the result of the one before refitted
     by its number of weights (same duration and stop distance: the finer weights let

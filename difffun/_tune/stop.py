@@ -1,5 +1,6 @@
-"""Tune a stop for a set of scenarios, the way ``difffun tune`` does: start from the
-best designed stop (or a plain start), tune with Adam, keep whichever is better."""
+"""Tune a stop for a set of scenarios, the way ``difffun tune --on car1`` does: start
+from the best designed stop (or a plain start), tune with Adam, keep whichever is
+better."""
 
 from __future__ import annotations
 
