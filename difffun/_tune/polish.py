@@ -355,6 +355,16 @@ def tail_shape(eps: float, plateau: float, tau: float, k: float, v0: float,
     return t, a, float(np.trapezoid(t * a, t))
 
 
+def _stretched_tail(shape, duration: float, speed: float):
+    """:func:`tail_shape` of ``shape`` from ``speed`` (m/s) stretched in time to
+    ``duration`` s: (t, deceleration, stop distance), the deceleration unscaled (any
+    scale fits) and the distance grown with the time, as :func:`fit_free_form_stop`
+    takes a start."""
+    t, a, d = tail_shape(*shape, v0=speed)
+    stretch = float(duration) / t[-1]
+    return t * stretch, a, d * stretch
+
+
 _STOPS = ("car1_stop_distance", "car2_stop_distance")
 _RESIDUALS = ("car1_residual_amplitude", "car2_residual_amplitude")
 
@@ -501,10 +511,8 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
                 "peak_acceleration": acc, "peak_jerk": jerk, "min_tension": ten,
                 "residual": res, "accepted": accepted, "radius": r}
 
-    if seed is None:  # the tail shape stretched to the duration
-        t, a, d = tail_shape(*start, v0=speed)
-        stretch = duration / t[-1]
-        seed = (t * stretch, a, d * stretch)
+    if seed is None:
+        seed = _stretched_tail(start, duration, speed)
     start_law = fit_free_form_stop(seed[0], seed[1], n, seed[2])
     w = np.asarray(jax.nn.softplus(start_law.coefficients))
     y, state = measure(w)
@@ -674,9 +682,8 @@ def lowest_peak(
     _, _, speed = _common_speed(scenarios)
     if duration is None:
         duration = 14.0 * (max_distance / 18.0) * (3.0 / speed)
-    t, a, d = tail_shape(*start, v0=speed)
-    stretch = float(duration) / t[-1]
-    law = first = fit_free_form_stop(t * stretch, a, int(coefficients[0]), d * stretch)
+    t, a, d = _stretched_tail(start, duration, speed)
+    law = first = fit_free_form_stop(t, a, int(coefficients[0]), d)
     best, history = None, []
     for stage, (n, its) in enumerate(zip(coefficients, iterations, strict=True)):
         if stage:  # the stage before's law refitted by this stage's weights
