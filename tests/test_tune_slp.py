@@ -437,6 +437,7 @@ def test_tune_cli_min_peak_runs_lowest_peak_on_the_capstan(tmp_path, capsys,
     assert rc == 0, err
     assert seen["coefficients"] == [150, 300] and seen["iterations"] == [7, 7]
     assert seen["max_distance"] == 18.0 and seen["n"] == 1
+    assert seen["progress"] is None  # a bar when stderr is a terminal (-q: False)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["on"] == "capstan" and summary["start"] == "tail shape"
     assert summary["chosen"] == {"all": "SLP stages of 150, 300 weights (the 12-weight "
@@ -481,6 +482,30 @@ def test_trust_region_reuses_the_jacobian_after_a_rejected_step():
     np.testing.assert_array_equal(jac_at[1], np.full(3, 1.1))  # after the acceptance
     assert hist == [True, False, True, True]
     np.testing.assert_allclose(w, np.full(3, 1.2))
+
+
+def test_trust_region_progress_bar_ticks_once_per_iteration(capsys):
+    """The SLP's progress bar (stderr): its name, one tick per iteration, the current
+    state's text and the radius; nothing with progress=False; an early stop leaves
+    the bar where the loop stopped."""
+    from difffun._tune import polish
+
+    def run(progress, iterations=3, early_stop=False):
+        return polish._trust_region(
+            np.ones(3), None, 0.5, iterations=iterations, radius=0.1,
+            jac=lambda w: None, step_of=lambda y, G, w, r: (np.zeros(w.size), 0),
+            measure=lambda w: (None, 0.25), better=lambda cur, new: False,
+            grows=lambda new: False, record=lambda *a: a[2], early_stop=early_stop,
+            progress=progress, name="SLP test", describe=lambda c: f"value {c}")
+
+    run(False)
+    assert capsys.readouterr().err == ""
+    run(True)
+    err = capsys.readouterr().err
+    assert "SLP test" in err and "3/3" in err and "value 0.5, radius 0.0125" in err
+    run(True, iterations=20, early_stop=True)  # 0.1 halved 7 times < 1e-3: stop
+    err = capsys.readouterr().err
+    assert "7/20" in err and "8/20" not in err
 
 
 @pytest.mark.parametrize("flag", [["--guard", "0.01"], ["--warm-start"],

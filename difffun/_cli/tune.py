@@ -370,7 +370,8 @@ def _run_problem(args, scen) -> _Run:
                             max_jerk=args.max_jerk, min_tension=args.min_tension,
                             max_residual=args.max_residual,
                             dt_save=args.sample_interval, guard=args.guard,
-                            warm_start=args.warm_start)
+                            warm_start=args.warm_start,
+                            progress=False if args.quiet else None)
         h = [r for r in res.history if r["accepted"]]  # the iterates, not the trials
         return _Run(res.law, res.feasible, f"SLP at T = {res.duration:g} s", {
             "step": [r["iteration"] for r in h],
@@ -379,7 +380,8 @@ def _run_problem(args, scen) -> _Run:
     if args.on == "capstan":  # the SLP stages from the designed start
         res = lowest_peak(scen, coefficients=args.coefficients,
                           iterations=args.polish, max_distance=args.max_distance,
-                          min_tension=args.min_tension, max_residual=args.max_residual)
+                          min_tension=args.min_tension, max_residual=args.max_residual,
+                          progress=False if args.quiet else None)
         h = [r for r in res.history if r["accepted"]]
         return _Run(res.law, res.feasible,
                     "SLP stages of " + ", ".join(map(str, args.coefficients))

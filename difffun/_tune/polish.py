@@ -38,6 +38,7 @@ from .. import _laws
 from .._engine.solve import SolverOptions
 from .._errors import DifffunInputError
 from .._objectives import metrics
+from .._progress import progress_bar
 from .._scenario import Scenario
 from .tune import _smoothstep, fit_free_form_stop, run_batch, stack_scenarios
 
@@ -197,7 +198,8 @@ def _peak_vertices(y, g=None):
 
 
 def _trust_region(w, y, cur, *, iterations, radius, jac, step_of, measure, better,
-                  grows, record, early_stop):
+                  grows, record, early_stop, progress=None, name="SLP",
+                  describe=None):
     """The sequential-LP loop of :func:`polish_min_peak` and :func:`shortest_stop`.
 
     ``step_of(y, G, w, r)`` builds and solves the problem's LP at the weights ``w``
@@ -207,31 +209,35 @@ def _trust_region(w, y, cur, *, iterations, radius, jac, step_of, measure, bette
     0.3) if ``grows(new)``, after a rejected step or a failed LP it halves (and the
     next LP reuses the Jacobian: the weights did not move);
     ``early_stop``: stop once it is below 1e-3. ``record(iteration, state or None,
-    accepted, r, lp_status or None)`` is one history entry. Returns ``(w, y, cur,
+    accepted, r, lp_status or None)`` is one history entry. ``progress``: a progress
+    bar on stderr named ``name``, one tick per iteration, its text ``describe(cur)``
+    (True always, False never, None when stderr is a terminal). Returns ``(w, y, cur,
     history)``."""
     history = [record(0, cur, True, radius, None)]
     r, G = radius, None
-    for it in range(1, iterations + 1):
-        if G is None:  # the weights moved: linearise again (else the same Jacobian)
-            G = jac(jnp.asarray(w))
-        step, status = step_of(y, G, w, r)
-        if step is None:
-            history.append(record(it, None, False, r, status))
-            r *= 0.5
-            if early_stop and r < 1e-3:
+    with progress_bar(iterations, name, "step", progress) as bar:
+        for it in range(1, iterations + 1):
+            if G is None:  # the weights moved: linearise again (else the same one)
+                G = jac(jnp.asarray(w))
+            step, status = step_of(y, G, w, r)
+            if step is None:
+                history.append(record(it, None, False, r, status))
+                r *= 0.5
+            else:
+                y_new, new = measure(w + step)
+                keep = better(cur, new)
+                history.append(record(it, new, keep, r, None))
+                if keep:
+                    w, y, cur, G = w + step, y_new, new, None
+                    if grows(new):
+                        r = min(1.5 * r, 0.3)
+                else:
+                    r *= 0.5
+            bar.update(1)
+            if describe is not None:
+                bar.set_postfix_str(f"{describe(cur)}, radius {r:.3g}", refresh=False)
+            if early_stop and r < 1e-3:  # converged: steps this small change nothing
                 break
-            continue
-        y_new, new = measure(w + step)
-        keep = better(cur, new)
-        history.append(record(it, new, keep, r, None))
-        if keep:
-            w, y, cur, G = w + step, y_new, new, None
-            if grows(new):
-                r = min(1.5 * r, 0.3)
-        else:
-            r *= 0.5
-        if early_stop and r < 1e-3:  # converged: steps this small change nothing
-            break
     return w, y, cur, history
 
 
@@ -251,6 +257,7 @@ def polish_min_peak(
     law, scenarios: Sequence[Scenario], *, on: str = "car1", iterations: int = 15,
     radius: float = 0.05, dt_save: float = 0.01, max_distance: float = 18.0,
     min_tension: float = 5e3, max_residual: float = 5e-3, margins=(0.005, 500.0, 3e-4),
+    progress: bool | None = None, name: str = "SLP min-peak",
 ) -> PolishResult:
     """Lower the worst peak car acceleration of a ``FreeFormStop`` over ``scenarios``
     (the law on car 1 or, ``on="capstan"``, on the capstan's rim) by SLP, keeping its
@@ -259,7 +266,9 @@ def polish_min_peak(
     margins[1], N) and residual amplitudes (≤ ``max_residual`` − margins[2], m) are
     linearised constraints (a feasible point inside a margin is only asked to get no
     worse there); a step is kept only if measured feasible on the true limits and
-    lower. Stops early when the trust radius falls below 1e-3."""
+    lower. Stops early when the trust radius falls below 1e-3. ``progress``: a
+    progress bar on stderr named ``name``, one tick per iteration (True always, False
+    never, None when stderr is a terminal)."""
     if not isinstance(law, _laws.FreeFormStop):
         raise DifffunInputError("polish_min_peak polishes a FreeFormStop law; got "
                                 f"{type(law).__name__}")
@@ -334,7 +343,9 @@ def polish_min_peak(
     w, y, (feas, peak, _), history = _trust_region(
         w, y, cur, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
         measure=measure, grows=lambda new: True, record=record, early_stop=True,
-        better=lambda cur, new: new[0] and (not cur[0] or new[1] < cur[1]))
+        better=lambda cur, new: new[0] and (not cur[0] or new[1] < cur[1]),
+        progress=progress, name=name,
+        describe=lambda cur: f"peak {cur[1]:.4f} m/s^2, feasible {cur[0]}")
     return PolishResult(_stop_law(w, duration, speed), peak, feas, duration, law,
                         history, on)
 
@@ -384,7 +395,7 @@ def _lp_targets(targets, limits, current, upper):
 
 
 def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins,
-              radius, dt_save, start, seed=None):
+              radius, dt_save, start, seed=None, progress=None):
     """One :func:`shortest_stop` run at a fixed law duration T (``limits`` already
     guarded). ``seed``: the start as samples (t, deceleration, stop distance) on
     [0, duration] (:func:`_resampled`) instead of the :func:`tail_shape` ``start``.
@@ -520,7 +531,8 @@ def _stop_slp(params, v0, speed, n, duration, *, on, iterations, limits, margins
         w, y, state, iterations=iterations, radius=radius, jac=jac, step_of=step_of,
         measure=measure, better=better,
         grows=lambda new: new["comfort_violation"] <= 1.0, record=record,
-        early_stop=False)
+        early_stop=False, progress=progress, name=f"SLP stop at T = {duration:g} s",
+        describe=lambda st: f"stop {st['distance']:.3f} m, feasible {st['feasible']}")
     return (PolishResult(_stop_law(w, duration, speed), state["distance"],
                          state["feasible"], duration, start_law, history, on),
             state["violation"])
@@ -549,6 +561,7 @@ def shortest_stop(
     max_residual: float = 5e-3, margins=(0.003, 0.01, 200.0, 2e-4),
     guard: float = 0.01, radius: float = 0.1,
     dt_save: float = 0.01, start=None, warm_start: bool = False,
+    progress: bool | None = None,
 ) -> PolishResult:
     """The shortest comfortable stop over ``scenarios``: the least worst stop distance
     of both cars (m) with every car's peak acceleration ≤ ``max_acceleration``
@@ -588,6 +601,9 @@ def shortest_stop(
     limits by that fraction for the whole run, ``feasible`` included, so that a
     feasible result meets the true limits when it is sampled finer and solved more
     tightly (1 ms, rtol 1e-9).
+
+    ``progress``: a progress bar on stderr per duration, one tick per SLP iteration
+    (True always, False never, None when stderr is a terminal).
     """
     if on not in _STOP_STARTS:
         raise DifffunInputError(f"shortest_stop: on must be one of "
@@ -614,7 +630,8 @@ def shortest_stop(
         seed = (_resampled(runs[-1][0].law, T, speed) if warm_start and runs else None)
         runs.append(_stop_slp(params, v0, speed, coefficients, float(T), on=on,
                               iterations=iterations, limits=limits, margins=margins,
-                              radius=radius, dt_save=dt_save, start=start, seed=seed))
+                              radius=radius, dt_save=dt_save, start=start, seed=seed,
+                              progress=progress))
     feasible = [r for r, _ in runs if r.feasible]
     if feasible:
         return min(feasible, key=lambda r: r.value)
@@ -634,7 +651,7 @@ def lowest_peak(
     coefficients: Sequence[int] = (150, 300), iterations: Sequence[int] = (30, 15),
     duration: float | None = None, start=_PEAK_START, max_distance: float = 18.0,
     min_tension: float = 5e3, max_residual: float = 5e-3, residual_guard: float = 0.01,
-    radius: float = 0.1, dt_save: float = 0.01,
+    radius: float = 0.1, dt_save: float = 0.01, progress: bool | None = None,
 ) -> PolishResult:
     """The lowest worst peak car acceleration over ``scenarios`` with both cars
     stopping within ``max_distance`` (m), both tensions ≥ ``min_tension`` (N) and
@@ -654,7 +671,9 @@ def lowest_peak(
     the true limit when sampled finer and solved more tightly; ``feasible`` is of that
     tightened limit. Returns the lowest feasible stage's result (the last stage's if
     none is feasible); ``history`` holds every stage's iterations, each entry with its
-    ``stage`` and ``coefficients``.
+    ``stage`` and ``coefficients``. ``progress``: a progress bar on stderr per stage,
+    one tick per SLP iteration (True always, False never, None when stderr is a
+    terminal).
 
     On the paper's nine scenarios (cases A, B, C × 0, 75, 150 passengers) the
     README's tuning section has what the defaults reach (`difffun tune --one-law`,
@@ -693,7 +712,9 @@ def lowest_peak(
         res = polish_min_peak(law, scenarios, on=on, iterations=int(its),
                               radius=radius, dt_save=dt_save, max_distance=max_distance,
                               min_tension=min_tension,
-                              max_residual=max_residual * (1.0 - residual_guard))
+                              max_residual=max_residual * (1.0 - residual_guard),
+                              progress=progress,
+                              name=f"SLP min-peak stage {stage + 1} ({int(n)} weights)")
         history += [{**h, "stage": stage, "coefficients": int(n)} for h in res.history]
         law = res.law
         if best is None or not best.feasible or (res.feasible

@@ -169,7 +169,7 @@ def tune_stop(
     if polish > 0 and isinstance(best, _laws.FreeFormStop):
         pol = polish_min_peak(best, scenarios, iterations=polish,
                               max_distance=max_distance, min_tension=min_tension,
-                              max_residual=max_residual)
+                              max_residual=max_residual, progress=progress)
         mp = worst(pol.law)
         if bool(mp[5]) and feasible(mp) and (not ok or mp[0] < m_before[0]):
             best, chosen, ok = pol.law, chosen + " + SLP", True
