@@ -182,18 +182,20 @@ def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, c
                    (0.005, 0.002, False, capstan, 30)]
 
 
-@pytest.mark.parametrize("seed,first,rounds", [(0, 500, 8), (1, 500, 8), (2, 500, 8),
-                                               (0, 5, 8), (2, 5, 2)])
+@pytest.mark.parametrize("seed,first,rounds,most", [
+    (0, 500, 8, 32), (1, 500, 8, 32), (2, 500, 8, 32), (0, 5, 8, 32), (2, 5, 2, 32),
+    (2, 5, 2, 3)])
 def test_trust_lp_by_constraint_generation_reaches_the_full_lps_optimum(
-        seed, first, rounds, monkeypatch):
+        seed, first, rounds, most, monkeypatch):
     """The SLP's trust-region LP (tens of thousands of sample rows, few active) is
     solved by constraint generation: the same optimum as HiGHS given every row, a
     step inside the box with ΣΔw = 0, and no LP it solved had all the rows. The
     random LP has the SLP's form: rows on Δw with an elastic slack e, an epigraph
     variable z over the first 50 rows, a box |Δw| ≤ r·max w; the rows' bounds
     spread so that many hold everywhere in the box and a few are violated at
-    Δw = 0. With 5 rows a round, many rounds run; with 2 rounds allowed, the
-    fallback to every candidate row."""
+    Δw = 0. With 5 rows a round, many rounds run; with the cap doubling after 2
+    rounds, rounds that add more than 5 rows; with 3 rounds at most, the fallback to
+    every candidate row."""
     import scipy.optimize
     from scipy.optimize import linprog
 
@@ -224,6 +226,7 @@ def test_trust_lp_by_constraint_generation_reaches_the_full_lps_optimum(
     monkeypatch.setattr(scipy.optimize, "linprog", counting)
     monkeypatch.setattr(polish, "_LP_FIRST_ROWS", first)
     monkeypatch.setattr(polish, "_LP_ROUNDS", rounds)
+    monkeypatch.setattr(polish, "_LP_MAX_ROUNDS", most)
     step, status = polish._trust_lp(cost, rows, b, w, r, 2)
     assert status == 0 and full.status == 0
     excess = g @ step - b  # the least z and e that make every row hold at the step
@@ -233,7 +236,11 @@ def test_trust_lp_by_constraint_generation_reaches_the_full_lps_optimum(
     assert abs(step.sum()) <= 1e-9
     assert solved and max(solved) < m
     if first == 5:
-        assert len(solved) > 2  # several rounds (and, with 2 allowed, the fallback)
+        assert len(solved) > 2  # several rounds
+    if rounds == 2 and most == 32:
+        assert max(np.diff(solved)) > first  # the cap doubled
+    if most == 3:  # three rounds, then every candidate, which holds every row
+        assert len(solved) == most + 1
 
 
 def test_trust_lp_keeps_rows_an_extra_variable_pushes_up_and_reports_infeasible():
@@ -254,6 +261,35 @@ def test_trust_lp_keeps_rows_an_extra_variable_pushes_up_and_reports_infeasible(
     assert status == 0 and step[0] == pytest.approx(-0.1)  # z = 0.3 <= 0.5 at best
     with pytest.raises(ValueError, match="non-finite"):
         polish._trust_lp(cost, rows, np.array([np.nan, 0.5]), w, r, 1)
+
+
+def test_trust_lp_solves_a_stalled_relaxation_again_by_the_interior_point_method(
+        monkeypatch):
+    """A relaxation whose dual simplex reaches its iteration cap (HiGHS's status 1: a
+    stall, here simulated) is solved again by HiGHS's interior-point method, which
+    gives the optimum; every simplex call gets a cap of 5 iterations per row and
+    column."""
+    import scipy.optimize
+    from scipy.optimize import linprog
+
+    from difffun._tune import polish
+
+    calls = []
+
+    def stalling(c, A_ub, b_ub, **kw):
+        calls.append((kw["method"], kw.get("options")))
+        if kw["method"] == "highs":
+            return scipy.optimize.OptimizeResult(status=1, x=None)
+        return linprog(c, A_ub=A_ub, b_ub=b_ub, **kw)
+
+    monkeypatch.setattr(scipy.optimize, "linprog", stalling)
+    cost = np.array([0.0, 0.0, 0.0, 1.0])
+    rows = np.array([[1.0, 0.0, 0.0, -1.0], [0.0, 0.0, 0.0, 1.0]])  # z <= 0.5
+    step, status = polish._trust_lp(cost, rows, np.array([-0.4, 0.5]), np.ones(3),
+                                    0.1, 1)
+    assert status == 0 and step[0] == pytest.approx(-0.1)
+    assert [m for m, _ in calls] == ["highs", "highs-ipm"]
+    assert calls[0][1] == {"maxiter": 5 * (2 + 4)}
 
 
 def test_peak_vertices_find_the_peaks_between_samples_and_their_gradient_rows():

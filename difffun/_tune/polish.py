@@ -94,10 +94,22 @@ def run_length(duration: float) -> float:
 
 
 #: Constraint generation in :func:`_trust_lp`: the rows the first LP gets (those
-#: with the smallest bounds), at most this many rows added per round, and the round
-#: after which every remaining candidate row is added at once.
+#: with the smallest bounds) and at most this many rows added per round; the round
+#: after which that cap doubles every round; and the round after which every
+#: remaining candidate row is added at once. Before 2026-12-24 every candidate was
+#: added after round 8: in `difffun tune --one-law`'s min-peak run the LPs that got
+#: there had 3,000 to 4,000 active rows, of which one or two were violated, and then
+#: solved 25,000 to 41,000 rows (a 231 s LP of the run's 439 s); solved on, they
+#: converge within two more rounds.
 _LP_FIRST_ROWS = 500
 _LP_ROUNDS = 8
+_LP_MAX_ROUNDS = 32
+#: A relaxation's simplex iterations at most this many times its rows and columns;
+#: beyond, it is solved again by HiGHS's interior-point method. In the same run one
+#: relaxation of 2,505 rows (302 columns) took HiGHS's dual simplex 295,014
+#: iterations after presolve, 207 s, where its neighbours took 1,300 to 1,900 (the
+#: interior-point method: 2.3 s, the same optimum to 3e-8, relative).
+_LP_ITERATIONS_PER_ROW = 5
 
 
 def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
@@ -110,12 +122,15 @@ def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
     extra variables at 0, is within the bound) are dropped, since they cannot cut the
     feasible set; the LP is solved on the ``_LP_FIRST_ROWS`` candidate rows with the
     smallest bounds (each in its row's unit: a heuristic, for speed only); the
-    candidates its solution violates are added (the most violated first) and it is
-    solved again, until its solution satisfies every row. An optimum of a relaxation
+    candidates its solution violates are added (the most violated first, at most
+    ``_LP_FIRST_ROWS`` a round, a cap that doubles every round after ``_LP_ROUNDS``;
+    after ``_LP_MAX_ROUNDS`` rounds, every candidate) and it is solved again, until
+    its solution satisfies every row. An optimum of a relaxation
     that is feasible for the full LP is an optimum of the full LP; if a relaxation is
     infeasible, so is the full LP (its status is returned). Any other failure of a
-    relaxation (an iteration limit, numerical trouble) is answered by solving once on
-    every candidate row.
+    relaxation (numerical trouble) is answered by solving once on every candidate
+    row. A relaxation whose dual simplex runs past ``_LP_ITERATIONS_PER_ROW`` times
+    its rows and columns (a stall) is solved again by the interior-point method.
     """
     from scipy.optimize import linprog  # SciPy (with jax); lazily: a slow import
 
@@ -140,8 +155,13 @@ def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
     tol = np.minimum(1e-7, 1e-9 * (1.0 + np.abs(b_ub[cand])))
 
     def solve(rows):
-        return linprog(cost, A_ub=a_ub[rows], b_ub=b_ub[rows], A_eq=a_eq, b_eq=[0.0],
-                       bounds=bounds, method="highs")
+        lp = dict(A_ub=a_ub[rows], b_ub=b_ub[rows], A_eq=a_eq, b_eq=[0.0],
+                  bounds=bounds)
+        out = linprog(cost, **lp, method="highs", options={
+            "maxiter": _LP_ITERATIONS_PER_ROW * (rows.size + cost.size)})
+        if out.status == 1:  # the simplex stalled: the interior-point method
+            out = linprog(cost, **lp, method="highs-ipm")
+        return out
 
     rounds = 0
     while True:  # every pass that does not return makes ``active`` grow
@@ -158,10 +178,11 @@ def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
         if not add.any():
             return lp.x[:n], 0
         rounds += 1
-        if rounds >= _LP_ROUNDS:  # slow to converge: every remaining candidate
+        if rounds >= _LP_MAX_ROUNDS:  # slow to converge: every remaining candidate
             active[cand] = True
-        else:
-            worst = np.argsort(-np.where(add, excess, -np.inf))[:_LP_FIRST_ROWS]
+        else:  # the most violated, at most a cap that doubles after _LP_ROUNDS
+            cap = _LP_FIRST_ROWS * 2 ** max(0, rounds - _LP_ROUNDS)
+            worst = np.argsort(-np.where(add, excess, -np.inf))[:cap]
             active[cand[worst[add[worst]]]] = True
 
 
