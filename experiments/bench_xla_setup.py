@@ -15,6 +15,10 @@ Workloads (paper preset, case A, cycloidal 12 s stop on the capstan, one CPU dev
 * batches at rtol = atol = 1e-6 over ``passengers_1``: ``vmap(simulate)`` of 16, 64 and
   1024 points; ``df.sweep`` of 16 and 1024 points (stop distances), and of 1024 points
   with all 13 metrics (issue 14.1's program).
+* the SLP's batched Jacobians over the nine paper scenarios (cases A, B, C × 0, 75,
+  150 passengers; :func:`slp_jacobians`), which the CLI's ``difffun tune`` problems
+  spend most of their time in: min-peak on the capstan (150 weights), on car 1 (30)
+  and the shortest stop on the capstan (150), each at its first iteration.
 
 Usage: python experiments/bench_xla_setup.py [--rounds 2]
        [--out experiments/results/bench_xla_setup.json]
@@ -52,6 +56,46 @@ def loops_left(hlo: str) -> int:
                 todo.append(c)
     return sum(" while(" in x for c, lines in comps.items() if c not in inside
                for x in lines)
+
+
+def slp_jacobians() -> dict:
+    """The SLP's batched Jacobians (jitted ``jax.jacfwd`` over the nine paper
+    scenarios) at their first iteration, taken from difffun's own SLP routines with the
+    CLI's defaults: min-peak's first stage on the capstan (150 weights), min-peak on
+    car 1 (30 weights: bench_slp.py's steps) and the shortest stop on the capstan
+    (150 weights, T = 12 s). Name -> (jitted Jacobian, weights)."""
+    import jax.numpy as jnp
+
+    import difffun as df
+    from difffun._tune import polish  # internal on purpose: the SLP's programs
+    from difffun._tune.stop import starting_law
+
+    class Caught(Exception):
+        pass
+
+    scen = [df.Scenario(*df.paper_case(c, passengers_1=n))
+            for c in "ABC" for n in (0.0, 75.0, 150.0)]
+    got, orig = {}, polish._trust_region
+
+    def catch(name, run):
+        def region(w, y, cur, *, jac, **kw):
+            got[name] = (jac, jnp.asarray(w))
+            raise Caught
+        polish._trust_region = region
+        try:
+            run()
+        except Caught:
+            pass
+        finally:
+            polish._trust_region = orig
+
+    catch("slp_min_peak_capstan_150", lambda: polish.lowest_peak(
+        scen, coefficients=(150,), iterations=(1,)))
+    catch("slp_min_peak_car1_30", lambda: polish.polish_min_peak(
+        starting_law("free_form_stop", 3.0, 18.0, 30), scen, iterations=1))
+    catch("slp_shortest_stop_capstan_150", lambda: polish.shortest_stop(
+        scen, on="capstan", coefficients=150, durations=(12.0,), iterations=1))
+    return got
 
 
 def child() -> dict:
@@ -130,6 +174,12 @@ def child() -> dict:
                      "loops_left": sum(loops_left(t) for t in texts),
                      "value": float(sum(np.nansum(np.asarray(tab[m])) for m in names)),
                      "points": n}
+    for name, (jac, w) in slp_jacobians().items():
+        compiled = jac.lower(w).compile()
+        r = compiled(w)
+        out[name] = {"time_s": timed(lambda x: compiled(x), lambda i: w + 1e-6 * i, 3),
+                     "loops_left": loops_left(compiled.as_text()),
+                     "value": value(r), "points": 9}
     grads = [np.concatenate([np.ravel(x) for x in jax.tree_util.tree_leaves(
         jax.jit(single[k])(params))])
         for k in ("gradient_jacfwd_18", "gradient_grad_18")]
