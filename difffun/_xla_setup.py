@@ -18,11 +18,11 @@ forward run, the planner and the gradients got about 3x faster (see the README's
 Performance section for the measured figures, and ``experiments/bench_xla_setup.py``
 for the option's effect on each kind of program, measured with and without it in
 alternated processes). The threshold is chosen so that the sweep engine's chunks of
-1024 points keep XLA's default code (their loop bodies touch more than 100 kB). Not
-every program gains: a batched loop of moderate size compiled as one function can run
-slower (the min-peak SLP polish's Jacobian over nine scenarios, 1.33x slower in
-``bench_slp.py``; the README's Performance section); ``DIFFFUN_XLA_SETUP=0`` is there
-for such workloads.
+1024 points keep XLA's default code (their loop bodies touch more than 100 kB), and
+so do the SLP's batched Jacobians' solver loops (``bench_xla_setup.py``: within the
+noise, values to the bit). A batched loop of moderate size compiled as one function
+can run slower than XLA's default (the 10 MB trial below); ``DIFFFUN_XLA_SETUP=0`` is
+there for such workloads.
 
 Only the CPU compiler reads this option; keys starting with ``xla_`` are not passed to
 LLVM, so the GPU backend ignores it. ``XLA_FLAGS`` is inherited by child processes, so
@@ -30,7 +30,9 @@ a child that imports difffun finds the option there and reports it as applied. I
 left alone, and reported by :func:`xla_setup`, when
 
 * ``DIFFFUN_XLA_SETUP=0`` (or ``false``, ``off``, ``no``) is set in the environment:
-  opt out (an option inherited from a parent is then removed);
+  opt out (an option inherited from a parent is then removed; ``1``, ``true``,
+  ``on``, ``yes`` or unset keep the option, and any other value warns and is taken
+  as unset);
 * ``XLA_FLAGS`` already sets ``xla_backend_extra_options`` (the user's own choice), or
   is a flag file (XLA reads it as a file name unless it starts with ``-``), or holds a
   token that does not start with ``-`` (where XLA stops parsing);
@@ -104,8 +106,29 @@ def _backends_started() -> bool:
     return bool(getattr(xla_bridge, "_backends", {}))  # pragma: no cover - older JAX
 
 
+_OFF = ("0", "false", "off", "no")
+_ON = ("", "1", "true", "on", "yes")
+
+
 def _opted_out() -> bool:
-    return os.environ.get(_OPT_OUT, "").strip().lower() in ("0", "false", "off", "no")
+    return os.environ.get(_OPT_OUT, "").strip().lower() in _OFF
+
+
+def _warn_unrecognised() -> None:
+    """A ``DIFFFUN_XLA_SETUP`` value that is neither an opt-out nor an opt-in (a typo
+    such as ``fasle``) is taken as unset, and said so, not silently."""
+    value = os.environ.get(_OPT_OUT, "")
+    if value.strip().lower() in _OFF + _ON:
+        return
+    from ._errors import DifffunWarning
+
+    warnings.warn(
+        f"{_OPT_OUT}={value!r} is not recognised, so difffun sets its XLA option as if "
+        f"it were unset: {_OPT_OUT}=0 (or false, off, no) opts out, 1 (or true, on, "
+        "yes) or unset keeps it",
+        DifffunWarning,
+        stacklevel=4,  # the user's `import difffun` (past the import machinery)
+    )
 
 
 def _users_own(flags: str) -> bool:
@@ -127,6 +150,7 @@ def configure() -> XlaSetup:
         return _SETUP
     flags = os.environ.get("XLA_FLAGS", "")
     inherited = _FLAG in flags.split()
+    _warn_unrecognised()
     if _opted_out():
         if inherited and not _backends_started():
             flags = _without_flag(flags)

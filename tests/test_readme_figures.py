@@ -1243,7 +1243,12 @@ def test_xla_setup_figures_match_their_artefact():
         r"([\d.]+)×; 64 points ([\d.]+)×; 1024 points (\d+) → (\d+), ([\d.]+)×\)\. "
         r"Single runs lose every loop: the forward run ([\d.]+)×, the planner "
         r"([\d.]+)×, the 18-parameter gradient ([\d.]+)× \(forward mode\) and "
-        r"([\d.]+)× \(reverse\)", text)
+        r"([\d.]+)× \(reverse\)\. The SLP's batched Jacobians over the nine paper "
+        r"scenarios, .*? keep their solver loops \((\d+) → (\d+) loops; their values "
+        r"agree to the bit\) and moved by ([\d.]+)× \(min-peak on the capstan, 150 "
+        r"weights\), ([\d.]+)× \(on car 1, 30 weights\) and ([\d.]+)× \(the shortest "
+        r"stop on the capstan, 150 weights\): neither faster nor slower beyond the "
+        r"noise", text)
     assert m, "the XLA-option batch paragraph changed: update this test"
     g = m.groups()
     assert int(g[0]) == doc["rounds"]
@@ -1263,28 +1268,20 @@ def test_xla_setup_figures_match_their_artefact():
     r = w["vmap_simulate_1024"]
     assert (int(g[11]), int(g[12])) == (r["loops_left_off"], r["loops_left_on"])
     assert _same(g[13], r["speedup"])
-    for printed, name in zip(g[14:], ("forward_final_state", "planner",
-                                      "gradient_jacfwd_18", "gradient_grad_18"),
+    for printed, name in zip(g[14:18], ("forward_final_state", "planner",
+                                        "gradient_jacfwd_18", "gradient_grad_18"),
                              strict=True):
         assert w[name]["loops_left_on"] == 0 < w[name]["loops_left_off"], name
         assert _same(printed, w[name]["speedup"]), name
-
-
-def test_slp_xla_option_figures_match_their_artefacts():
-    off, on = (_artefact(f) for f in ("bench_slp_xla_off.json",
-                                      "bench_slp_xla_on.json"))
-    assert off["provenance"]["xla_setup"]["status"] == "opted_out"
-    assert on["provenance"]["xla_setup"]["status"] == "applied"
-    assert off["provenance"]["commit"] == on["provenance"]["commit"]
-    assert on["provenance"]["commit"].startswith("e2d9926")
-    text = _flat("## Performance")
-    m = re.search(r"the shortest stop's linearisation \(100 weights, nine scenarios\) "
-                  r"took ([\d.]+) s without and ([\d.]+) s with the option, but the "
-                  r"min-peak polish's \(30 weights on car 1, nine scenarios\) ([\d.]+) s "
-                  r"without and ([\d.]+) s with it, ([\d.]+)× slower", text)
-    assert m, "the SLP-option sentence changed: update this test"
-    ss = [d["problems"]["shortest-stop"]["median"]["jacobian_s"] for d in (off, on)]
-    mp = [d["problems"]["min-peak"]["median"]["jacobian_s"] for d in (off, on)]
-    assert _same(m[1], ss[0]) and _same(m[2], ss[1])
-    assert _same(m[3], mp[0]) and _same(m[4], mp[1])
-    assert mp[1] > mp[0] and _same(m[5], mp[1] / mp[0])
+    slp = ("slp_min_peak_capstan_150", "slp_min_peak_car1_30",
+           "slp_shortest_stop_capstan_150")
+    for printed, name in zip(g[20:], slp, strict=True):
+        r = w[name]
+        assert (int(g[18]), int(g[19])) == (r["loops_left_off"], r["loops_left_on"])
+        assert r["loops_left_on"] > 0 and r["value_off"] == r["value_on"], name
+        assert _same(printed, r["speedup"]), name
+        # "neither faster nor slower beyond the noise": within the 1.28x that
+        # identical sweep programs moved by between processes in the same run
+        noise = max(w["sweep_all_13_1024"]["speedup"],
+                    1 / w["sweep_stops_1024"]["speedup"])
+        assert 1 / noise <= r["speedup"] <= noise, name

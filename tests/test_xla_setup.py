@@ -66,6 +66,15 @@ def test_opt_out_leaves_xla_alone():
     assert r["warnings"] == []
 
 
+def test_an_unrecognised_opt_out_value_warns_and_counts_as_unset():
+    r = _probe(DIFFFUN_XLA_SETUP="fasle")
+    assert r["setup"]["status"] == "applied" and r["hoisted"]
+    (msg,) = r["warnings"]
+    assert "DIFFFUN_XLA_SETUP='fasle' is not recognised" in msg and "opts out" in msg
+    r = _probe(DIFFFUN_XLA_SETUP=" Yes ")
+    assert r["setup"]["status"] == "applied" and r["warnings"] == []
+
+
 def test_the_users_own_backend_options_are_kept():
     mine = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1"
     r = _probe(XLA_FLAGS=mine)
