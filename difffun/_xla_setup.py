@@ -18,11 +18,11 @@ forward run, the planner and the gradients got about 3x faster (see the README's
 Performance section for the measured figures, and ``experiments/bench_xla_setup.py``
 for the option's effect on each kind of program, measured with and without it in
 alternated processes). The threshold is chosen so that the sweep engine's chunks of
-1024 points keep XLA's default code (their loop bodies touch more than 100 kB), and
-so do the SLP's batched Jacobians' solver loops (``bench_xla_setup.py``: within the
-noise, values to the bit). A batched loop of moderate size compiled as one function
-can run slower than XLA's default (the 10 MB trial below); ``DIFFFUN_XLA_SETUP=0`` is
-there for such workloads.
+1024 points keep XLA's default code (their loop bodies touch more than 100 kB); the
+SLP's batched Jacobians keep 4 of their 7 loops and run as fast as before
+(``bench_xla_setup.py``: within the noise, values to the bit). A batched loop of
+moderate size compiled as one function can run slower than XLA's default (the 10 MB
+trial below); ``DIFFFUN_XLA_SETUP=0`` is there for such workloads.
 
 Only the CPU compiler reads this option; keys starting with ``xla_`` are not passed to
 LLVM, so the GPU backend ignores it. ``XLA_FLAGS`` is inherited by child processes, so
@@ -123,9 +123,9 @@ def _warn_unrecognised() -> None:
     from ._errors import DifffunWarning
 
     warnings.warn(
-        f"{_OPT_OUT}={value!r} is not recognised, so difffun sets its XLA option as if "
-        f"it were unset: {_OPT_OUT}=0 (or false, off, no) opts out, 1 (or true, on, "
-        "yes) or unset keeps it",
+        f"{_OPT_OUT}={value!r} is not recognised and is treated as unset: "
+        f"{_OPT_OUT}=0 (or false, off, no) opts out of difffun's XLA option, 1 (or "
+        "true, on, yes) or unset keeps it",
         DifffunWarning,
         stacklevel=4,  # the user's `import difffun` (past the import machinery)
     )

@@ -1244,11 +1244,11 @@ def test_xla_setup_figures_match_their_artefact():
         r"Single runs lose every loop: the forward run ([\d.]+)×, the planner "
         r"([\d.]+)×, the 18-parameter gradient ([\d.]+)× \(forward mode\) and "
         r"([\d.]+)× \(reverse\)\. The SLP's batched Jacobians over the nine paper "
-        r"scenarios, .*? keep their solver loops \((\d+) → (\d+) loops; their values "
-        r"agree to the bit\) and moved by ([\d.]+)× \(min-peak on the capstan, 150 "
-        r"weights\), ([\d.]+)× \(on car 1, 30 weights\) and ([\d.]+)× \(the shortest "
-        r"stop on the capstan, 150 weights\): neither faster nor slower beyond the "
-        r"noise", text)
+        r"scenarios, .*? keep most of their loops \((\d+) → (\d+) loops run kernel "
+        r"by kernel; their values agree to the bit\) and moved by ([\d.]+)× "
+        r"\(min-peak on the capstan, 150 weights\), ([\d.]+)× \(on car 1, 30 "
+        r"weights\) and ([\d.]+)× \(the shortest stop on the capstan, 150 weights\): "
+        r"neither faster nor slower beyond the noise", text)
     assert m, "the XLA-option batch paragraph changed: update this test"
     g = m.groups()
     assert int(g[0]) == doc["rounds"]
@@ -1278,7 +1278,8 @@ def test_xla_setup_figures_match_their_artefact():
     for printed, name in zip(g[20:], slp, strict=True):
         r = w[name]
         assert (int(g[18]), int(g[19])) == (r["loops_left_off"], r["loops_left_on"])
-        assert r["loops_left_on"] > 0 and r["value_off"] == r["value_on"], name
+        assert 2 * r["loops_left_on"] > r["loops_left_off"], name  # "most"
+        assert r["value_off"] == r["value_on"], name
         assert _same(printed, r["speedup"]), name
         # "neither faster nor slower beyond the noise": within the 1.28x that
         # identical sweep programs moved by between processes in the same run

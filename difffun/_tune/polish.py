@@ -97,18 +97,19 @@ def run_length(duration: float) -> float:
 #: with the smallest bounds) and at most this many rows added per round; the round
 #: after which that cap doubles every round; and the round after which every
 #: remaining candidate row is added at once. Before 2026-12-24 every candidate was
-#: added after round 8: in `difffun tune --one-law`'s min-peak run the LPs that got
-#: there had 3,000 to 4,000 active rows, of which one or two were violated, and then
-#: solved 25,000 to 41,000 rows (a 231 s LP of the run's 439 s); solved on, they
-#: converge within two more rounds.
+#: added after round 8: in `difffun tune --one-law`'s min-peak run (a trial of
+#: 2026-12-24) the LPs that got there had 3,000 to 4,000 active rows, of which one or
+#: two were violated, and then solved 25,000 to 41,000 rows (6 to 33 s a solve);
+#: solved on, they converged within two more rounds.
 _LP_FIRST_ROWS = 500
 _LP_ROUNDS = 8
 _LP_MAX_ROUNDS = 32
 #: A relaxation's simplex iterations at most this many times its rows and columns;
 #: beyond, it is solved again by HiGHS's interior-point method. In the same run one
 #: relaxation of 2,505 rows (302 columns) took HiGHS's dual simplex 295,014
-#: iterations after presolve, 207 s, where its neighbours took 1,300 to 1,900 (the
-#: interior-point method: 2.3 s, the same optimum to 3e-8, relative).
+#: iterations after presolve (207 s solved alone; in the run, its LP took 226 s of
+#: 486 s), where its neighbours took 1,300 to 1,900 (the interior-point method:
+#: 2.3 s, the same optimum to 3e-8, relative).
 _LP_ITERATIONS_PER_ROW = 5
 
 
