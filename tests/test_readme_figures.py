@@ -751,10 +751,12 @@ def test_cli_times_match_their_artefact():
     for job, cold, warm in rows:
         assert _same(cold, jobs[job]["cache_cold"]["wall_s"]), job
         assert _same(warm, jobs[job]["cache_warm"]["wall_s"]), job
-    m = re.search(r"Measured here \([\d-]+, before the XLA option above, not rerun "
-                  r"since; 2 cores, load average ([\d.]+)–([\d.]+), wall time, cache "
-                  r"off\)", text)
+    m = re.search(r"Measured here \(([\d-]+), with the XLA option above; 2 cores, "
+                  r"load average ([\d.]+)–([\d.]+), wall time, cache off\)", text)
     assert m, "the CLI load-average sentence changed: update this test"
+    prov = _artefact("bench_cli.json")["provenance"]
+    assert m[1] == prov["date"][:10] and prov["xla_setup"]["status"] == "applied"
+    low, high = m[2], m[3]
 
     def loads(node):
         if isinstance(node, dict):
@@ -769,15 +771,18 @@ def test_cli_times_match_their_artefact():
 
     every = list(loads(jobs))
     assert every, "bench_cli.json records no load average"
-    assert _same(m[1], min(every)) and _same(m[2], max(every))
+    assert _same(low, min(every)) and _same(high, max(every))
     m = re.search(r"A warm `simulate` is the import \(([\d.]+) s\) plus", text)
     assert m, "the warm-simulate sentence changed: update this test"
     assert _same(m[1], jobs["import difffun"]["wall_s"])
-    m = re.search(r"warm goals \(simulate ≤ 4 s, identify ≤ 6 s\) are met \(([\d.]+) s "
-                  r"and ([\d.]+) s in this run\)", text)
+    m = re.search(r"warm goals \(simulate ≤ 4 s, identify ≤ 6 s\), simulate's is "
+                  r"(met|not met) in this run \(([\d.]+) s\) and identify's "
+                  r"(is|is not) \(([\d.]+) s\)", text)
     assert m, "the warm-goals sentence changed: update this test"
     sim, ident = (jobs[k]["cache_warm"]["wall_s"] for k in ("simulate", "identify"))
-    assert _same(m[1], sim) and _same(m[2], ident) and sim <= 4 and ident <= 6
+    assert _same(m[2], sim) and _same(m[4], ident)
+    assert m[1] == ("met" if sim <= 4 else "not met")
+    assert m[3] == ("is" if ident <= 6 else "is not")
 
 
 def test_friction_model_table_matches_its_artefact():
