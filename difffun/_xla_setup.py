@@ -110,16 +110,21 @@ _OFF = ("0", "false", "off", "no")
 _ON = ("", "1", "true", "on", "yes")
 
 
+def _setting() -> str:
+    """``DIFFFUN_XLA_SETUP`` as compared: stripped, lower case ("" when unset)."""
+    return os.environ.get(_OPT_OUT, "").strip().lower()
+
+
 def _opted_out() -> bool:
-    return os.environ.get(_OPT_OUT, "").strip().lower() in _OFF
+    return _setting() in _OFF
 
 
 def _warn_unrecognised() -> None:
     """A ``DIFFFUN_XLA_SETUP`` value that is neither an opt-out nor an opt-in (a typo
     such as ``fasle``) is taken as unset, and said so, not silently."""
-    value = os.environ.get(_OPT_OUT, "")
-    if value.strip().lower() in _OFF + _ON:
+    if _setting() in _OFF + _ON:
         return
+    value = os.environ[_OPT_OUT]
     from ._errors import DifffunWarning
 
     warnings.warn(

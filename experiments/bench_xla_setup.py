@@ -177,7 +177,7 @@ def child() -> dict:
     for name, (jac, w) in slp_jacobians().items():
         compiled = jac.lower(w).compile()
         r = compiled(w)
-        out[name] = {"time_s": timed(lambda x: compiled(x), lambda i: w + 1e-6 * i, 3),
+        out[name] = {"time_s": timed(compiled, lambda i: w + 1e-6 * i, 3),
                      "loops_left": loops_left(compiled.as_text()),
                      "value": value(r), "points": 9}
     grads = [np.concatenate([np.ravel(x) for x in jax.tree_util.tree_leaves(

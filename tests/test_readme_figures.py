@@ -1280,14 +1280,13 @@ def test_xla_setup_figures_match_their_artefact():
         assert _same(printed, w[name]["speedup"]), name
     slp = ("slp_min_peak_capstan_150", "slp_min_peak_car1_30",
            "slp_shortest_stop_capstan_150")
+    # "neither faster nor slower beyond the noise": within the 1.28x that identical
+    # sweep programs moved by between processes in the same run
+    noise = max(w["sweep_all_13_1024"]["speedup"], 1 / w["sweep_stops_1024"]["speedup"])
     for printed, name in zip(g[20:], slp, strict=True):
         r = w[name]
         assert (int(g[18]), int(g[19])) == (r["loops_left_off"], r["loops_left_on"])
         assert 2 * r["loops_left_on"] > r["loops_left_off"], name  # "most"
         assert r["value_off"] == r["value_on"], name
         assert _same(printed, r["speedup"]), name
-        # "neither faster nor slower beyond the noise": within the 1.28x that
-        # identical sweep programs moved by between processes in the same run
-        noise = max(w["sweep_all_13_1024"]["speedup"],
-                    1 / w["sweep_stops_1024"]["speedup"])
         assert 1 / noise <= r["speedup"] <= noise, name

@@ -156,12 +156,12 @@ def _trust_lp(cost, a_ub, b_ub, w, r, n_extra):
     tol = np.minimum(1e-7, 1e-9 * (1.0 + np.abs(b_ub[cand])))
 
     def solve(rows):
-        lp = dict(A_ub=a_ub[rows], b_ub=b_ub[rows], A_eq=a_eq, b_eq=[0.0],
-                  bounds=bounds)
-        out = linprog(cost, **lp, method="highs", options={
+        problem = dict(A_ub=a_ub[rows], b_ub=b_ub[rows], A_eq=a_eq, b_eq=[0.0],
+                       bounds=bounds)
+        out = linprog(cost, **problem, method="highs", options={
             "maxiter": _LP_ITERATIONS_PER_ROW * (rows.size + cost.size)})
         if out.status == 1:  # the simplex stalled: the interior-point method
-            out = linprog(cost, **lp, method="highs-ipm")
+            out = linprog(cost, **problem, method="highs-ipm")
         return out
 
     rounds = 0
