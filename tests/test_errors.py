@@ -220,3 +220,34 @@ def test_cli_as_a_subprocess_has_no_traceback(tmp_path):
         "difffun: error: car_mass must be > 0 kg; got a value <= 0. Fix the sign or the "
         "unit of car_mass"
     )
+
+
+def test_cli_prints_difffuns_warnings_as_one_line(tmp_path, capsys, monkeypatch):
+    """A DifffunWarning raised during a command is one line on stderr, as an error is
+    (no file name, no source line); the command's result and exit code stand, and
+    other warnings keep Python's format."""
+    import importlib
+    import warnings
+
+    cli_main = importlib.import_module("difffun._cli.main")  # internal: the command
+    cmd = cli_main._cmd_simulate
+
+    def simulate_and_warn(args):
+        warnings.warn("difffun: the compiled program x is not kept", df.DifffunWarning)
+        warnings.warn("a result to read with care", df.LawNotFollowedWarning)
+        warnings.warn("not difffun's", UserWarning)
+        return cmd(args)
+
+    monkeypatch.setattr(cli_main, "_cmd_simulate", simulate_and_warn)
+    path = tmp_path / "good.toml"
+    path.write_text(GOOD)
+    with pytest.warns(UserWarning) as passed_on:  # the handler that was there
+        code, _, err = _cli(["simulate", str(path), "--out", str(tmp_path / "o")],
+                            capsys)
+    assert code == 0, err
+    assert err.strip().splitlines() == [
+        "difffun: warning: the compiled program x is not kept",
+        "difffun: warning: a result to read with care"]
+    assert [str(w.message) for w in passed_on] == ["not difffun's"]
+    assert (tmp_path / "o" / "summary.json").exists()
+    assert warnings.showwarning is not simulate_and_warn  # restored after the run

@@ -19,7 +19,13 @@ import numpy as np
 
 from .._engine import programs
 from .._engine.solution import COLUMN_UNITS
-from .._errors import DifffunError, DifffunInputError, is_check_failure, one_line
+from .._errors import (
+    DifffunError,
+    DifffunInputError,
+    DifffunWarning,
+    is_check_failure,
+    one_line,
+)
 from .._identify.identify import WINDOW, identify
 from .._identify.logs import parse_noise, read_log, synthetic_log
 from .._io import OutputSet, pyarrow_parquet, table_format
@@ -397,6 +403,29 @@ def _enable_cache(args) -> None:
         programs.use_folder(os.path.join(folder, "programs"))
 
 
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Print difffun's own warnings as the CLI prints its errors: one line on stderr,
+    ``difffun: warning: ...``, without Python's file and source line. Other
+    warnings keep Python's format; the filters (``-W``, ``PYTHONWARNINGS``) still
+    decide which are shown. (The warnings of ``import difffun`` itself come before
+    this and keep Python's format.)"""
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if not issubclass(category, DifffunWarning):
+            return shown(message, category, filename, lineno, file, line)
+        text = one_line(message if isinstance(message, Warning)
+                        else category(message)).removeprefix("difffun: ")
+        print(f"difffun: warning: {text}", file=sys.stderr if file is None else file)
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = shown
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``difffun`` command; returns the exit code.
 
@@ -412,10 +441,11 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help()
             return 2
         _enable_cache(args)
-        if args.quiet:
-            with contextlib.redirect_stdout(io.StringIO()):
-                return int(args.func(args) or 0)
-        return int(args.func(args) or 0)
+        with _one_line_warnings():
+            if args.quiet:
+                with contextlib.redirect_stdout(io.StringIO()):
+                    return int(args.func(args) or 0)
+            return int(args.func(args) or 0)
     except _UsageError as e:
         print(str(e), file=sys.stderr)
         return 2
