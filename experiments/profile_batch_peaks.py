@@ -104,8 +104,15 @@ def _child(variant: str) -> dict:
                         tot[ev.name] += ev.duration_ns
                         cnt[ev.name] += 1
         runs = 3 * devices
+        # Kernels of the step loop run once per iteration (about mean_steps times per
+        # run); the rest (the set-up and, for all13, the refinement) once or twice.
+        in_loop = {k for k in tot if cnt[k] / runs >= 0.5 * steps}
         out["kernels"][name] = {
             "sum_ms_per_run_and_device": sum(tot.values()) / runs / 1e6,
+            "in_loop_ms_per_run_and_device":
+                sum(tot[k] for k in in_loop) / runs / 1e6,
+            "outside_loop_ms_per_run_and_device":
+                sum(v for k, v in tot.items() if k not in in_loop) / runs / 1e6,
             "kernels_per_run_and_device": sum(cnt.values()) / runs,
             "top": [{"kernel": kname, "ms": v / runs / 1e6, "calls": cnt[kname] // runs}
                     for kname, v in tot.most_common(8)],
@@ -137,7 +144,11 @@ def main() -> None:
         print(f"{v}: {rate[v]:,.0f} sims/s vs stop {rate['stop']:,.0f}"
               f" = {r['ratio_to_stop']:.3f}x; kernels"
               f" {mine['sum_ms_per_run_and_device']:.1f} ms vs"
-              f" {ref['sum_ms_per_run_and_device']:.1f} ms per run and device;"
+              f" {ref['sum_ms_per_run_and_device']:.1f} ms per run and device"
+              f" (in the step loop {mine['in_loop_ms_per_run_and_device']:.1f} vs"
+              f" {ref['in_loop_ms_per_run_and_device']:.1f}, outside it"
+              f" {mine['outside_loop_ms_per_run_and_device']:.1f} vs"
+              f" {ref['outside_loop_ms_per_run_and_device']:.1f});"
               f" costliest {mine['top'][0]['kernel']} {mine['top'][0]['ms']:.1f} ms",
               flush=True)
     write_artefact(args.out, {
