@@ -58,17 +58,26 @@ every 5 ms with the limits tightened by 0.3% (``--capstan-dt-save``,
 from feasible, and needs more iterations: with the residual limit (runs of
 2026-12-17, each converged to within 0.02 mm per ten steps except the first), T =
 10.5 s, 90 iterations: 13.008 m (still shortening); T = 10 s, 120 iterations:
-13.0004 m (13.0005 m with the limits tightened by 0.2% instead of 0.3%); T = 9.5 s, 130 iterations: 12.956 m
-(the comfort limits hold after 86 iterations, the residual limit after 90, and the
-rest shortens the stop); the runs at 10.5 and 10 s are in
-``experiments/results/tune_deceleration_trials.json``. Imposing the law
+13.0004 m (13.0005 m with the limits tightened by 0.2% instead of 0.3%); T = 9.5 s,
+130 iterations: 12.956 m (the comfort limits hold after 86 iterations, the residual
+limit after 90, and the rest shortens the stop); the runs at 10.5 and 10 s are in
+``experiments/results/tune_deceleration_trials.json``, the one at 9.5 s in
+``tune_deceleration_before_lp_retry.json``. With the LP routine of 2026-12-24 (a
+stalled simplex solved again by the interior-point method, the doubling cap of
+constraint generation) the same start and settings end at 13.014 m (the comfort
+limits from iteration 60): the LPs' solutions differ from the first iteration on
+where an LP has several optima, and the trust region halved early; the CLI's warm
+starts from 12 s (``difffun tune --problem shortest-stop``) give 12.998 m. Imposing
+the law
 on car 1 fixes car 1's jerk but hands car 2 the capstan's jerk; on the capstan both
 cars are shaped through their wires, and the fine weights let the law cancel the ring
 of the start.
 
 Method, part 5: the minimax SLP (``df.polish_min_peak``) on the capstan, from part 4's
-law stretched in time to 14 s (``--capstan-one-law-duration``). Trials
-(``experiments/results/tune_deceleration_trials.json``): from 12.5 s, 0.3135 m/s² on
+law stretched in time to 14 s (``--capstan-one-law-duration``): 0.3217 m/s² from the
+13.014 m law of 2026-12-24, 0.3127 from the 12.956 m law of 2026-12-17. Trials of
+2026-12-17 (``experiments/results/tune_deceleration_trials.json``): from 12.5 s,
+0.3135 m/s² on
 the 10.5 s law and on the 10 s law; from 14 s, 0.3127 on both and on the 9.5 s law;
 the 9.5 s law from 12 s 0.3161, from 16 s (a 21.8 m start) no feasible point.
 

@@ -244,17 +244,20 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     fine.append(doc["one_law"]["tuned_worst_1ms_rtol1e-9"])
     for got, f in zip(m.groups(), fine, strict=True):
         assert _same(got, f["peak_car_acceleration"]), got
-    m = re.search(r"residuals \(the one law's ([\d.]+) mm instead of ([\d.]+); "
-                  r"case A's ([\d.]+) mm instead of ([\d.]+)\): .*? between two of "
-                  r"them the one law's peak is ([\d.]+)% higher", text)
+    m = re.search(r"with the same stops and residuals \(the one law's ([\d.]+) mm "
+                  r"instead of ([\d.]+)\): .*? between two of them the one law's peak "
+                  r"is ([\d.]+)% higher", text)
     assert m, "the 1 ms residual sentence changed: update this test"
-    one, a = doc["one_law"], doc["per_case"]["A"]
+    one = doc["one_law"]
     fine_key = "tuned_worst_1ms_rtol1e-9"
     assert _same(m[1], one[fine_key]["residual"], 1e-3)
     assert _same(m[2], one["tuned_worst"]["residual"], 1e-3)
-    assert _same(m[3], a[fine_key]["residual"], 1e-3)
-    assert _same(m[4], a["tuned_worst"]["residual"], 1e-3)
-    assert _same(m[5], 100 * (one[fine_key]["peak_car_acceleration"]
+    # "the same stops and residuals" for the others, at the table's precision
+    for c in "ABC":
+        f, w = doc["per_case"][c][fine_key], doc["per_case"][c]["tuned_worst"]
+        assert f"{f['stop_distance']:.3f}" == f"{w['stop_distance']:.3f}", c
+        assert f"{1e3 * f['residual']:.2f}" == f"{1e3 * w['residual']:.2f}", c
+    assert _same(m[3], 100 * (one[fine_key]["peak_car_acceleration"]
                               / one["tuned_worst"]["peak_car_acceleration"] - 1))
     rows = re.findall(
         r"^\| (car 1|the capstan) \(`--parts (\d)`\) \| (\d+) \| \*\*([\d.]+) m\*\* \| "
@@ -284,9 +287,10 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     stop = cap["tuned_worst"]["stop_distance"]
     met = stop <= 13.0 and cap["fine_check"]["stop_distance"] <= 13.0
     m = re.search(r"goal is ≤ 13\.0 m: \*\*(not met|met), ([\d.]+) m\*\* "
+                  r"(?:by this part )?"
                   r"\(([\d.]+) m, ([\d.]+) mm (over|under), at T = ([\d.]+) s: the "
-                  r"SLP's last accepted step is its (\d+)th of (\d+); the (\d+) after "
-                  r"it were rejected", text)
+                  r"SLP's last accepted step is its (\d+)(?:st|nd|rd|th) of (\d+); the "
+                  r"(\d+) after it were rejected", text)
     assert m, "the capstan stop's sentence changed: update this test"
     assert (m[1] == "met") == met and (m[5] == "under") == (stop <= 13.0)
     assert m[2] == f"{stop:.3f}" and _same(m[3], stop)
@@ -314,6 +318,48 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     assert m, "the car-1 stop sentence changed: update this test"
     assert _same(m[1], an["car1_stop_distance_max"]) and _same(m[2], an["law_duration_s"])
     assert _same(m[2], doc["shortest_stop"]["stop_duration_s"])
+
+
+def test_the_study_run_before_the_lp_retry_matches_its_artefact():
+    """The run of 2026-12-17 (before the interior-point retry and the doubling cap of
+    the SLP's LP), whose figures the Tuning section quotes beside today's run."""
+    old = _artefact("tune_deceleration_before_lp_retry.json")
+    new = _artefact("tune_deceleration.json")
+    assert old["provenance"]["date"].startswith("2026-12-17")
+    text = _flat("## Tuning")
+    m = re.search(r"the run of 2026-12-17 before it took (\d+), (\d+), (\d+) and (\d+) "
+                  r"s for these four rows and ([\d,]+) s for the six parts", text)
+    assert m, "the earlier run's wall times changed: update this test"
+    rows = [old["per_case"][c] for c in "ABC"] + [old["one_law"]]
+    for got, r in zip(m.groups()[:4], rows, strict=True):
+        assert _same(got, r["wall_time_s"])
+    parts = ([old["per_case"][c] for c in "ABC"]
+             + [old[k] for k in ("one_law", "shortest_stop", "shortest_stop_capstan",
+                                 "one_law_capstan", "one_law_capstan_refit")])
+    assert abs(int(m[5].replace(",", "")) - sum(p["wall_time_s"] for p in parts)) < 10
+    m = re.search(r"from that one the same SLP reached ([\d.]+) m/s² \(in (\d+) s\)",
+                  text)
+    assert m, "the earlier part 5 sentence changed: update this test"
+    assert _same(m[1], old["one_law_capstan"]["tuned_worst"]["peak_car_acceleration"])
+    assert _same(m[2], old["one_law_capstan"]["wall_time_s"])
+    m = re.search(r"doubling cap, reached ([\d.]+) m from the same start in (\d+) s .*? "
+                  r"after the first \(rejected in both\) this run's trust region halved at step "
+                  r"(\d+) instead of step (\d+),"
+                  r" .*? The (\d+) mm between the two", text)
+    assert m, "the earlier part 4 sentence changed: update this test"
+    o, n = old["shortest_stop_capstan"], new["shortest_stop_capstan"]
+    assert _same(m[1], o["tuned_worst"]["stop_distance"])
+    assert _same(m[2], o["wall_time_s"])
+    assert o["slp_runs"][0]["start_distance"] == pytest.approx(
+        n["slp_runs"][0]["start_distance"], rel=1e-9)
+
+    def first_rejected(cap):
+        return next(h["iteration"] for h in cap["slp_runs"][0]["history"][2:]
+                    if not h["accepted"])
+
+    assert (int(m[3]), int(m[4])) == (first_rejected(n), first_rejected(o))
+    gap = n["tuned_worst"]["stop_distance"] - o["tuned_worst"]["stop_distance"]
+    assert _same(m[5], gap, 1e-3)
 
 
 def test_shortest_stop_mechanism_matches_its_artefact():
