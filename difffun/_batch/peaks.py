@@ -201,19 +201,26 @@ class StepPeaks:
     def fresh(self, lane, fresh, t, y, f, S):
         """The signals at a step's start after a breakpoint (the right limit; ``f``
         the FSAL derivative evaluated there), elsewhere the carried ones."""
-        sig = self.signals(lane, t, y, f)
-        return tuple(
-            jnp.where(fresh, a, b) for a, b in zip(sig, S["signals"], strict=True))
+        return jax.tree_util.tree_map(functools.partial(jnp.where, fresh),
+                                      self.signals(lane, t, y, f), S["signals"])
 
     def signals(self, lane, t, y, f):
         """The motion signals the peaks read at (t, y) and their exact rates along the
         flow ``f`` (/s): one JVP of ``drive.motion`` in the direction (1, f), which
-        gives the jerks as the accelerations' rates, as the observer does."""
+        gives the jerks as the accelerations' rates, as the observer does. Two tuples
+        (values, rates), one entry per signal, and the estimates of
+        :meth:`step_peaks` per signal, only those an operand reads: stacked into
+        arrays, the loop's costliest kernels were concatenations of these signals'
+        formulas, and all 13 metrics ran at 0.211x the stop-only rate against
+        0.249x unstacked (means of four alternated trial runs each of
+        ``experiments/profile_batch_peaks.py --child all13``, 2026-12-24), although
+        unstacked the loop runs more kernels (about 500 an iteration instead of
+        400)."""
 
         def values(tt, yy):
             fields = motion_fields(lane.drive.motion(
                 tt, jnp.stack(yy), lane.p, lane.st, lane.v0))
-            return jnp.stack([fields[n] for n in self.signal_names])
+            return tuple(fields[n] for n in self.signal_names)
 
         return jax.jvp(values, (t, tuple(y)), (jnp.ones_like(t), tuple(f)))
 
@@ -235,8 +242,13 @@ class StepPeaks:
         h = t1 - t0
         end = _end_time(lane)
         theta_end = _window_start(end, t0, h)
-        est = {after: step_estimates(s0, d0, s1, d1, h, theta_end if after else 0.0)
-               for after in sorted({v[2] for v in self.spec.values()})}
+        est = {}  # per (signal, after the law's end): only the estimates read
+
+        def estimates(ji, ai):
+            if (ji, ai) not in est:
+                est[ji, ai] = step_estimates(s0[ji], d0[ji], s1[ji], d1[ji], h,
+                                             theta_end if ai else 0.0)
+            return est[ji, ai]
         # Per operand, its signal's entries by static indices (slices, not a gather:
         # under vmap a gather by index arrays was the loop's costliest kernel,
         # profile_batch_peaks.json of 2026-12-17; in trial runs of 2026-12-24, not
@@ -246,7 +258,7 @@ class StepPeaks:
         guesses, thetas, ends = [], [], []
         for i in range(j.size):
             ji, ri, ki, ai = int(j[i]), int(rate[i]), int(kind[i]), bool(after[i])
-            hi, th_hi, lo, th_lo = (x[ji] for x in est[ai][ri])
+            hi, th_hi, lo, th_lo = estimates(ji, ai)[ri]
             e0, e1 = (d0 if ri else s0)[ji], (d1 if ri else s1)[ji]
             if ki == 0:  # |s|
                 guess = jnp.maximum(hi, -lo)
