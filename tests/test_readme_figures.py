@@ -514,10 +514,12 @@ def test_throughput_figures_match_their_artefacts():
     assert _same_int(m[6], doc["dispatch_1024"]["per_device"]["sims_per_s"])
     assert _same_int(m[7], doc["dispatch_1024"]["spmd"]["sims_per_s"])
     disp = doc["dispatch_1024"]
-    m = re.search(r"on 2 CPU devices, 1024 points of the forward stop, ([\d,]+) "
-                  r"against ([\d,]+) sims/s \(`bench_batch\.py`, same run\) and (\w+) "
-                  r"executable instead of (\w+)\.", text)
+    m = re.search(r"1024 points of the forward stop, ([\d,]+) against ([\d,]+) sims/s "
+                  r"\(`bench_batch\.py`, same run, whose rounds of the two overlap\) "
+                  r"and (\w+) executable instead of (\w+)\.", text)
     assert m, "the spmd bullet changed: update this test"
+    a, b = (disp[k]["sims_per_s_all_rounds"] for k in ("spmd", "per_device"))
+    assert min(a) <= max(b) and min(b) <= max(a)  # "within the noise"
     assert _same_int(m[1], disp["spmd"]["sims_per_s"])
     assert _same_int(m[2], disp["per_device"]["sims_per_s"])
     assert {"one": 1}.get(m[3]) == disp["spmd"]["executables"]
@@ -933,8 +935,8 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
         assert _same_int(rate, row["sims_per_s"]), label
         assert _same(ratio, row["ratio_to_stop_distances"]), label
     m = re.search(r"costs ([\d.]+)× the integration's time instead of ([\d.]+)× .*? "
-                  r"not met: (\d+)%; .*? compiles in ([\d.]+) s instead of ([\d.]+) s "
-                  r"\((\d+) executables\)", flat)
+                  r"not met: (\d+)%\), and the program compiles in ([\d.]+) s instead "
+                  r"of ([\d.]+) s \((\d+) executables", flat)
     assert m, "the cost sentence changed: update this test"
     assert _same(m[1], 1 / rows["all_13_steps"]["ratio_to_stop_distances"] - 1)
     assert _same(m[2], 1 / rows["all_13_sampled_10ms"]["ratio_to_stop_distances"] - 1)
@@ -1216,15 +1218,11 @@ def test_sincos_before_and_after_figures_match_their_artefacts():
     # The run before difffun's own sine and cosine, and the one-run before/after.
     before = _artefact("bench_batch_before_sincos.json")
     text = _flat("## Sweeps at scale")
-    m = re.search(r"\(`experiments/results/bench_batch_before_sincos\.json`\), "
-                  r"measured ([\d,]+), ([\d,]+), ([\d,]+) and ([\d,]+) sims/s, "
-                  r"([\d.]+)× for all 13\.", text)
+    m = re.search(r"the ratio fell \(([\d.]+)× for all 13 the run before, "
+                  r"`bench_batch_before_sincos\.json`\)", text)
     assert m, "the before-sincos sentence changed: update this test"
     rows = before["metrics_cost"]["rows"]
-    keys = ("stop_distances", "one_peak", "all_13_steps", "all_13_sampled_10ms")
-    for printed, key in zip(m.groups()[:4], keys, strict=True):
-        assert _same_int(printed, rows[key]["sims_per_s"]), key
-    assert _same(m[5], rows["all_13_steps"]["ratio_to_stop_distances"])
+    assert _same(m[1], rows["all_13_steps"]["ratio_to_stop_distances"])
     m = re.search(r"The run before, the same day with XLA's sine and cosine in the "
                   r"cycloidal law, measured ([\d,]+) sims/s adaptive and ([\d,]+) for "
                   r"`vmap\(simulate\)`; its peers ran slower then, SciPy's loop "
@@ -1263,18 +1261,42 @@ def test_sincos_before_and_after_figures_match_their_artefacts():
         assert _same(printed, ns[key]), key
 
 
-def test_sincos_peer_speeds_match_their_artefacts():
-    before, now = (_artefact(f) for f in ("bench_batch_before_sincos.json",
-                                          "bench_batch.json"))
-    m = re.search(r"in the second, SciPy's RK45 loop ran ([\d.]+)× and CasADi's `map` "
-                  r"over 1024 points ([\d.]+)× faster\)", _flat("## Sweeps at scale"))
-    assert m, "the peers' speed sentence changed: update this test"
-    key = ("scipy", "forward_RK45_loop")
-    assert _same(m[1], now[key[0]][key[1]]["sims_per_s"]
-                 / before[key[0]][key[1]]["sims_per_s"])
-    key = ("casadi", "forward_map_1024_threads_2")
-    assert _same(m[2], now[key[0]][key[1]]["sims_per_s"]
-                 / before[key[0]][key[1]]["sims_per_s"])
+def test_the_stacked_signals_run_and_the_profile_match_their_artefacts():
+    """The bench_batch run before the signals were carried unstacked (dcb6959), and
+    the kernel profile that says what limits issue 14.1, as the README quotes them."""
+    old = _artefact("bench_batch_stacked_signals.json")
+    assert old["provenance"]["commit"].startswith("dcb6959")
+    text = _flat("## Sweeps at scale")
+    m = re.search(r"at 2026-12-24 15:22 and dcb6959: ([\d,]+) sims/s for the stop "
+                  r"distances, ([\d.]+)× for all 13 with the signals stacked", text)
+    assert m, "the stacked-signals sentence changed: update this test"
+    assert old["provenance"]["date"].startswith("2026-12-24T15:22")
+    rows = old["metrics_cost"]["rows"]
+    assert _same_int(m[1], rows["stop_distances"]["sims_per_s"])
+    assert _same(m[2], rows["all_13_steps"]["ratio_to_stop_distances"])
+    m = re.search(r"The run at dcb6959, before the signals were carried unstacked, "
+                  r"measured ([\d,]+) sims/s adaptive, ([\d,]+) for the stop distances "
+                  r"alone, and its peers ([\d.]+) and ([\d,]+) sims/s", text)
+    assert m, "the dcb6959 throughput sentence changed: update this test"
+    assert _same_int(m[1], old["batches"]["forward"]["1024"]["sweep"]["sims_per_s"])
+    assert _same_int(m[2], rows["stop_distances"]["sims_per_s"])
+    assert _same_int(m[3], old["scipy"]["forward_RK45_loop"]["sims_per_s"])
+    assert _same_int(m[4], old["casadi"]["forward_map_1024_threads_2"]["sims_per_s"])
+    prof = _artefact("profile_batch_peaks.json")["variants"]
+    m = re.search(r"alone, without the estimates, the kept steps and the refinement, "
+                  r"run at ([\d.]+)× the stop-only rate; all 13 at ([\d.]+)×; the step "
+                  r"loop's kernels take ([\d.]+) ms a run and device against the "
+                  r"stop-only loop's ([\d.]+) ms, the kernels outside it \(the "
+                  r"refinement and the set-up\) ([\d.]+) ms against ([\d.]+) ms", text)
+    assert m, "the profile sentence changed: update this test"
+    floor, full = prof["all13_no_refinement"], prof["all13"]
+    assert _same(m[1], floor["ratio_to_stop"]) and floor["ratio_to_stop"] < 0.5
+    assert _same(m[2], full["ratio_to_stop"])
+    k = full["kernels"]
+    assert _same(m[3], k["all13"]["in_loop_ms_per_run_and_device"])
+    assert _same(m[4], k["stop"]["in_loop_ms_per_run_and_device"])
+    assert _same(m[5], k["all13"]["outside_loop_ms_per_run_and_device"])
+    assert _same(m[6], k["stop"]["outside_loop_ms_per_run_and_device"])
 
 
 def test_xla_setup_figures_match_their_artefact():

@@ -21,10 +21,13 @@ of the step either side and the vertex of the parabola through those three. Ever
 value is the signal at a point of the dense output (as a sample is), so a peak is
 never above the supremum along it. Measured (``experiments/bench_batch.py``): at
 rtol 1e-10, where only the estimators differ, at least 4.6x closer to 1 ms sampling
-than 10 ms sampling; all 13 metrics at 0.22x the stop-distance-only throughput (10 ms
-sampling: 0.05x; bench_batch.json of 2026-12-24, with difffun's own sine and cosine
-in the cycloidal law, which sped the integration up 2x and the metrics less; 0.29x
-and 0.06x the run before, with XLA's). Where it goes (one device, 1024 points, each
+than 10 ms sampling; all 13 metrics at 0.24x the stop-distance-only throughput (10 ms
+sampling: 0.05x; bench_batch.json of 2026-12-24 at 8e518be; 0.22x at dcb6959, with
+the signals stacked, bench_batch_stacked_signals.json; 0.29x and 0.06x before
+difffun's own sine and cosine in the cycloidal law, which sped the integration up 2x
+and the metrics less). The floor of this design: the signals and their rates at every
+step end alone, without the estimates, the kept steps and the refinement, 0.48x
+(profile_batch_peaks.json of 2026-12-24). Where it went (one device, 1024 points, each
 addition measured in its own process, 2026-12-16): the carried state alone 0.84x,
 with ``drive.motion`` at every step end 0.56x, with its JVP 0.45x, with the
 estimates and kept steps 0.41x, with the refinement 0.25-0.30x.
