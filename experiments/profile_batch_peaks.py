@@ -105,7 +105,8 @@ def _child(variant: str) -> dict:
                         cnt[ev.name] += 1
         runs = 3 * devices
         # Kernels of the step loop run once per iteration (about mean_steps times per
-        # run); the rest (the set-up and, for all13, the refinement) once or twice.
+        # run); the rest run less often: the set-up, for all13 the refinement, and the
+        # kernels of a rarely taken branch inside the loop (a breakpoint's refresh).
         in_loop = {k for k in tot if cnt[k] / runs >= 0.5 * steps}
         out["kernels"][name] = {
             "sum_ms_per_run_and_device": sum(tot.values()) / runs / 1e6,

@@ -62,12 +62,12 @@ from feasible, and needs more iterations: with the residual limit (runs of
 130 iterations: 12.956 m (the comfort limits hold after 86 iterations, the residual
 limit after 90, and the rest shortens the stop); the runs at 10.5 and 10 s are in
 ``experiments/results/tune_deceleration_trials.json``, the one at 9.5 s in
-``tune_deceleration_before_lp_retry.json``. With the LP routine of 2026-12-24 (a
-stalled simplex solved again by the interior-point method, the doubling cap of
-constraint generation) the same start and settings end at 13.014 m (the comfort
-limits from iteration 60): the LPs' solutions differ from the first iteration on
-where an LP has several optima, and the trust region halved early; the CLI's warm
-starts from 12 s (``difffun tune --problem shortest-stop``) give 12.998 m. Imposing
+``tune_deceleration_before_lp_retry.json`` (at 369222f, before the SLP's
+constraint generation, vertex rows and Jacobian reuse, the XLA option and the LP
+routine of 2026-12-24). Rerun on 2026-12-24 the same start and settings end at
+13.014 m (the comfort limits from iteration 60; the trust region halved at iteration
+5 instead of 64); which change moved it is not measured. The CLI's warm starts from
+12 s (``difffun tune --problem shortest-stop``) gave 12.998 m. Imposing
 the law
 on car 1 fixes car 1's jerk but hands car 2 the capstan's jerk; on the capstan both
 cars are shaped through their wires, and the fine weights let the law cancel the ring

@@ -242,12 +242,23 @@ def test_cli_prints_difffuns_warnings_as_one_line(tmp_path, capsys, monkeypatch)
     path = tmp_path / "good.toml"
     path.write_text(GOOD)
     with pytest.warns(UserWarning) as passed_on:  # the handler that was there
+        handler = warnings.showwarning
         code, _, err = _cli(["simulate", str(path), "--out", str(tmp_path / "o")],
                             capsys)
+        assert warnings.showwarning is handler  # restored after the command
     assert code == 0, err
     assert err.strip().splitlines() == [
         "difffun: warning: the compiled program x is not kept",
         "difffun: warning: a result to read with care"]
     assert [str(w.message) for w in passed_on] == ["not difffun's"]
     assert (tmp_path / "o" / "summary.json").exists()
-    assert warnings.showwarning is not simulate_and_warn  # restored after the run
+    # -W error: the warning stops the command, one line, exit 1, nothing written
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", df.DifffunWarning)
+        code, _, err = _cli(["simulate", str(path), "--out", str(tmp_path / "o2")],
+                            capsys)
+    assert code == 1
+    assert err.strip().splitlines() == [
+        "difffun: error: the compiled program x is not kept (a warning, made an error "
+        "by -W or PYTHONWARNINGS)"]
+    assert not (tmp_path / "o2").exists()

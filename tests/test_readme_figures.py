@@ -321,45 +321,65 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
 
 
 def test_the_study_run_before_the_lp_retry_matches_its_artefact():
-    """The run of 2026-12-17 (before the interior-point retry and the doubling cap of
-    the SLP's LP), whose figures the Tuning section quotes beside today's run."""
+    """The parts of 2026-12-17 (at four commits; parts 4 and 5 at 369222f, before the
+    SLP's constraint generation, vertex rows, Jacobian reuse, the XLA option and the
+    LP retry), whose figures the Tuning section quotes beside today's run."""
     old = _artefact("tune_deceleration_before_lp_retry.json")
     new = _artefact("tune_deceleration.json")
     assert old["provenance"]["date"].startswith("2026-12-17")
     text = _flat("## Tuning")
-    m = re.search(r"the run of 2026-12-17 before it took (\d+), (\d+), (\d+) and (\d+) "
-                  r"s for these four rows and ([\d,]+) s for the six parts", text)
-    assert m, "the earlier run's wall times changed: update this test"
-    rows = [old["per_case"][c] for c in "ABC"] + [old["one_law"]]
-    for got, r in zip(m.groups()[:4], rows, strict=True):
+
+    def parts(doc):
+        return ([doc["per_case"][c] for c in "ABC"]
+                + [doc[k] for k in ("one_law", "shortest_stop", "shortest_stop_capstan",
+                                    "one_law_capstan", "one_law_capstan_refit")])
+
+    m = re.search(r"all six parts in one run at one commit, .*? the six parts' times "
+                  r"add up to (\d+) s\. The parts of 2026-12-17 before it, run at "
+                  r"(\w+) commits \(parts 4 and 5 beside another study on the same 2 "
+                  r"cores\), "
+                  r"took (\d+), (\d+), (\d+) and (\d+) s for these four rows and "
+                  r"([\d,]+) s for the six parts", text)
+    assert m, "the two runs' wall times changed: update this test"
+    assert len({r["commit"] for r in new["runs"].values()}) == 1
+    assert abs(int(m[1]) - sum(p["wall_time_s"] for p in parts(new))) < 1
+    assert _WORDS.get(m[2]) == len({r["commit"] for r in old["runs"].values()})
+    for got, r in zip(m.groups()[2:6], parts(old)[:4], strict=True):
         assert _same(got, r["wall_time_s"])
-    parts = ([old["per_case"][c] for c in "ABC"]
-             + [old[k] for k in ("one_law", "shortest_stop", "shortest_stop_capstan",
-                                 "one_law_capstan", "one_law_capstan_refit")])
-    assert abs(int(m[5].replace(",", "")) - sum(p["wall_time_s"] for p in parts)) < 10
-    m = re.search(r"from that one the same SLP reached ([\d.]+) m/s² \(in (\d+) s\)",
-                  text)
+    total_old = sum(p["wall_time_s"] for p in parts(old))
+    assert abs(int(m[7].replace(",", "")) - total_old) < 1
+    m = re.search(r"from that one the SLP of that day \(([0-9a-f]{7})\) reached "
+                  r"([\d.]+) m/s² \(in (\d+) s, beside another study\)", text)
     assert m, "the earlier part 5 sentence changed: update this test"
-    assert _same(m[1], old["one_law_capstan"]["tuned_worst"]["peak_car_acceleration"])
-    assert _same(m[2], old["one_law_capstan"]["wall_time_s"])
-    m = re.search(r"doubling cap, reached ([\d.]+) m from the same start in (\d+) s .*? "
-                  r"after the first \(rejected in both\) this run's trust region halved at step "
-                  r"(\d+) instead of step (\d+),"
-                  r" .*? The (\d+) mm between the two", text)
+    assert old["runs"]["5"]["commit"].startswith(m[1])
+    assert _same(m[2], old["one_law_capstan"]["tuned_worst"]["peak_car_acceleration"])
+    assert _same(m[3], old["one_law_capstan"]["wall_time_s"])
+    m = re.search(r"The run of 2026-12-17 reached ([\d.]+) m from the same start in "
+                  r"(\d+) s \(`experiments/results/"
+                  r"tune_deceleration_before_lp_retry\.json`\), at ([0-9a-f]{7}): .*? "
+                  r"The two runs' stops agree within ([\d.e-]+) m "
+                  r"for (\w+) steps and part at the (\w+); after the first step "
+                  r"\(rejected in both\) this run's trust region halved at step (\d+) "
+                  r"instead of step (\d+) .*? set the (\d+) mm between the two is not "
+                  r"measured", text)
     assert m, "the earlier part 4 sentence changed: update this test"
     o, n = old["shortest_stop_capstan"], new["shortest_stop_capstan"]
     assert _same(m[1], o["tuned_worst"]["stop_distance"])
-    assert _same(m[2], o["wall_time_s"])
-    assert o["slp_runs"][0]["start_distance"] == pytest.approx(
-        n["slp_runs"][0]["start_distance"], rel=1e-9)
+    assert _same(m[2], o["wall_time_s"]) and old["runs"]["4"]["commit"].startswith(m[3])
+    ho, hn = o["slp_runs"][0]["history"], n["slp_runs"][0]["history"]
+    agree = _WORDS.get(m[5])
+    assert {"fourth": 4}.get(m[6]) == agree + 1
+    gaps = [abs(a["distance"] - b["distance"])
+            for a, b in zip(ho[:agree + 2], hn[:agree + 2], strict=True)]
+    assert max(gaps[:agree + 1]) < float(m[4]) < gaps[agree + 1]
 
-    def first_rejected(cap):
-        return next(h["iteration"] for h in cap["slp_runs"][0]["history"][2:]
-                    if not h["accepted"])
+    def first_rejected(h):
+        return next(x["iteration"] for x in h[2:] if not x["accepted"])
 
-    assert (int(m[3]), int(m[4])) == (first_rejected(n), first_rejected(o))
+    assert not ho[1]["accepted"] and not hn[1]["accepted"]
+    assert (int(m[7]), int(m[8])) == (first_rejected(hn), first_rejected(ho))
     gap = n["tuned_worst"]["stop_distance"] - o["tuned_worst"]["stop_distance"]
-    assert _same(m[5], gap, 1e-3)
+    assert _same(m[9], gap, 1e-3)
 
 
 def test_shortest_stop_mechanism_matches_its_artefact():
@@ -416,8 +436,8 @@ def test_drive_table_and_findings_match_their_artefact():
     assert float(m[2]) == float(f"{bal['rho_6']:.1e}")
     m = re.search(r"worst speed error is ([\d.]+)% \(A\), ([\d.]+)% \(B\) and ([\d.]+)% "
                   r"\(C\), and the car peak accelerations differ from the ideal law's "
-                  r"by ([\d.]+)% in A \(car 2\) and ([\d.]+)% in B and C \(the largest "
-                  r"differences\)", text)
+                  r"by ([\d.]+)% in A \(car 2\), ([\d.]+)% in B and ([\d.]+)% in C "
+                  r"\(the largest differences\)", text)
     assert m, "the PI sentence changed: update this test"
     for got, case in zip(m.groups()[:3], "ABC", strict=True):
         assert _same(got, doc["pi"][case]["speed_error"], 1e-2), case
@@ -427,7 +447,7 @@ def test_drive_table_and_findings_match_their_artefact():
                    for v in load.values())
 
     assert _same(m[4], spread("A"), 1e-2)
-    assert _same(m[5], max(spread("B"), spread("C")), 1e-2)
+    assert _same(m[5], spread("B"), 1e-2) and _same(m[6], spread("C"), 1e-2)
     sc = doc["energy"]["tuned"]["scenarios"]
     m = re.search(r"car 1 stops within ([\d.]+) cm of the target \(18 m\) in all six, and "
                   r"the lowest wire tension is ([\d.]+) kN\. The worst peak car "
@@ -515,15 +535,21 @@ def test_throughput_figures_match_their_artefacts():
     assert _same_int(m[7], doc["dispatch_1024"]["spmd"]["sims_per_s"])
     disp = doc["dispatch_1024"]
     m = re.search(r"1024 points of the forward stop, ([\d,]+) against ([\d,]+) sims/s "
-                  r"\(`bench_batch\.py`, same run, whose rounds of the two overlap\) "
-                  r"and (\w+) executable instead of (\w+)\.", text)
+                  r"with `per_device` \(`bench_batch\.py`; (slower|faster) in each of "
+                  r"the (\w+) interleaved rounds\), where the run at dcb6959 measured "
+                  r"([\d,]+) against ([\d,]+); one executable instead of (\w+)\.", text)
     assert m, "the spmd bullet changed: update this test"
     a, b = (disp[k]["sims_per_s_all_rounds"] for k in ("spmd", "per_device"))
-    assert min(a) <= max(b) and min(b) <= max(a)  # "within the noise"
+    assert _WORDS.get(m[4]) == len(a) == len(b)
+    sign = {"slower": -1, "faster": 1}[m[3]]
+    assert all(sign * (x - y) > 0 for x, y in zip(a, b, strict=True))
+    before = _artefact("bench_batch_stacked_signals.json")["dispatch_1024"]
+    assert _same_int(m[5], before["spmd"]["sims_per_s"])
+    assert _same_int(m[6], before["per_device"]["sims_per_s"])
+    assert disp["spmd"]["executables"] == 1
+    assert _WORDS.get(m[7]) == disp["per_device"]["executables"]
     assert _same_int(m[1], disp["spmd"]["sims_per_s"])
     assert _same_int(m[2], disp["per_device"]["sims_per_s"])
-    assert {"one": 1}.get(m[3]) == disp["spmd"]["executables"]
-    assert _WORDS.get(m[4]) == disp["per_device"]["executables"]
     m = re.search(r"measured, on 2 CPU devices \([\d-]+, load average ([\d.]+) at its "
                   r"start; artefact", text)
     assert m, "the bench_batch load-average sentence changed: update this test"
@@ -877,9 +903,22 @@ def test_friction_model_table_matches_its_artefact():
     m = re.search(r"regular jerk ([\d.]+) / ([\d.]+) / ([\d.]+) m/s³", text)
     for got, key in zip(m.groups(), ("tanh_0.005", "tanh_0.01", "tanh_0.02"), strict=True):
         assert _same(got, doc["one_law"][key]["peak_jerk"])
-    m = re.search(r"for case A, with v_ε = 0\.02 \(([\d.]+) m/s²\)", text)
+    m = re.search(r"with v_ε = 0\.02, for case A \(([\d.]+) m/s²\) and the one law "
+                  r"\(([\d.]+) m/s²\): .*? case A: ([\d.]+) / ([\d.]+) / ([\d.]+) "
+                  r"m/s³\)",
+                  text)
     assert m, "the v_ε = 0.02 sentence changed: update this test"
     assert _same(m[1], doc["A"]["tanh_0.02"]["peak_acceleration"])
+    assert _same(m[2], doc["one_law"]["tanh_0.02"]["peak_acceleration"])
+    for got, key in zip(m.groups()[2:], ("tanh_0.005", "tanh_0.01", "tanh_0.02"),
+                        strict=True):
+        assert _same(got, doc["A"][key]["peak_jerk"])
+    # the peaks that "do not depend on the friction model": the others, every model
+    for law, r in doc.items():
+        moved = {k for k in r if f"{r[k]['peak_acceleration']:.3f}"
+                 != f"{r['tanh_0.01']['peak_acceleration']:.3f}"}
+        allowed = {"one_law": {"tanh_0.005", "tanh_0.02"}, "A": {"tanh_0.02"}}
+        assert moved <= allowed.get(law, set()), (law, moved)
     m = re.search(r"residual oscillation ([\d.]+) mm for case B and the shortest "
                   r"stop\), .*? at most ([\d.]+) m/s² \(a reversal", text)
     assert m, "the stick–slip residual sentence changed: update this test"
@@ -967,12 +1006,11 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
     doc = _artefact("tune_deceleration.json")
     cap, run = doc["shortest_stop_capstan"], doc["runs"]["4"]
     text = _flat("## Scenario files and the CLI")
-    m = re.search(r"The tuning study's capstan law \(([\d.]+) m\) was the library "
+    m = re.search(r"The tuning study's capstan law \(([\d.]+) m\) is the library "
                   r"call of `difffun tune --problem shortest-stop --one-law "
                   r"--coefficients (\d+) --stop-durations ([\d.]+) --polish (\d+) "
-                  r"--sample-interval ([\d.]+) --guard ([\d.]+)` before the SLP saw "
-                  r"the peaks between its samples \(the study's run of it took (\d+) s "
-                  r"here", text)
+                  r"--sample-interval ([\d.]+) --guard ([\d.]+)` \(the study's run of "
+                  r"it took (\d+) s here", text)
     assert m, "the CLI spelling of the study's capstan law changed: update this test"
     assert _same(m[1], cap["tuned_worst"]["stop_distance"])
     assert int(m[2]) == run["coefficients"] == cap["coefficients"]
@@ -1218,12 +1256,16 @@ def test_sincos_before_and_after_figures_match_their_artefacts():
     # The run before difffun's own sine and cosine, and the one-run before/after.
     before = _artefact("bench_batch_before_sincos.json")
     text = _flat("## Sweeps at scale")
-    m = re.search(r"the ratio fell \(([\d.]+)× for all 13 the run before, "
-                  r"`bench_batch_before_sincos\.json`\)", text)
+    m = re.search(r"the ratio fell \(all 13: ([\d.]+)× at 27cc34f, "
+                  r"`bench_batch_before_sincos\.json`; ([\d.]+)× at dcb6959, "
+                  r"`bench_batch_stacked_signals\.json`\)", text)
     assert m, "the before-sincos sentence changed: update this test"
+    assert before["provenance"]["commit"].startswith("27cc34f")
     rows = before["metrics_cost"]["rows"]
     assert _same(m[1], rows["all_13_steps"]["ratio_to_stop_distances"])
-    m = re.search(r"The run before, the same day with XLA's sine and cosine in the "
+    stacked = _artefact("bench_batch_stacked_signals.json")["metrics_cost"]["rows"]
+    assert _same(m[2], stacked["all_13_steps"]["ratio_to_stop_distances"])
+    m = re.search(r"The run at 27cc34f, the same day with XLA's sine and cosine in the "
                   r"cycloidal law, measured ([\d,]+) sims/s adaptive and ([\d,]+) for "
                   r"`vmap\(simulate\)`; its peers ran slower then, SciPy's loop "
                   r"([\d.]+) and CasADi's `map` ([\d,]+) sims/s", text)
@@ -1267,8 +1309,9 @@ def test_the_stacked_signals_run_and_the_profile_match_their_artefacts():
     old = _artefact("bench_batch_stacked_signals.json")
     assert old["provenance"]["commit"].startswith("dcb6959")
     text = _flat("## Sweeps at scale")
-    m = re.search(r"at 2026-12-24 15:22 and dcb6959: ([\d,]+) sims/s for the stop "
-                  r"distances, ([\d.]+)× for all 13 with the signals stacked", text)
+    m = re.search(r"The run at 2026-12-24 15:22 and dcb6959 measured ([\d,]+) sims/s "
+                  r"for the stop distances, ([\d.]+)× for all 13 with the signals "
+                  r"stacked", text)
     assert m, "the stacked-signals sentence changed: update this test"
     assert old["provenance"]["date"].startswith("2026-12-24T15:22")
     rows = old["metrics_cost"]["rows"]
@@ -1286,8 +1329,9 @@ def test_the_stacked_signals_run_and_the_profile_match_their_artefacts():
     m = re.search(r"alone, without the estimates, the kept steps and the refinement, "
                   r"run at ([\d.]+)× the stop-only rate; all 13 at ([\d.]+)×; the step "
                   r"loop's kernels take ([\d.]+) ms a run and device against the "
-                  r"stop-only loop's ([\d.]+) ms, the kernels outside it \(the "
-                  r"refinement and the set-up\) ([\d.]+) ms against ([\d.]+) ms", text)
+                  r"stop-only loop's ([\d.]+) ms, the kernels run less often than "
+                  r"every step \(the refinement, the set-up, a rarely taken branch\) "
+                  r"([\d.]+) ms against ([\d.]+) ms", text)
     assert m, "the profile sentence changed: update this test"
     floor, full = prof["all13_no_refinement"], prof["all13"]
     assert _same(m[1], floor["ratio_to_stop"]) and floor["ratio_to_stop"] < 0.5

@@ -38,7 +38,7 @@ exactly as :func:`difffun.metrics` of a run with that ``dt_save``:
   model equation is written here. Peaks along the steps (``peaks.py``): the loop
   carries each operand's running maximum at the step ends and the step where its
   interior extremum is estimated highest, which is evaluated exactly after the loop
-  (all 13 metrics at 0.22x the stop-distance-only throughput instead of 0.05x, and
+  (all 13 metrics at 0.24x the stop-distance-only throughput instead of 0.05x, and
   at rtol 1e-10 at least 4.6x closer to 1 ms sampling than 10 ms sampling is; it
   compiles about twice as long). With ``dt_save``, per step it writes the
   interpolant at the sample times into a small per-point buffer; after the loop the

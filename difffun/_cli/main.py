@@ -417,7 +417,11 @@ def _one_line_warnings():
             return shown(message, category, filename, lineno, file, line)
         text = one_line(message if isinstance(message, Warning)
                         else category(message)).removeprefix("difffun: ")
-        print(f"difffun: warning: {text}", file=sys.stderr if file is None else file)
+        try:
+            print(f"difffun: warning: {text}",
+                  file=sys.stderr if file is None else file)
+        except OSError:  # stderr gone: dropped, as Python's own handler does
+            pass
 
     warnings.showwarning = show
     try:
@@ -430,8 +434,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``difffun`` command; returns the exit code.
 
     0: done; 1: done with a result that needs attention (e.g. a fit that did not
-    converge) or an unexpected internal error (one line; ``--debug`` for the
-    traceback); 2: bad input, nothing written; 130: interrupted.
+    converge), a warning of difffun's made an error (``-W error``), or an unexpected
+    internal error (one line; ``--debug`` for the traceback); 2: bad input, nothing
+    written; 130: interrupted.
     """
     args = None
     try:
@@ -460,6 +465,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("difffun: interrupted", file=sys.stderr)
         return 130
+    except DifffunWarning as e:  # a warning made an error (-W error): stops the command
+        text = one_line(e).removeprefix("difffun: ")
+        print(f"difffun: error: {text} (a warning, made an error by -W or "
+              "PYTHONWARNINGS)", file=sys.stderr)
+        return 1
     except Exception as e:  # noqa: BLE001 - anything else: one line, exit 1
         return _internal(e, args)
 
