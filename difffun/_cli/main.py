@@ -403,6 +403,12 @@ def _enable_cache(args) -> None:
         programs.use_folder(os.path.join(folder, "programs"))
 
 
+def _warning_text(w: Warning) -> str:
+    """A warning of difffun's as the CLI prints it: its first line, without a leading
+    ``difffun: `` (the CLI adds its own)."""
+    return one_line(w).removeprefix("difffun: ")
+
+
 @contextlib.contextmanager
 def _one_line_warnings():
     """Print difffun's own warnings as the CLI prints its errors: one line on stderr,
@@ -415,8 +421,8 @@ def _one_line_warnings():
     def show(message, category, filename, lineno, file=None, line=None):
         if not issubclass(category, DifffunWarning):
             return shown(message, category, filename, lineno, file, line)
-        text = one_line(message if isinstance(message, Warning)
-                        else category(message)).removeprefix("difffun: ")
+        text = _warning_text(message if isinstance(message, Warning)
+                             else category(message))
         try:
             print(f"difffun: warning: {text}",
                   file=sys.stderr if file is None else file)
@@ -466,8 +472,7 @@ def main(argv: list[str] | None = None) -> int:
         print("difffun: interrupted", file=sys.stderr)
         return 130
     except DifffunWarning as e:  # a warning made an error (-W error): stops the command
-        text = one_line(e).removeprefix("difffun: ")
-        print(f"difffun: error: {text} (a warning, made an error by -W or "
+        print(f"difffun: error: {_warning_text(e)} (a warning, made an error by -W or "
               "PYTHONWARNINGS)", file=sys.stderr)
         return 1
     except Exception as e:  # noqa: BLE001 - anything else: one line, exit 1

@@ -363,6 +363,7 @@ class _Run:
 
 def _run_problem(args, scen) -> _Run:
     """Call the library for the chosen problem (no decisions of its own)."""
+    progress = False if args.quiet else None  # the bars: unless -q, on a terminal
     if args.problem == "shortest-stop":
         res = shortest_stop(scen, on=args.on, coefficients=args.coefficients,
                             durations=args.stop_durations, iterations=args.polish,
@@ -371,7 +372,7 @@ def _run_problem(args, scen) -> _Run:
                             max_residual=args.max_residual,
                             dt_save=args.sample_interval, guard=args.guard,
                             warm_start=args.warm_start,
-                            progress=False if args.quiet else None)
+                            progress=progress)
         h = [r for r in res.history if r["accepted"]]  # the iterates, not the trials
         return _Run(res.law, res.feasible, f"SLP at T = {res.duration:g} s", {
             "step": [r["iteration"] for r in h],
@@ -381,7 +382,7 @@ def _run_problem(args, scen) -> _Run:
         res = lowest_peak(scen, coefficients=args.coefficients,
                           iterations=args.polish, max_distance=args.max_distance,
                           min_tension=args.min_tension, max_residual=args.max_residual,
-                          progress=False if args.quiet else None)
+                          progress=progress)
         h = [r for r in res.history if r["accepted"]]
         return _Run(res.law, res.feasible,
                     "SLP stages of " + ", ".join(map(str, args.coefficients))
@@ -395,5 +396,5 @@ def _run_problem(args, scen) -> _Run:
                     min_tension=args.min_tension, max_residual=args.max_residual,
                     design=args.design, coefficients=args.coefficients,
                     steps=args.steps, learning_rate=args.learning_rate,
-                    polish=args.polish, progress=False if args.quiet else None)
+                    polish=args.polish, progress=progress)
     return _Run(run.law, run.feasible, run.chosen, run.result.history)
