@@ -11,15 +11,13 @@ imposed on car 1 through the paper's planner; metrics over the whole 24 s run.
    ≤ 1 m/s³, tensions ≥ 5 kN and residual oscillation ≤ 5 mm in all nine scenarios
    (the residual limit since 2026-12-17).
 4. The same with the law imposed on the capstan instead of car 1.
-5. Problem 2 (one law for all nine) with the law imposed on the capstan: the minimax
-   SLP (``df.polish_min_peak(on="capstan")``) from part 4's law stretched to
-   T = 14 s (``--capstan-one-law-duration``; the start stops beyond 18 m, so the SLP
-   starts infeasible), the residual limit tightened by ``--capstan-residual-guard``
-   for the SLP so that the 1 ms check holds.
-6. Part 5's law with more freedom: its deceleration refitted by
-   ``--refit-coefficients`` B-spline weights (300; ``df.fit_free_form_stop``, same
-   duration and stop distance) and the same minimax SLP again
-   (``--refit-polish`` iterations), residual guard as part 5's.
+5. Problem 2 (one law for all nine) with the law imposed on the capstan.
+
+Parts 3, 4 and 5 are library calls with their defaults, the runs of the CLI:
+``df.shortest_stop(on="car1")`` (``difffun tune --problem shortest-stop --on car1
+--one-law``), ``df.shortest_stop(on="capstan")`` (``difffun tune --problem
+shortest-stop --one-law``) and ``df.lowest_peak()`` (``difffun tune --one-law``).
+Parts 1 and 2 are ``df.tune_stop`` (``difffun tune --on car1``).
 
 Method, parts 1 and 2: a forward-only search over a small family of designed
 deceleration shapes (a fast start, optionally ZV-shaped at a wire-span frequency and
@@ -50,43 +48,29 @@ T = 12 and 13 s; the shortest feasible result is kept. The LP minimises the wors
 stop of both cars in all nine scenarios (linearised), and a point that meets the true
 limits but not the LP's margins is asked only to get no worse there.
 
-Method, part 4: the same SLP with the law on the capstan's rim (``on="capstan"``), a
-3.5 s ramp-in and 8.5 s ramp-down start stretched to T = 9.5 s, 150 weights
-(``--capstan-coefficients``), 130 SLP iterations (``--capstan-iterations``), on samples
-every 5 ms with the limits tightened by 0.3% (``--capstan-dt-save``,
-``--capstan-guard``; part 3: 10 ms and 1%). A shorter T starts shorter and further
-from feasible, and needs more iterations: with the residual limit (runs of
-2026-12-17, each converged to within 0.02 mm per ten steps except the first), T =
-10.5 s, 90 iterations: 13.008 m (still shortening); T = 10 s, 120 iterations:
-13.0004 m (13.0005 m with the limits tightened by 0.2% instead of 0.3%); T = 9.5 s,
-130 iterations: 12.956 m (the comfort limits hold after 86 iterations, the residual
-limit after 90, and the rest shortens the stop); the runs at 10.5 and 10 s are in
-``experiments/results/tune_deceleration_trials.json``, the one at 9.5 s in
-``tune_deceleration_before_lp_retry.json`` (at 369222f, before the SLP's
-constraint generation, vertex rows and Jacobian reuse, the XLA option and the LP
-routine of 2026-12-24). Rerun on 2026-12-24 the same start and settings end at
-13.014 m (the comfort limits from iteration 60; the trust region halved at iteration
-5 instead of 64); which change moved it is not measured. The CLI's warm starts from
-12 s (``difffun tune --problem shortest-stop``) gave 12.998 m. Imposing
-the law
-on car 1 fixes car 1's jerk but hands car 2 the capstan's jerk; on the capstan both
-cars are shaped through their wires, and the fine weights let the law cancel the ring
-of the start.
+Method, part 4: the same SLP with the law on the capstan's rim (``on="capstan"``),
+``shortest_stop``'s defaults there: a 3.5 s ramp-in and 8.5 s ramp-down start, 150
+weights, T = 12 s and then 11, 10 and 9.5 s, each warm-started from the law of the
+one before (cut to its duration and refitted), 30 SLP iterations at each, the
+acceleration, jerk and residual limits tightened by 0.3%. Until 2026-12-24 this part
+ran one fixed T = 9.5 s from the start shape, 130 iterations on 5 ms samples: 12.956 m
+on 2026-12-17 (at 369222f, ``tune_deceleration_before_lp_retry.json``) and 13.014 m on
+2026-12-24 (at c1d8a4e, ``tune_deceleration_fixed_T.json``); trials at 10.5 and 10 s
+are in ``tune_deceleration_trials.json``. Imposing the law on car 1 fixes car 1's
+jerk but hands car 2 the capstan's jerk; on the capstan both cars are shaped through
+their wires, and the fine weights let the law cancel the ring of the start.
 
-Method, part 5: the minimax SLP (``df.polish_min_peak``) on the capstan, from part 4's
-law stretched in time to 14 s (``--capstan-one-law-duration``): 0.3217 m/s² from the
-13.014 m law of 2026-12-24, 0.3127 from the 12.956 m law of 2026-12-17. Trials of
-2026-12-17 (``experiments/results/tune_deceleration_trials.json``): from 12.5 s,
-0.3135 m/s² on
-the 10.5 s law and on the 10 s law; from 14 s, 0.3127 on both and on the 9.5 s law;
-the 9.5 s law from 12 s 0.3161, from 16 s (a 21.8 m start) no feasible point.
+Method, part 5 (``df.lowest_peak``): the start shape ``tail_shape(3, 5, 6, 2)`` at
+14 s (a 19.0 m stop, beyond the limit), then the minimax SLP in two stages, 30
+iterations on 150 weights and 15 on the result refitted by 300, the residual limit
+tightened by 1%. Until 2026-12-24 the study ran these two stages by hand from part
+4's law stretched to 14 s (its parts 5 and 6; the runs are kept in the artefacts
+named above).
 
 Every figure is measured by simulation at a 10 ms grid (and checked at 1 ms).
 
 Parts 1-2 use 30 coefficients (``--coefficients``), part 3 uses 20
-(``--comfort-coefficients``). Parts 1-2 are ``df.tune_stop`` (the pipeline of
-``difffun tune``), part 3 is ``df.shortest_stop`` (``difffun tune --problem
-shortest-stop``); the LPs use SciPy's HiGHS (SciPy comes with jax).
+(``--comfort-coefficients``); the LPs use SciPy's HiGHS (SciPy comes with jax).
 
 Usage: python experiments/tune_deceleration.py [--parts 1,2,3,4,5] [--cases ABC]
        [--steps N] [--coefficients N] [--slp-polish N] [--out DIR]
@@ -106,6 +90,7 @@ import numpy as np
 
 import difffun as df
 from difffun import run_batch, stack_scenarios, write_json
+from difffun._tune.polish import _STOP_DEFAULTS
 from difffun.plotting import plot_before_after, plot_convergence
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -145,40 +130,31 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=60, help="gradient steps after the design")
     ap.add_argument("--coefficients", type=int, default=30,
                     help="B-spline coefficients of the laws of parts 1-2")
-    ap.add_argument("--comfort-coefficients", type=int, default=20,
-                    help="B-spline coefficients of the law of part 3")
+    ap.add_argument("--comfort-coefficients", type=int, default=None,
+                    help="part 3: B-spline weights of the car-1 law (default: "
+                         "shortest_stop's on car 1, 20)")
     ap.add_argument("--learning-rate", type=float, default=0.01)
     ap.add_argument("--out", default=os.path.join("results", "tune_study"),
                     help="folder of the figures and the full study.json")
     ap.add_argument("--artefact", default=os.path.join("experiments", "results",
                                                        "tune_deceleration.json"),
                     help="the committed result JSON (with provenance) the README quotes")
-    ap.add_argument("--parts", default="1,2,3,4,5,6")
-    ap.add_argument("--stop-durations", type=float, nargs="+", default=[12.0, 13.0],
-                    help="part 3: the fixed law durations T (s) the SLP is run at")
-    ap.add_argument("--slp-iterations", type=int, default=40)
-    ap.add_argument("--capstan-coefficients", type=int, default=150,
-                    help="part 4: B-spline coefficients of the capstan law")
-    ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=[9.5],
-                    help="part 4: the fixed law durations T (s) the SLP is run at")
-    ap.add_argument("--capstan-iterations", type=int, default=130,
-                    help="part 4: SLP iterations at each duration (part 3: "
-                         "--slp-iterations)")
-    ap.add_argument("--capstan-polish", type=int, default=40,
-                    help="part 5: minimax SLP iterations of the capstan law")
-    ap.add_argument("--capstan-one-law-duration", type=float, default=14.0,
-                    help="part 5: part 4's law stretched in time to this duration, s")
-    ap.add_argument("--capstan-residual-guard", type=float, default=0.01,
-                    help="part 5: the SLP's tightening of the 5 mm residual limit")
-    ap.add_argument("--capstan-dt-save", type=float, default=0.005,
-                    help="part 4: the SLP's sample interval, s (part 3: 10 ms)")
-    ap.add_argument("--capstan-guard", type=float, default=0.003,
-                    help="part 4: the SLP's tightening of the acceleration, jerk and "
-                         "residual limits, a fraction (part 3: 0.01)")
-    ap.add_argument("--refit-coefficients", type=int, default=300,
-                    help="part 6: B-spline weights part 5's law is refitted by")
-    ap.add_argument("--refit-polish", type=int, default=30,
-                    help="part 6: minimax SLP iterations of the refitted law")
+    ap.add_argument("--parts", default="1,2,3,4,5")
+    ap.add_argument("--stop-durations", type=float, nargs="+", default=None,
+                    help="part 3: the law durations T (s) the SLP is run at, each from "
+                         "the start shape (default: shortest_stop's on car 1, 12 13)")
+    ap.add_argument("--slp-iterations", type=int, default=None,
+                    help="part 3: SLP iterations at each duration (default: "
+                         "shortest_stop's on car 1, 40)")
+    ap.add_argument("--capstan-coefficients", type=int, default=None,
+                    help="part 4: B-spline weights of the capstan law (default: "
+                         "shortest_stop's on the capstan, 150)")
+    ap.add_argument("--capstan-stop-durations", type=float, nargs="+", default=None,
+                    help="part 4: the law durations T (s), each warm-started from the "
+                         "one before (default: shortest_stop's, 12 11 10 9.5)")
+    ap.add_argument("--capstan-iterations", type=int, default=None,
+                    help="part 4: SLP iterations at each duration (default: "
+                         "shortest_stop's on the capstan, 30)")
     ap.add_argument("--cases", default="ABC", help="part 1: the cases, e.g. C or ABC")
     ap.add_argument("--slp-polish", type=int, default=15,
                     help="minimax SLP iterations after the gradient tuning (parts 1-2)")
@@ -189,7 +165,7 @@ def main(argv=None) -> int:
     study = {"steps": args.steps, "coefficients": n, "learning_rate": args.learning_rate,
              "law": "free_form_stop", "per_case": {}, "one_law": None, "shortest_stop": None}
     path = os.path.join(args.out, "study.json")
-    if parts != {1, 2, 3, 4, 5, 6} and os.path.exists(args.artefact):  # keep the others
+    if parts != {1, 2, 3, 4, 5} and os.path.exists(args.artefact):  # keep the others
         import json
 
         with open(args.artefact) as f:
@@ -201,7 +177,7 @@ def main(argv=None) -> int:
     here = provenance()
     for p in parts:
         study["runs"][str(p)] = {"steps": args.steps, "learning_rate": args.learning_rate,
-                                 "coefficients": args.comfort_coefficients if p == 3 else n,
+                                 "coefficients": n,
                                  "slp_polish": args.slp_polish,
                                  "commit": here["commit"], "date": here["date"]}
     def per_case_w(w):
@@ -261,24 +237,29 @@ def main(argv=None) -> int:
                                   title="case A, 150 passengers: paper's law vs tuned")
     if 2 in parts:
         study["one_law"], _, _ = min_peak("ABC", "one law")
-    def shortest(on, coefficients, durations, iterations, **slp):
-        """Part 3 (law on car 1) or 4 (law on the capstan): df.shortest_stop at each
-        duration, the shortest feasible kept."""
+    def shortest(on, **slp):
+        """Parts 3 (law on car 1) and 4 (on the capstan): ``df.shortest_stop`` with
+        the library's defaults for the place (``difffun tune --problem shortest-stop``
+        runs the same), unless the study's options set them. Without warm starts each
+        duration is its own run, called one at a time to keep each one's result;
+        with them (the capstan's default) one call runs them all in turn."""
         scen = scenarios("ABC")
+        given = {k: v for k, v in slp.items() if v is not None}
+        T_all = given.pop("durations", None) or _STOP_DEFAULTS[on]["durations"]
+        warm = _STOP_DEFAULTS[on]["warm_start"]
         t0 = time.perf_counter()
         runs = []
-        for T in durations:
-            res3 = df.shortest_stop(scen, on=on, coefficients=coefficients,
-                                    durations=(T,), iterations=iterations,
-                                    **slp)
+        for Ts in ([tuple(T_all)] if warm else [(T,) for T in T_all]):
+            res3 = df.shortest_stop(scen, on=on, durations=Ts, **given)
             last = [h for h in res3.history if h["accepted"]][-1]
-            runs.append({"law": res3.law, "start_law": res3.start, "T": T,
-                         "distance": res3.value,
+            runs.append({"law": res3.law, "start_law": res3.start, "T": res3.duration,
+                         "durations": list(Ts), "distance": res3.value,
                          "start_distance": float(res3.start.distance),
                          "feasible": res3.feasible, "violation": last["violation"],
                          "history": res3.history})
-            print(f"  SLP on {on}, T = {T:.1f} s: start law "
-                  f"{runs[-1]['start_distance']:.3f} m -> "
+            print(f"  SLP on {on}, T = {', '.join(f'{T:g}' for T in Ts)} s"
+                  f"{' (warm starts)' if warm else ''}: kept T = {res3.duration:g} "
+                  f"s, its start {runs[-1]['start_distance']:.3f} m -> "
                   f"{'feasible' if res3.feasible else 'NOT feasible'} "
                   f"{res3.value:.3f} m", flush=True)
         wall = time.perf_counter() - t0
@@ -300,88 +281,78 @@ def main(argv=None) -> int:
               f"{1e3 * fine['residual']:.2f} mm, feasible {comfort_w(fine)}",
               flush=True)
         return {
-            "wall_time_s": wall, "feasible": ok, "method": "designed start + SLP",
-            "on": on, "coefficients": coefficients,
+            "wall_time_s": wall, "feasible": ok,
+            "method": "tail-shape start + SLP" + (", warm starts" if warm else ""),
+            "on": on, "coefficients": int(law.coefficients.shape[0]),
             "law": df.law_to_table(law, on), "stop_duration_s": pick["T"],
             "design_worst": d_w, "tuned_worst": w, "fine_check": fine,
             "fine_check_feasible": comfort_w(fine),
             "slp_runs": [{k: v for k, v in r.items() if k not in ("law", "start_law")}
                          for r in runs]}
 
-    def polish_one_law(law, on, iterations, label, method):
-        """Parts 5 and 6: the minimax SLP for all nine from ``law`` imposed ``on``,
-        its 10 ms and 1 ms / rtol 1e-9 checks."""
+    def one_law_capstan():
+        """Part 5: one law for all nine on the capstan, ``df.lowest_peak`` with its
+        defaults (``difffun tune --one-law`` runs the same): each stage's best, the
+        kept law's 10 ms and 1 ms / rtol 1e-9 checks."""
         scen = scenarios("ABC")
-        s_w, _ = worst_metrics(law, scen, on=on)
         t0 = time.perf_counter()
-        res = df.polish_min_peak(law, scen, on=on, iterations=iterations, radius=0.1,
-                                 max_residual=5e-3 * (1 - args.capstan_residual_guard))
+        res = df.lowest_peak(scen)
         wall = time.perf_counter() - t0
-        w, _ = worst_metrics(res.law, scen, on=on)
-        fine, _ = worst_metrics(res.law, scen, on=on, dt=0.001, tol=1e-9)
+        s_w, _ = worst_metrics(res.start, scen, on="capstan")
+        w, _ = worst_metrics(res.law, scen, on="capstan")
+        fine, _ = worst_metrics(res.law, scen, on="capstan", dt=0.001, tol=1e-9)
         ok, ok_fine = per_case_w(w), per_case_w(fine)
-        print(f"{label}: start {s_w['peak_car_acceleration']:.4f} -> "
+        stages = []
+        for k in sorted({h["stage"] for h in res.history}):
+            hs = [h for h in res.history if h["stage"] == k]
+            kept = [h for h in hs if h["accepted"] and h["feasible"]]
+            stages.append({"coefficients": hs[0]["coefficients"], "iterations": len(hs),
+                           "accepted": sum(h["accepted"] for h in hs),
+                           "best_feasible_peak": min(
+                               (h["peak_acceleration"] for h in kept), default=None)})
+        print(f"one law on the capstan (lowest_peak): start "
+              f"{s_w['peak_car_acceleration']:.4f} m/s^2 / "
+              f"{s_w['stop_distance']:.3f} m "
+              f"-> stages {[st['best_feasible_peak'] for st in stages]} -> "
               f"{w['peak_car_acceleration']:.4f} m/s^2, stop "
               f"{w['stop_distance']:.3f} m, min T {w['min_tension']:.0f} N, residual "
               f"{1e3 * w['residual']:.2f} mm, "
               f"feasible {ok}, {wall:.0f} s; at 1 ms / 1e-9: "
               f"{fine['peak_car_acceleration']:.4f} m/s^2, residual "
               f"{1e3 * fine['residual']:.2f} mm, feasible {ok_fine}", flush=True)
-        return {"wall_time_s": wall, "feasible": ok, "on": on,
+        return {"wall_time_s": wall, "feasible": ok, "on": "capstan",
                 "stop_duration_s": res.duration,
-                "coefficients": int(law.coefficients.shape[0]), "method": method,
-                "law": df.law_to_table(res.law, on),
+                "coefficients": int(res.law.coefficients.shape[0]),
+                "method": "tail-shape start + minimax SLP stages (df.lowest_peak)",
+                "law": df.law_to_table(res.law, "capstan"), "stages": stages,
                 "start_worst": s_w, "tuned_worst": w, "fine_check": fine,
                 "fine_check_feasible": ok_fine, "polish_history": res.history}
 
-    def one_law_capstan(start):
-        """Part 5: one law for all nine on the capstan, polished from ``start`` (part
-        4's result)."""
-        law, on = df.law_from_table(start["law"])
-        # The same shape stretched to the duration T: a FreeFormStop's distance is
-        # proportional to its duration at a given shape and speed.
-        stretch = args.capstan_one_law_duration / start["stop_duration_s"]
-        law = df.FreeFormStop(law.coefficients, float(law.distance) * stretch)
-        return polish_one_law(law, on, args.capstan_polish, "one law on the capstan",
-                              "part 4's law + minimax SLP")
-
-    def one_law_refit(start):
-        """Part 6: part 5's law refitted by more weights, then the same SLP."""
-        law, on = df.law_from_table(start["law"])
-        speed = abs(float(scenarios("ABC")[0].initial_speed))
-        t = np.linspace(0.0, float(law.end_time(speed)), 4001)
-        decel = -np.asarray(law.profile(t, speed).acceleration)
-        refit = df.fit_free_form_stop(t, np.maximum(decel, 0.0),
-                                      args.refit_coefficients, float(law.distance))
-        return polish_one_law(
-            refit, on, args.refit_polish,
-            f"one law on the capstan, refitted by {args.refit_coefficients} weights",
-            "part 5's law refitted by more weights + minimax SLP")
-
     if 3 in parts:
-        study["shortest_stop"] = shortest("car1", args.comfort_coefficients,
-                                          args.stop_durations, args.slp_iterations)
+        study["shortest_stop"] = shortest(
+            "car1", coefficients=args.comfort_coefficients,
+            durations=args.stop_durations, iterations=args.slp_iterations)
+        study["runs"]["3"].update(
+            coefficients=study["shortest_stop"]["coefficients"],
+            durations=[T for r in study["shortest_stop"]["slp_runs"]
+                       for T in r["durations"]],
+            iterations=args.slp_iterations or _STOP_DEFAULTS["car1"]["iterations"])
     if 4 in parts:
         study["shortest_stop_capstan"] = shortest(
-            "capstan", args.capstan_coefficients, args.capstan_stop_durations,
-            args.capstan_iterations, dt_save=args.capstan_dt_save,
-            guard=args.capstan_guard)
-        study["runs"]["4"].update(coefficients=args.capstan_coefficients,
-                                  dt_save=args.capstan_dt_save,
-                                  guard=args.capstan_guard,
-                                  durations=args.capstan_stop_durations,
-                                  iterations=args.capstan_iterations)
+            "capstan", coefficients=args.capstan_coefficients,
+            durations=args.capstan_stop_durations, iterations=args.capstan_iterations)
+        study["runs"]["4"].update(
+            coefficients=study["shortest_stop_capstan"]["coefficients"],
+            durations=[T for r in study["shortest_stop_capstan"]["slp_runs"]
+                       for T in r["durations"]],
+            iterations=(args.capstan_iterations
+                        or _STOP_DEFAULTS["capstan"]["iterations"]))
     if 5 in parts:
-        study["one_law_capstan"] = one_law_capstan(study["shortest_stop_capstan"])
-        study["runs"]["5"].update(coefficients=study["one_law_capstan"]["coefficients"],
-                                  slp_polish=args.capstan_polish,
-                                  duration=args.capstan_one_law_duration,
-                                  residual_guard=args.capstan_residual_guard)
-    if 6 in parts:
-        study["one_law_capstan_refit"] = one_law_refit(study["one_law_capstan"])
-        study["runs"]["6"].update(coefficients=args.refit_coefficients,
-                                  slp_polish=args.refit_polish,
-                                  residual_guard=args.capstan_residual_guard)
+        study["one_law_capstan"] = one_law_capstan()
+        study["runs"]["5"].update(coefficients=[st["coefficients"] for st in
+                                                study["one_law_capstan"]["stages"]])
+    study.pop("one_law_capstan_refit", None)  # part 6 until 2026-12-25 (now part 5)
+    study["runs"].pop("6", None)
     write_json(path, study)
     write_artefact(args.artefact, study)
     print(f"wrote {args.out} and {args.artefact}")

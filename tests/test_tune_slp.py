@@ -171,15 +171,19 @@ def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, c
         assert rc == 2 and "stand-in" in err and not out.exists()
     import inspect
 
-    lib = inspect.signature(df.shortest_stop).parameters
-    got = [(k["dt_save"], k["guard"], k["warm_start"], k["durations"],
-            k["iterations"]) for k in seen]
-    capstan = [12.0, 11.0, 10.0, 9.5]
-    dt = lib["dt_save"].default
-    assert got == [(dt, cli_tune._CAPSTAN_GUARD, True, capstan, 30),
-                   (dt, lib["guard"].default, lib["warm_start"].default,
-                    [12.0, 13.0], 40),
-                   (0.005, 0.002, False, capstan, 30)]
+    from difffun._tune.polish import _STOP_DEFAULTS
+
+    dt = inspect.signature(df.shortest_stop).parameters["dt_save"].default
+    got = [(k["dt_save"], k["guard"], k["warm_start"], tuple(k["durations"]),
+            k["iterations"], k["coefficients"]) for k in seen]
+    lib = {on: (dt, d["guard"], d["warm_start"], tuple(d["durations"]), d["iterations"],
+                d["coefficients"]) for on, d in _STOP_DEFAULTS.items()}
+    # the CLI's defaults are the library's, for each place
+    assert got == [lib["capstan"], lib["car1"],
+                   (0.005, 0.002, False, *lib["capstan"][3:])]
+    # and those are what the README and the help text say
+    assert lib == {"capstan": (0.01, 0.003, True, (12.0, 11.0, 10.0, 9.5), 30, 150),
+                   "car1": (0.01, 0.01, False, (12.0, 13.0), 40, 20)}
 
 
 @pytest.mark.parametrize("seed,first,rounds,most", [
@@ -390,8 +394,32 @@ def test_shortest_stop_warm_start_seeds_each_duration_with_the_one_before(
             np.testing.assert_array_equal(got, w)
     assert res.duration == 11.0 and res.value == 13.2  # the shortest feasible
     calls.clear()
-    df.shortest_stop(scen, on="capstan", coefficients=8, durations=(12.0, 11.0))
+    df.shortest_stop(scen, on="capstan", coefficients=8, durations=(12.0, 11.0),
+                     warm_start=False)
     assert [c[1] for c in calls] == [None, None]
+    # left out, the place's defaults: on the capstan warm starts from 12 s down to
+    # 9.5 s, 150 weights, 30 iterations, the limits tightened by 0.3%; on car 1
+    # 12 and 13 s from the start shape, 20 weights, 40 iterations, 1%
+    outcome[9.5], outcome[13.0] = (True, 13.0), (True, 13.9)
+    seen = []
+
+    def recorder(params, v0, speed, n, duration, **kw):
+        seen.append((n, duration, kw["iterations"], kw["seed"] is not None,
+                     kw["start"], kw["limits"]))
+        return stand_in(params, v0, speed, n, duration, **kw)
+
+    monkeypatch.setattr(polish, "_stop_slp", recorder)
+    assert df.shortest_stop(scen, on="capstan").value == 13.0
+    g = 1 - 0.003
+    limits = pytest.approx((0.5 * g, 1.0 * g, 5e3, 5e-3 * g), rel=1e-15)
+    assert seen == [(150, T, 30, T != 12.0, (3.5, 0.0, 8.5, 3), limits)
+                    for T in (12.0, 11.0, 10.0, 9.5)]
+    seen.clear()
+    assert df.shortest_stop(scen).value == 13.9  # 12 s is infeasible here
+    g = 1 - 0.01
+    limits = pytest.approx((0.5 * g, 1.0 * g, 5e3, 5e-3 * g), rel=1e-15)
+    assert seen == [(20, T, 40, False, (2.5, 0.5, 8.0, 3), limits)
+                    for T in (12.0, 13.0)]
 
 
 def test_lowest_peak_runs_its_stages_on_refitted_laws_and_keeps_the_best(monkeypatch):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import os
 import time
 
@@ -16,7 +17,7 @@ from .._io import OutputSet
 from .._laws import ConstantDeceleration
 from .._plant.params import CASES, paper_case
 from .._scenario import LAW_KINDS, Scenario, law_to_table, law_to_toml
-from .._tune.polish import lowest_peak, shortest_stop
+from .._tune.polish import _STOP_DEFAULTS, lowest_peak, shortest_stop
 from .._tune.stop import tune_stop
 from .._tune.tune import run_batch, stack_scenarios
 from ..plotting import plot_before_after, plot_convergence
@@ -70,7 +71,7 @@ def add_parser(sub) -> None:
                    metavar="S",
                    help="shortest-stop: the SLP's sample interval, s, in (0, 0.1]; the "
                    "run is split into equal intervals, the nearest to S (default: "
-                   "0.01; the tuning study's capstan law: 0.005)")
+                   "0.01)")
     p.add_argument("--guard", type=float, default=argparse.SUPPRESS,
                    metavar="FRACTION",
                    help="shortest-stop: the fraction in [0, 1) by which the SLP "
@@ -128,12 +129,11 @@ def _worst(metric_dicts: list[dict]) -> dict:
 #: them: an option that would be ignored is an error, not a silent no-op).
 _MIN_PEAK_ONLY = {"max_distance": 18.0, "steps": 60,
                   "learning_rate": 0.01, "design": True}
-#: The capstan's shortest-stop guard: the SLP sees the peaks between its samples
-#: (their parabolic vertices); the defaults' law's jerk peak at 1 ms / rtol 1e-9 was
-#: 0.06% above its 10 ms one (bench_slp.json, 2026-12-17). On car 1 the library's 1%.
-_CAPSTAN_GUARD = 0.003
 _SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
                   "sample_interval": 0.01, "guard": None, "warm_start": None}
+#: The library's defaults the CLI's are (shortest_stop's: _STOP_DEFAULTS, per place).
+_LOWEST_PEAK = inspect.signature(lowest_peak).parameters
+_TUNE_STOP = inspect.signature(tune_stop).parameters
 #: The options of min-peak's pipeline on car 1 (design, Adam, polish) that the
 #: capstan's SLP stages do not have.
 _CAR1_PIPELINE_ONLY = ("steps", "learning_rate", "design")
@@ -199,12 +199,19 @@ def _check_options(args) -> None:
         raise DifffunInputError(f"--on capstan tunes a free_form_stop law; got --law "
                                 f"{args.law} (add --on car1 for Adam on car 1)")
     polish_given = args.polish is not None
+    # the defaults are the library's: lowest_peak's stages on the capstan,
+    # tune_stop's pipeline on car 1, shortest_stop's per place
+    if stages:
+        sizes, steps = (_LOWEST_PEAK[k].default for k in ("coefficients", "iterations"))
+    elif shortest:
+        sizes, steps = (_STOP_DEFAULTS[args.on][k] for k in ("coefficients",
+                                                             "iterations"))
+    else:
+        sizes, steps = (_TUNE_STOP[k].default for k in ("coefficients", "polish"))
     if args.coefficients is None:
-        args.coefficients = ("150,300" if stages else 30 if not shortest
-                             else 150 if capstan else 20)
+        args.coefficients = ",".join(map(str, np.atleast_1d(sizes)))
     if args.polish is None:
-        args.polish = ("30,15" if stages else 15 if not shortest
-                       else 30 if capstan else 40)
+        args.polish = ",".join(map(str, np.atleast_1d(steps)))
     args.coefficients = _counts(args.coefficients, "--coefficients", not stages)
     args.polish = _counts(args.polish, "--polish", not stages)
     if stages and len(args.polish) == 1:  # one number: every stage's
@@ -218,13 +225,14 @@ def _check_options(args) -> None:
             f"{len(args.polish)}")
     if not stages:
         args.coefficients, args.polish = args.coefficients[0], args.polish[0]
-    if shortest:  # the per-place defaults (on car 1 the library's)
+    if shortest:  # the library's defaults for the place
+        place = _STOP_DEFAULTS[args.on]
         if args.stop_durations is None:
-            args.stop_durations = "12,11,10,9.5" if capstan else "12,13"
+            args.stop_durations = ",".join(f"{T:g}" for T in place["durations"])
         if args.guard is None:
-            args.guard = _CAPSTAN_GUARD if capstan else 0.01
+            args.guard = place["guard"]
         if args.warm_start is None:
-            args.warm_start = capstan
+            args.warm_start = place["warm_start"]
     if min(np.atleast_1d(args.polish)) < 0:
         raise DifffunInputError("--polish must be >= 0 SLP iterations")
     if shortest:

@@ -570,19 +570,32 @@ def _resampled(law, duration: float, speed: float, n: int = 6001):
     return t, a, float(np.trapezoid(t * a, t))
 
 
-#: The start shapes of :func:`shortest_stop` (ramp-in s, plateau s, ramp-down s,
-#: exponent): a law on car 1 starts faster; a law on the capstan ramps in over 3.5 s,
-#: since the capstan's start is what sets the cars ringing.
-_STOP_STARTS = {"car1": (2.5, 0.5, 8.0, 3), "capstan": (3.5, 0.0, 8.5, 3)}
+#: :func:`shortest_stop`'s defaults for each place ``on`` (``difffun tune --problem
+#: shortest-stop`` uses the same). ``start``: the start shape (ramp-in s, plateau s,
+#: ramp-down s, exponent): a law on car 1 starts faster; a law on the capstan ramps
+#: in over 3.5 s, since the capstan's start is what sets the cars ringing. On the
+#: capstan, 150 weights and warm starts from T = 12 s down to 9.5 s, with the limits
+#: tightened by 0.3%: the SLP sees the peaks between its samples (their parabolic
+#: vertices), and the law's jerk peak at 1 ms / rtol 1e-9 was 0.06% above its 10 ms
+#: one (``bench_slp.json``, 2026-12-17). On car 1, T = 12 and 13 s, each from the
+#: start shape, and 1%.
+_STOP_DEFAULTS = {
+    "car1": {"start": (2.5, 0.5, 8.0, 3), "coefficients": 20,
+             "durations": (12.0, 13.0), "iterations": 40, "guard": 0.01,
+             "warm_start": False},
+    "capstan": {"start": (3.5, 0.0, 8.5, 3), "coefficients": 150,
+                "durations": (12.0, 11.0, 10.0, 9.5), "iterations": 30,
+                "guard": 0.003, "warm_start": True},
+}
 
 
 def shortest_stop(
-    scenarios: Sequence[Scenario], *, on: str = "car1", coefficients: int = 20,
-    durations: Sequence[float] = (12.0, 13.0), iterations: int = 40,
+    scenarios: Sequence[Scenario], *, on: str = "car1", coefficients: int | None = None,
+    durations: Sequence[float] | None = None, iterations: int | None = None,
     max_acceleration: float = 0.5, max_jerk: float = 1.0, min_tension: float = 5e3,
     max_residual: float = 5e-3, margins=(0.003, 0.01, 200.0, 2e-4),
-    guard: float = 0.01, radius: float = 0.1,
-    dt_save: float = 0.01, start=None, warm_start: bool = False,
+    guard: float | None = None, radius: float = 0.1,
+    dt_save: float = 0.01, start=None, warm_start: bool | None = None,
     progress: bool | None = None,
 ) -> PolishResult:
     """The shortest comfortable stop over ``scenarios``: the least worst stop distance
@@ -624,12 +637,23 @@ def shortest_stop(
     feasible result meets the true limits when it is sampled finer and solved more
     tightly (1 ms, rtol 1e-9).
 
+    ``start``, ``coefficients``, ``durations``, ``iterations``, ``guard`` and
+    ``warm_start`` left at None take the defaults of the place ``on``: on car 1, 20
+    weights, T = 12 and 13 s each from the start shape, 40 iterations at each, a 1%
+    guard; on the capstan, 150 weights, T = 12, 11, 10 and 9.5 s with warm starts, 30
+    iterations at each, a 0.3% guard. ``difffun tune --problem shortest-stop`` runs
+    these defaults.
+
     ``progress``: a progress bar on stderr per duration, one tick per SLP iteration
     (True always, False never, None when stderr is a terminal).
     """
-    if on not in _STOP_STARTS:
+    if on not in _STOP_DEFAULTS:
         raise DifffunInputError(f"shortest_stop: on must be one of "
-                                f"{sorted(_STOP_STARTS)}; got {on!r}")
+                                f"{sorted(_STOP_DEFAULTS)}; got {on!r}")
+    given = {"start": start, "coefficients": coefficients, "durations": durations,
+             "iterations": iterations, "guard": guard, "warm_start": warm_start}
+    chosen = {k: _STOP_DEFAULTS[on][k] if v is None else v for k, v in given.items()}
+    start, coefficients, durations, iterations, guard, warm_start = chosen.values()
     if not durations or any(not T > 0 for T in durations):
         raise DifffunInputError("shortest_stop: durations must be > 0 s")
     if coefficients < 4 or iterations < 0:
@@ -644,7 +668,6 @@ def shortest_stop(
         raise DifffunInputError(f"shortest_stop: guard is a fraction in [0, 1); got "
                                 f"{guard}")
     params, v0, speed = _common_speed(scenarios)
-    start = _STOP_STARTS[on] if start is None else start
     limits = (max_acceleration * (1 - guard), max_jerk * (1 - guard), min_tension,
               max_residual * (1 - guard))
     runs = []
