@@ -131,7 +131,8 @@ def record_steps(problem: str, steps: int) -> dict:
         t0 = time.perf_counter()
         if problem == "shortest-stop":
             res = polish.shortest_stop(scen, on="capstan", coefficients=100,
-                                 durations=(12.0,), iterations=steps)
+                                       durations=(12.0,), iterations=steps,
+                                       guard=0.01)  # those defaults' guard
         else:
             law = starting_law("free_form_stop", 3.0, 18.0, 30)
             res = polish.polish_min_peak(law, scen, iterations=steps)

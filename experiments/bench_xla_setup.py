@@ -94,7 +94,8 @@ def slp_jacobians() -> dict:
     catch("slp_min_peak_car1_30", lambda: polish.polish_min_peak(
         starting_law("free_form_stop", 3.0, 18.0, 30), scen, iterations=1))
     catch("slp_shortest_stop_capstan_150", lambda: polish.shortest_stop(
-        scen, on="capstan", coefficients=150, durations=(12.0,), iterations=1))
+        scen, on="capstan", coefficients=150, durations=(12.0,), iterations=1,
+        guard=0.01))  # the guard its artefact ran with (the default until 2026-12-25)
     return got
 
 

@@ -306,6 +306,7 @@ def main(argv=None) -> int:
         for k in sorted({h["stage"] for h in res.history}):
             hs = [h for h in res.history if h["stage"] == k]
             kept = [h for h in hs if h["accepted"] and h["feasible"]]
+            # "iterations": the stage's history entries, its start's and each step's
             stages.append({"coefficients": hs[0]["coefficients"], "iterations": len(hs),
                            "accepted": sum(h["accepted"] for h in hs),
                            "best_feasible_peak": min(

@@ -143,7 +143,7 @@ def test_every_part_of_the_tuning_study_records_its_own_commit():
     # A partial run (--parts 4,5) keeps the other parts' results, computed at other
     # commits: the top-level provenance is the last run's, each part's is its own.
     doc = _artefact("tune_deceleration.json")
-    assert set(doc["runs"]) == {"1", "2", "3", "4", "5", "6"}
+    assert set(doc["runs"]) == {"1", "2", "3", "4", "5"}
     for part, run in doc["runs"].items():
         _records_its_run(run, part)
 
@@ -162,7 +162,9 @@ def test_the_capstan_trials_match_their_artefact():
                   r"(\d+)\) and (\d+) steps the same SLP stopped in ([\d.]+) m, still "
                   r"shortening \(([\d.]+) mm over its last ten steps\); at ([\d.]+) s "
                   r"\(start ([\d.]+) m, from step (\d+)\) and (\d+) steps in "
-                  r"([\d.]+) m; at ([\d.]+) s the start is ([\d.]+) m", text)
+                  r"([\d.]+) m \(`experiments/results/tune_deceleration_trials\.json`\); "
+                  r"at ([\d.]+) s the start is ([\d.]+) m "
+                  r"\(`tune_deceleration_fixed_T\.json`\)", text)
     assert m, "the capstan trials' sentence changed: update this test"
     for T, start, comfort, n, stop in (m.group(1, 2, 3, 4, 5),
                                        m.group(7, 8, 9, 10, 11)):
@@ -175,63 +177,97 @@ def test_the_capstan_trials_match_their_artefact():
         assert runs[0]["stop_distance"] > 13.0
     (first,) = [t for t in trials if t["part"] == 4 and t["T"] == float(m[1])]
     assert _same(m[6], first["last_ten_steps_shortening_m"], 1e-3)
-    kept = doc["shortest_stop_capstan"]
+    kept = _artefact("tune_deceleration_fixed_T.json")["shortest_stop_capstan"]
     assert float(m[12]) == kept["stop_duration_s"]
     assert _same(m[13], kept["slp_runs"][0]["start_distance"])
     # shorter T: shorter starts, comfort later
     assert float(m[1]) > float(m[7]) > float(m[12])
     assert float(m[2]) > float(m[8]) > float(m[13]) and int(m[3]) < int(m[9])
-    m = re.search(r"part 4's laws of T = ([\d.]+) and ([\d.]+) s it reached "
-                  r"([\d.]+) m/s² from ([\d.]+) s on both, and ([\d.]+) m/s² from "
-                  r"([\d.]+) s on both", text)
-    assert m, "the capstan one-law trials' sentence changed: update this test"
-    for value, stretch in ((m[3], m[4]), (m[5], m[6])):
-        for start in (m[1], m[2]):
-            (run,) = [t for t in trials if t["part"] == 5
-                      and t["start_law_T"] == float(start)
-                      and t["duration"] == float(stretch)]
-            assert _same(value, run["peak_car_acceleration"]), (start, stretch)
-            assert run["feasible"] and run["fine_check_feasible"], (start, stretch)
 
 
 def test_one_law_on_the_capstan_matches_its_artefact():
+    """Part 5 (df.lowest_peak's defaults): the table row, the sentence with its 1 ms
+    / rtol 1e-9 check and issue 14's verdict (≤ 0.31 m/s², met only if the 10 ms
+    result and the re-simulation both hold), each stage's steps, and the runs of
+    these stages by hand until 2026-12-24 (the fixed-T artefact)."""
     doc = _artefact("tune_deceleration.json")
-    part = doc["one_law_capstan"]
-    assert part["feasible"] and part["fine_check_feasible"] and part["on"] == "capstan"
+    part, run = doc["one_law_capstan"], doc["runs"]["5"]
+    assert part["on"] == "capstan" and part["feasible"]
+    assert [st["coefficients"] for st in part["stages"]] == run["coefficients"]
     text = _flat("## Tuning")
     m = re.search(r"\| one law, all nine, on the capstan \(`--parts 5`\) \| – \| "
-                  r"([\d.]+) m/s² \(part 4's law\) \| – \| \*\*([\d.]+) m/s²\*\* / "
+                  r"([\d.]+) m/s² \(the start shape\) \| – \| \*\*([\d.]+) m/s²\*\* / "
                   r"([\d.]+) m / ([\d.]+) kN / ([\d.]+) mm \| (\d+) s \|", text)
     assert m, "the capstan one-law row changed: update this test"
-    w = part["tuned_worst"]
+    w, f = part["tuned_worst"], part["fine_check"]
     assert _same(m[1], part["start_worst"]["peak_car_acceleration"])
     assert _same(m[2], w["peak_car_acceleration"]) and _same(m[3], w["stop_distance"])
     assert _same(m[4], w["min_tension"], 1e3) and _same(m[5], w["residual"], 1e-3)
     assert _same(m[6], part["wall_time_s"])
-    m = re.search(r"the one law reaches ([\d.]+) m/s², and ([\d.]+) m/s² with a "
-                  r"([\d.]+) mm residual at 1 ms / rtol 1e-9 \(feasible\); no jerk "
-                  r"limit in this problem \(its peak jerk is ([\d.]+) m/s³\)", text)
+    met = (part["feasible"] and part["fine_check_feasible"]
+           and max(w["peak_car_acceleration"], f["peak_car_acceleration"]) <= 0.31)
+    m = re.search(r"the one law reaches \*\*([\d.]+) m/s²\*\*, and ([\d.]+) m/s² with a "
+                  r"([\d.]+) mm residual and a ([\d.]+) m stop at 1 ms / rtol 1e-9 "
+                  r"\((feasible|infeasible)\): issue 14's goal for it \(≤ 0\.31 m/s²\) "
+                  r"is (met|not met)\. Its first stage \((\d+) weights\) reached "
+                  r"([\d.]+) m/s² in (\d+) of its (\d+) SLP steps \(its trust region "
+                  r"shrank\), the second \((\d+) weights\) ([\d.]+) m/s² in its (\d+) "
+                  r"\(the last (\d+) rejected\); no jerk limit in this problem \(its "
+                  r"peak jerk is ([\d.]+) m/s³\)", text)
     assert m, "the capstan one-law sentence changed: update this test"
-    f = part["fine_check"]
     assert _same(m[1], w["peak_car_acceleration"])
     assert _same(m[2], f["peak_car_acceleration"]) and _same(m[3], f["residual"], 1e-3)
-    assert _same(m[4], w["peak_jerk"])
-    m = re.search(r"stretched to T = ([\d.]+) s, the residual limit tightened by "
-                  r"(\d+)% for the SLP\)", text)
-    assert m, "the capstan one-law start sentence changed: update this test"
-    run = doc["runs"]["5"]
-    assert float(m[1]) == run["duration"] and round(part["stop_duration_s"], 9) == run[
-        "duration"]
-    assert int(m[2]) == round(100 * run["residual_guard"])
-    m = re.search(r"its last (\d+) steps were rejected while its trust region shrank "
-                  r"from ([\d.]+) to ([\d.]+), and it stopped after (\d+) of its (\d+) "
-                  r"steps", text)
-    assert m, "the capstan one-law stall sentence changed: update this test"
+    assert _same(m[4], f["stop_distance"])
+    assert m[5] == ("feasible" if part["fine_check_feasible"] else "infeasible")
+    assert m[6] == ("met" if met else "not met")
     h = part["polish_history"]
-    tail = h[-int(m[1]):]
-    assert not any(x["accepted"] for x in tail) and h[-int(m[1]) - 1]["accepted"]
-    assert _same(m[2], tail[0]["radius"]) and _same(m[3], tail[-1]["radius"])
-    assert int(m[4]) == h[-1]["iteration"] < int(m[5]) == run["slp_polish"]
+    import inspect
+
+    import difffun as df
+
+    planned = inspect.signature(df.lowest_peak).parameters["iterations"].default
+    for k, (n, peak, steps, of) in enumerate(((m[7], m[8], m[9], m[10]),
+                                              (m[11], m[12], m[13], None))):
+        hs = [x for x in h if x["stage"] == k]
+        assert int(n) == part["stages"][k]["coefficients"] == hs[0]["coefficients"]
+        assert _same(peak, part["stages"][k]["best_feasible_peak"])
+        assert int(steps) == hs[-1]["iteration"]
+        assert int(of or steps) == planned[k]
+    assert int(m[9]) < int(m[10])  # stopped early
+    assert _same(m[12], w["peak_car_acceleration"])  # the second stage's is kept
+    tail = [x for x in h if x["stage"] == 1][-int(m[14]):]
+    assert not any(x["accepted"] for x in tail)
+    assert [x for x in h if x["stage"] == 1][-int(m[14]) - 1]["accepted"]
+    assert _same(m[15], w["peak_jerk"])
+    # the study's part 5 is the CLI's --one-law run: the same law to the last digit
+    one = _artefact("bench_slp.json")["end_to_end"]["min_peak_defaults"]
+    assert w["peak_car_acceleration"] == pytest.approx(one["peak_acceleration"],
+                                                       rel=1e-13)
+    for k, v in one["fine_1ms_rtol1e-9"].items():
+        assert f[k] == pytest.approx(v, rel=1e-12), k
+    slp = _artefact("bench_slp.json")["end_to_end"]["defaults"]
+    cap = doc["shortest_stop_capstan"]
+    m = re.search(r"The study's part 5 is this call and reached the same law, to the "
+                  r"last digit, in (\d+) s: its part 4, the same computation as the "
+                  r"CLI's shortest stop below, took (\d+) s against the CLI's (\d+) s",
+                  text)
+    assert m, "the study's part 5 sentence changed: update this test"
+    assert _same(m[1], part["wall_time_s"]) and _same(m[2], cap["wall_time_s"])
+    assert _same(m[3], slp["wall_s"])
+    assert cap["tuned_worst"]["stop_distance"] == pytest.approx(slp["stop_distance_m"],
+                                                                rel=1e-13)
+    old = _artefact("tune_deceleration_fixed_T.json")
+    m = re.search(r"Until 2026-12-24 the study ran these two stages by hand from part "
+                  r"4's law of that day stretched to 14 s \(its parts 5 and 6 then: "
+                  r"([\d.]+) and ([\d.]+) m/s², in (\d+) and (\d+) s, at ([0-9a-f]{7}), "
+                  r"`experiments/results/tune_deceleration_fixed_T\.json`\)", text)
+    assert m, "the by-hand stages sentence changed: update this test"
+    for got, t, key in ((m[1], m[3], "one_law_capstan"),
+                        (m[2], m[4], "one_law_capstan_refit")):
+        assert _same(got, old[key]["tuned_worst"]["peak_car_acceleration"]), key
+        assert _same(t, old[key]["wall_time_s"]), key
+    assert old["runs"]["5"]["commit"].startswith(m[5])
+    assert old["runs"]["6"]["commit"].startswith(m[5])
 
 
 def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
@@ -262,8 +298,8 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     rows = re.findall(
         r"^\| (car 1|the capstan) \(`--parts (\d)`\) \| (\d+) \| \*\*([\d.]+) m\*\* \| "
         r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) kN / ([\d.]+) mm \| ([\d.]+) m, "
-        r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) mm \| (\d+) s \(T = ([\d ands.]+) s\) "
-        r"\|$", _section("## Tuning"), flags=re.M)
+        r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) mm \| (\d+) s \(T = ([\d ands.,]+) "
+        r"s(?:, warm starts)?\) \|$", _section("## Tuning"), flags=re.M)
     assert [r[0] for r in rows] == ["car 1", "the capstan"], rows
     for (on, part, n, stop, acc, jerk, tmin, res, f_stop, f_acc, f_jerk, f_res, wall,
          durs), key in zip(rows, ("shortest_stop", "shortest_stop_capstan"), strict=True):
@@ -279,40 +315,36 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
         # the residual limit of the problem (5 mm) holds, sampled and at 1 ms
         assert _same(res, w["residual"], 1e-3) and _same(f_res, f["residual"], 1e-3)
         assert w["residual"] <= 5e-3 and f["residual"] <= 5e-3, key
-        tried = [float(x) for x in re.findall(r"[\d.]+", durs)]
-        assert tried == [r["T"] for r in s["slp_runs"]]
+        tried = [float(x) for x in re.findall(r"\d+(?:\.\d+)?", durs)]
+        assert tried == [T for r in s["slp_runs"] for T in r["durations"]]
+        assert tried == doc["runs"][part]["durations"]
     # The goal's verdict follows the artefact: the sampled stop and its 1 ms / rtol
     # 1e-9 re-simulation both within 13.0 m, or "not met".
     cap = doc["shortest_stop_capstan"]
     stop = cap["tuned_worst"]["stop_distance"]
     met = stop <= 13.0 and cap["fine_check"]["stop_distance"] <= 13.0
-    m = re.search(r"goal is ≤ 13\.0 m: \*\*(not met|met), ([\d.]+) m\*\* "
-                  r"(?:by this part )?"
-                  r"\(([\d.]+) m, ([\d.]+) mm (over|under), at T = ([\d.]+) s: the "
-                  r"SLP's last accepted step is its (\d+)(?:st|nd|rd|th) of (\d+); the "
-                  r"(\d+) after it were rejected", text)
+    m = re.search(r"goal is ≤ 13\.0 m: \*\*(not met|met), ([\d.]+) m\*\* by this part "
+                  r"\(([\d.]+) m, ([\d.]+) mm (over|under), at T = ([\d.]+) s, the last "
+                  r"of the (\w+) durations, each warm-started from the one before: at "
+                  r"([\d.]+) s (\d+) of its (\d+) SLP steps were kept, the last one its "
+                  r"(\d+)(?:st|nd|rd|th), the comfort limits held from step (\d+) on and "
+                  r"the residual limit at every kept step, and its last ten steps "
+                  r"shortened the stop by ([\d.]+) mm", text)
     assert m, "the capstan stop's sentence changed: update this test"
     assert (m[1] == "met") == met and (m[5] == "under") == (stop <= 13.0)
     assert m[2] == f"{stop:.3f}" and _same(m[3], stop)
     assert _same(m[4], abs(stop - 13.0), 1e-3)
-    T, last, iterations, rejected = float(m[6]), int(m[7]), int(m[8]), int(m[9])
     (run,) = cap["slp_runs"]
-    assert T == run["T"]
-    accepted = [h["iteration"] for h in run["history"] if h["accepted"]]
-    assert last == accepted[-1] and iterations == run["history"][-1]["iteration"]
-    assert rejected == iterations - last
-    m = re.search(r"rejected, and (\d+) of its (\d+) steps were kept", text)
-    assert m and int(m[1]) == len(accepted) - 1 and int(m[2]) == iterations
-    m = re.search(r"the comfort limits held from step (\d+) on, the residual limit from "
-                  r"step (\d+) on, and the last ten steps shortened the stop by less "
-                  r"than ([\d.]+) mm", text)
-    assert m, "the capstan SLP's phases sentence changed: update this test"
+    assert float(m[6]) == float(m[8]) == run["T"] == run["durations"][-1]
+    assert _WORDS.get(m[7]) == len(run["durations"])
     kept = [h for h in run["history"] if h["accepted"]]
-    assert int(m[1]) == next(h["iteration"] for h in kept if h["comfort_violation"] <= 1)
-    assert int(m[2]) == next(h["iteration"] for h in kept if h["comfort_violation"] <= 1
-                             and h["residual_violation"] <= 1)
+    iterations = run["history"][-1]["iteration"]
+    assert int(m[9]) == len(kept) - 1 and int(m[10]) == iterations
+    assert int(m[11]) == kept[-1]["iteration"]
+    assert int(m[12]) == next(h["iteration"] for h in kept if h["comfort_violation"] <= 1)
+    assert all(h["residual_violation"] <= 1 for h in kept)
     before = [h for h in kept if h["iteration"] <= iterations - 10][-1]
-    assert 0 < before["distance"] - stop < 1e-3 * float(m[3])
+    assert _same(m[13], before["distance"] - stop, 1e-3)
     an = _artefact("shortest_stop_analysis.json")
     m = re.search(r"The car-1 law stops car 1 in ([\d.]+) m in ([\d.]+) s\.", text)
     assert m, "the car-1 stop sentence changed: update this test"
@@ -320,66 +352,75 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     assert _same(m[2], doc["shortest_stop"]["stop_duration_s"])
 
 
-def test_the_study_run_before_the_lp_retry_matches_its_artefact():
-    """The parts of 2026-12-17 (at four commits; parts 4 and 5 at 369222f, before the
-    SLP's constraint generation, vertex rows, Jacobian reuse, the XLA option and the
-    LP retry), whose figures the Tuning section quotes beside today's run."""
+def test_the_study_runs_and_part_4s_fixed_T_runs_match_their_artefacts():
+    """Today's parts at one commit and their summed time; part 4's runs at one fixed
+    T = 9.5 s until 2026-12-24 (2026-12-17 at 369222f, before the SLP's constraint
+    generation, vertex rows, Jacobian reuse, the XLA option and the LP retry; and
+    2026-12-24 at c1d8a4e), whose figures the Tuning section quotes."""
     old = _artefact("tune_deceleration_before_lp_retry.json")
+    fixed = _artefact("tune_deceleration_fixed_T.json")
     new = _artefact("tune_deceleration.json")
     assert old["provenance"]["date"].startswith("2026-12-17")
     text = _flat("## Tuning")
-
-    def parts(doc):
-        return ([doc["per_case"][c] for c in "ABC"]
-                + [doc[k] for k in ("one_law", "shortest_stop", "shortest_stop_capstan",
-                                    "one_law_capstan", "one_law_capstan_refit")])
-
-    m = re.search(r"all six parts in one run at one commit, .*? the six parts' times "
-                  r"add up to (\d+) s\. The parts of 2026-12-17 before it, run at "
-                  r"(\w+) commits \(parts 4 and 5 beside another study on the same 2 "
-                  r"cores\), "
-                  r"took (\d+), (\d+), (\d+) and (\d+) s for these four rows and "
-                  r"([\d,]+) s for the six parts", text)
-    assert m, "the two runs' wall times changed: update this test"
-    assert len({r["commit"] for r in new["runs"].values()}) == 1
-    assert abs(int(m[1]) - sum(p["wall_time_s"] for p in parts(new))) < 1
-    assert _WORDS.get(m[2]) == len({r["commit"] for r in old["runs"].values()})
-    for got, r in zip(m.groups()[2:6], parts(old)[:4], strict=True):
-        assert _same(got, r["wall_time_s"])
-    total_old = sum(p["wall_time_s"] for p in parts(old))
-    assert abs(int(m[7].replace(",", "")) - total_old) < 1
-    m = re.search(r"from that one the SLP of that day \(([0-9a-f]{7})\) reached "
-                  r"([\d.]+) m/s² \(in (\d+) s, beside another study\)", text)
-    assert m, "the earlier part 5 sentence changed: update this test"
-    assert old["runs"]["5"]["commit"].startswith(m[1])
-    assert _same(m[2], old["one_law_capstan"]["tuned_worst"]["peak_car_acceleration"])
-    assert _same(m[3], old["one_law_capstan"]["wall_time_s"])
-    m = re.search(r"The run of 2026-12-17 reached ([\d.]+) m from the same start in "
-                  r"(\d+) s \(`experiments/results/"
-                  r"tune_deceleration_before_lp_retry\.json`\), at ([0-9a-f]{7}): .*? "
-                  r"The two runs' stops agree within ([\d.e-]+) m "
+    parts = ([new["per_case"][c] for c in "ABC"]
+             + [new[k] for k in ("one_law", "shortest_stop", "shortest_stop_capstan",
+                                 "one_law_capstan")])
+    m = re.search(r"measured (\d{4}-\d\d-\d\d), all five parts at one commit "
+                  r"\(([0-9a-f]{7})\), their times adding up to (\d+) s", text)
+    assert m, "the study's run sentence changed: update this test"
+    assert {r["commit"] for r in new["runs"].values()} == {
+        new["runs"]["1"]["commit"]} and new["runs"]["1"]["commit"].startswith(m[2])
+    assert {r["date"][:10] for r in new["runs"].values()} == {m[1]}
+    assert abs(int(m[3]) - sum(p["wall_time_s"] for p in parts)) < 1
+    m = re.search(r"parts 1 to 3 reached every figure of their run of (\d{4}-\d\d-\d\d) "
+                  r"at ([0-9a-f]{7}), `tune_deceleration_fixed_T\.json`, to the last "
+                  r"digit", text)
+    assert m, "the parts 1-3 comparison changed: update this test"
+    assert fixed["runs"]["1"]["date"].startswith(m[1])
+    for p in "123":
+        assert fixed["runs"][p]["commit"].startswith(m[2]), p
+    for a, b in ((fixed["per_case"][c], new["per_case"][c]) for c in "ABC"):
+        assert a["tuned_worst"] == b["tuned_worst"]
+    for key in ("one_law", "shortest_stop"):
+        assert fixed[key]["tuned_worst"] == new[key]["tuned_worst"], key
+        assert fixed[key]["law"] == new[key]["law"], key
+    m = re.search(r"Until 2026-12-24 this part ran one fixed T = ([\d.]+) s from the "
+                  r"start shape \((\d+) SLP steps on (\d+) ms samples\): ([\d.]+) m on "
+                  r"2026-12-17 in (\d+) s \(`experiments/results/"
+                  r"tune_deceleration_before_lp_retry\.json`, at ([0-9a-f]{7}), .*?\) and "
+                  r"([\d.]+) m on 2026-12-24 in (\d+) s \(`experiments/results/"
+                  r"tune_deceleration_fixed_T\.json`, at ([0-9a-f]{7})\)", text)
+    assert m, "the fixed-T runs' sentence changed: update this test"
+    o, n = old["shortest_stop_capstan"], fixed["shortest_stop_capstan"]
+    for doc, run in ((old, o), (fixed, n)):
+        (r,) = run["slp_runs"]
+        assert r["T"] == float(m[1]) and r["history"][-1]["iteration"] == int(m[2])
+        assert doc["runs"]["4"]["dt_save"] == int(m[3]) / 1e3
+    assert _same(m[4], o["tuned_worst"]["stop_distance"]) and _same(m[5], o["wall_time_s"])
+    assert old["runs"]["4"]["commit"].startswith(m[6])
+    assert _same(m[7], n["tuned_worst"]["stop_distance"]) and _same(m[8], n["wall_time_s"])
+    assert fixed["runs"]["4"]["commit"].startswith(m[9])
+    assert n["tuned_worst"]["stop_distance"] > 13.0  # "over the goal"
+    m = re.search(r"The two runs' stops agree within ([\d.e-]+) m "
                   r"for (\w+) steps and part at the (\w+); after the first step "
-                  r"\(rejected in both\) this run's trust region halved at step (\d+) "
-                  r"instead of step (\d+) .*? set the (\d+) mm between the two is not "
-                  r"measured", text)
-    assert m, "the earlier part 4 sentence changed: update this test"
-    o, n = old["shortest_stop_capstan"], new["shortest_stop_capstan"]
-    assert _same(m[1], o["tuned_worst"]["stop_distance"])
-    assert _same(m[2], o["wall_time_s"]) and old["runs"]["4"]["commit"].startswith(m[3])
+                  r"\(rejected in both\) the later run's trust region halved at step "
+                  r"(\d+) instead of step (\d+) .*? set the (\d+) mm between the two is "
+                  r"not measured", text)
+    assert m, "the fixed-T runs' comparison changed: update this test"
     ho, hn = o["slp_runs"][0]["history"], n["slp_runs"][0]["history"]
-    agree = _WORDS.get(m[5])
-    assert {"fourth": 4}.get(m[6]) == agree + 1
+    agree = _WORDS.get(m[2])
+    assert {"fourth": 4}.get(m[3]) == agree + 1
     gaps = [abs(a["distance"] - b["distance"])
             for a, b in zip(ho[:agree + 2], hn[:agree + 2], strict=True)]
-    assert max(gaps[:agree + 1]) < float(m[4]) < gaps[agree + 1]
+    assert max(gaps[:agree + 1]) < float(m[1]) < gaps[agree + 1]
 
     def first_rejected(h):
         return next(x["iteration"] for x in h[2:] if not x["accepted"])
 
     assert not ho[1]["accepted"] and not hn[1]["accepted"]
-    assert (int(m[7]), int(m[8])) == (first_rejected(hn), first_rejected(ho))
+    assert (int(m[4]), int(m[5])) == (first_rejected(hn), first_rejected(ho))
     gap = n["tuned_worst"]["stop_distance"] - o["tuned_worst"]["stop_distance"]
-    assert _same(m[9], gap, 1e-3)
+    assert _same(m[6], gap, 1e-3)
 
 
 def test_shortest_stop_mechanism_matches_its_artefact():
@@ -1002,21 +1043,28 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
 
 
 def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
-    # The README's CLI spelling of the study's part 4 names the run's own settings.
+    # The study's part 4 is the CLI's default run: the same law (to the last digit)
+    # as bench_slp.json's end-to-end run of the CLI's defaults, at other times.
     doc = _artefact("tune_deceleration.json")
     cap, run = doc["shortest_stop_capstan"], doc["runs"]["4"]
+    dft = _artefact("bench_slp.json")["end_to_end"]["defaults"]
     text = _flat("## Scenario files and the CLI")
-    m = re.search(r"The tuning study's capstan law \(([\d.]+) m\) is the library "
-                  r"call of `difffun tune --problem shortest-stop --one-law "
-                  r"--coefficients (\d+) --stop-durations ([\d.]+) --polish (\d+) "
-                  r"--sample-interval ([\d.]+) --guard ([\d.]+)` \(the study's run of "
-                  r"it took (\d+) s here", text)
-    assert m, "the CLI spelling of the study's capstan law changed: update this test"
+    m = re.search(r"The tuning study's parts 3, 4 and 5 are these library calls with "
+                  r"their defaults: its capstan law \(part 4\) stops in ([\d.]+) m, the "
+                  r"law of `difffun tune --problem shortest-stop --one-law` to the last "
+                  r"digit, in (\d+) s there against (\d+) s in the CLI's run of "
+                  r"2026-12-24 \(`bench_slp\.json`\)", text)
+    assert m, "the CLI sentence on the study's capstan law changed: update this test"
     assert _same(m[1], cap["tuned_worst"]["stop_distance"])
-    assert int(m[2]) == run["coefficients"] == cap["coefficients"]
-    assert [float(m[3])] == run["durations"] and int(m[4]) == run["iterations"]
-    assert float(m[5]) == run["dt_save"] and float(m[6]) == run["guard"]
-    assert _same(m[7], cap["wall_time_s"])
+    assert cap["tuned_worst"]["stop_distance"] == pytest.approx(
+        dft["stop_distance_m"], rel=1e-13)
+    assert cap["tuned_worst"]["peak_jerk"] == pytest.approx(dft["peak_jerk"], rel=1e-12)
+    assert _same(m[2], cap["wall_time_s"]) and _same(m[3], dft["wall_s"])
+    assert dft["flags"] == ["--one-law"]
+    r = dft["resolved"]
+    assert (r["coefficients"], r["stop_durations"], r["polish"], r["guard"],
+            r["warm_start"]) == (cap["coefficients"], run["durations"],
+                                 run["iterations"], 0.003, True)
     m = re.search(r"fine B-spline \((\d+) weights over ([\d.]+) s\)",
                   _flat("## Tuning"))
     assert m and int(m[1]) == cap["coefficients"] and float(m[2]) == cap[
@@ -1037,11 +1085,14 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
                   r"([\d.,]+)`, `--polish (\d+)`, `--guard ([\d.]+)`, "
                   r"`--no-warm-start`\)", text)
     assert m, "the shortest-stop CLI defaults sentence changed: update this test"
+    from difffun._tune.polish import _STOP_DEFAULTS
+
     lib = inspect.signature(df.shortest_stop).parameters
     assert float(m[1]) == cli_tune._SHORTEST_ONLY["sample_interval"] == lib[
         "dt_save"].default
-    # the per-place defaults, as the CLI resolves them (car 1: the library's)
-    assert float(m[9]) == lib["guard"].default and not lib["warm_start"].default
+    # the per-place defaults, as the CLI resolves them (the library's)
+    assert float(m[9]) == _STOP_DEFAULTS["car1"]["guard"]
+    assert not _STOP_DEFAULTS["car1"]["warm_start"]
     for on, (n, durations, polish, guard), warm in (
             ("capstan", m.group(2, 3, 4, 5), True),
             ("car1", m.group(6, 7, 8, 9), False)):
@@ -1172,7 +1223,7 @@ def test_cli_min_peak_defaults_paragraph_matches_its_artefact():
                   r"m/s² with a ([\d.]+) mm residual and a ([\d.]+) m stop "
                   r"\((feasible|infeasible)\), in (\d+) s \((\d+) s for the whole "
                   r"process\): issue 14's ≤ 0\.31 m/s² is (reached|not reached) from "
-                  r"the CLI's defaults, (within|beyond) its 5 minutes\. Per case "
+                  r"the CLI's defaults, (within|beyond) its 5 minutes\. .*? Per case "
                   r"\(`difffun tune`, the default problem\): A ([\d.]+), B ([\d.]+) "
                   r"and C ([\d.]+) m/s² at the 10 ms grid \(feasible\), against the "
                   r"car-1 laws' ([\d.]+) / ([\d.]+) / ([\d.]+), in (\d+) s for the "
@@ -1208,48 +1259,6 @@ def test_cli_min_peak_defaults_paragraph_matches_its_artefact():
     assert took, "the car-1 wall times after the per-case figures: update this test"
     for got, case in zip(took.groups(), "ABC", strict=True):
         assert _same(got, car1[case]["wall_time_s"]), case
-
-
-def test_one_law_refitted_by_more_weights_matches_its_artefact():
-    """Part 6 (part 5's capstan law refitted by more B-spline weights, the same SLP):
-    the table row, the sentence and issue 14's verdict for the one law (≤ 0.31 m/s²,
-    met only if the 10 ms result and the 1 ms / rtol 1e-9 re-simulation both hold)."""
-    doc = _artefact("tune_deceleration.json")
-    part, run = doc["one_law_capstan_refit"], doc["runs"]["6"]
-    assert part["on"] == "capstan" and part["coefficients"] == run["coefficients"]
-    text = _flat("## Tuning")
-    m = re.search(r"\| one law, all nine, on the capstan, (\d+) weights "
-                  r"\(`--parts 6`\) \| – \| ([\d.]+) m/s² \(part 5's law refitted\) "
-                  r"\| – \| "
-                  r"\*\*([\d.]+) m/s²\*\* / ([\d.]+) m / ([\d.]+) kN / ([\d.]+) mm \| "
-                  r"(\d+) s \|", text)
-    assert m, "the refitted one-law row changed: update this test"
-    w, f = part["tuned_worst"], part["fine_check"]
-    assert int(m[1]) == part["coefficients"]
-    assert _same(m[2], part["start_worst"]["peak_car_acceleration"])
-    assert _same(m[3], w["peak_car_acceleration"]) and _same(m[4], w["stop_distance"])
-    assert _same(m[5], w["min_tension"], 1e3) and _same(m[6], w["residual"], 1e-3)
-    assert _same(m[7], part["wall_time_s"])
-    met = (part["feasible"] and part["fine_check_feasible"]
-           and max(w["peak_car_acceleration"], f["peak_car_acceleration"]) <= 0.31)
-    m = re.search(r"issue 14's goal for it \(≤ 0.31 m/s²\) is (met|not met) by part 6: "
-                  r"refitted by (\d+) B-spline weights .*? the same SLP reaches "
-                  r"\*\*([\d.]+) m/s²\*\*, and ([\d.]+) m/s² with a ([\d.]+) mm "
-                  r"residual and a ([\d.]+) m stop at 1 ms / rtol 1e-9 "
-                  r"\((feasible|infeasible)\), in (\d+) SLP steps of its (\d+)", text)
-    assert m, "the refitted one-law sentence changed: update this test"
-    assert m[1] == ("met" if met else "not met") and int(m[2]) == part["coefficients"]
-    assert _same(m[3], w["peak_car_acceleration"])
-    assert _same(m[4], f["peak_car_acceleration"]) and _same(m[5], f["residual"], 1e-3)
-    assert _same(m[6], f["stop_distance"])
-    assert m[7] == ("feasible" if part["fine_check_feasible"] else "infeasible")
-    assert int(m[8]) == part["polish_history"][-1]["iteration"]
-    assert int(m[9]) == run["slp_polish"]
-    m = re.search(r"\(the last (\d+) rejected; peak jerk ([\d.]+) m/s³\)", text)
-    h = part["polish_history"]
-    tail = h[-int(m[1]):]
-    assert not any(x["accepted"] for x in tail) and h[-int(m[1]) - 1]["accepted"]
-    assert _same(m[2], w["peak_jerk"])
 
 
 def test_sincos_before_and_after_figures_match_their_artefacts():
