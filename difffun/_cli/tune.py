@@ -23,7 +23,15 @@ from .._tune.tune import run_batch, stack_scenarios
 from ..plotting import plot_before_after, plot_convergence
 
 
+def _csv(values) -> str:
+    return ",".join(f"{v:g}" for v in np.atleast_1d(values))
+
+
 def add_parser(sub) -> None:
+    # the help's defaults are the library's (as _check_options fills them in)
+    cap, car = _STOP_DEFAULTS["capstan"], _STOP_DEFAULTS["car1"]
+    stages = {k: _csv(_LOWEST_PEAK[k].default) for k in ("coefficients", "iterations")}
+    pipeline = {k: _TUNE_STOP[k].default for k in ("coefficients", "polish")}
     p = sub.add_parser("tune", help="tune a deceleration law (SLP on the capstan, or "
                        "gradient descent and SLP on car 1)")
     p.add_argument("--law", default="free_form_stop", help="law kind (see [law] kinds)")
@@ -48,16 +56,18 @@ def add_parser(sub) -> None:
                    "peak car acceleration <= --max-acceleration, jerk <= --max-jerk, "
                    "tensions >= --min-tension and residuals <= --max-residual "
                    "(designed start + SLP at each of --stop-durations)")
-    p.add_argument("--coefficients", default=None, metavar="N[,N...]",
+    p.add_argument("--coefficients", default=argparse.SUPPRESS, metavar="N[,N...]",
                    help="B-spline coefficients of free_form_stop / free_form laws; "
-                   "min-peak on the capstan: one per SLP stage (default 150,300; "
-                   "min-peak on car 1: 30; shortest-stop: 150 on the capstan, 20 on "
-                   "car 1)")
-    p.add_argument("--polish", default=None, metavar="N[,N...]",
+                   "min-peak on the capstan: one per SLP stage (default "
+                   f"{stages['coefficients']}; min-peak on car 1: "
+                   f"{pipeline['coefficients']}; shortest-stop: {cap['coefficients']} "
+                   f"on the capstan, {car['coefficients']} on car 1)")
+    p.add_argument("--polish", default=argparse.SUPPRESS, metavar="N[,N...]",
                    help="SLP iterations: min-peak on the capstan, one per stage of "
-                   "--coefficients (default 30,15); min-peak on car 1, the minimax "
-                   "polish after Adam (default 15; 0 for none); shortest-stop, the "
-                   "search at each of --stop-durations (default 30 on the capstan, 40 "
+                   f"--coefficients (default {stages['iterations']}); min-peak on car 1, "
+                   f"the minimax polish after Adam (default {pipeline['polish']}; 0 for "
+                   "none); shortest-stop, the search at each of --stop-durations "
+                   f"(default {cap['iterations']} on the capstan, {car['iterations']} "
                    "on car 1)")
     p.add_argument("--max-acceleration", type=float, default=argparse.SUPPRESS,
                    help="shortest-stop: peak car acceleration limit, m/s^2 "
@@ -66,7 +76,8 @@ def add_parser(sub) -> None:
                    help="shortest-stop: peak car jerk limit, m/s^3 (default: 1.0)")
     p.add_argument("--stop-durations", default=argparse.SUPPRESS, metavar="T,...",
                    help="shortest-stop: the law durations tried, s, in turn (default: "
-                   "12,11,10,9.5 on the capstan, 12,13 on car 1)")
+                   f"{_csv(cap['durations'])} on the capstan, {_csv(car['durations'])} "
+                   "on car 1)")
     p.add_argument("--sample-interval", type=float, default=argparse.SUPPRESS,
                    metavar="S",
                    help="shortest-stop: the SLP's sample interval, s, in (0, 0.1]; the "
@@ -76,8 +87,8 @@ def add_parser(sub) -> None:
                    metavar="FRACTION",
                    help="shortest-stop: the fraction in [0, 1) by which the SLP "
                    "tightens the acceleration, jerk and residual limits, so that the "
-                   "peaks between its samples meet them (default: 0.003 on the "
-                   "capstan, 0.01 on car 1)")
+                   f"peaks between its samples meet them (default: {cap['guard']:g} on "
+                   f"the capstan, {car['guard']:g} on car 1)")
     p.add_argument("--warm-start", action=argparse.BooleanOptionalAction,
                    default=argparse.SUPPRESS,
                    help="shortest-stop: start each of --stop-durations after the first "
@@ -198,6 +209,8 @@ def _check_options(args) -> None:
     if stages and args.law != "free_form_stop":
         raise DifffunInputError(f"--on capstan tunes a free_form_stop law; got --law "
                                 f"{args.law} (add --on car1 for Adam on car 1)")
+    args.coefficients = getattr(args, "coefficients", None)  # None: the default
+    args.polish = getattr(args, "polish", None)
     polish_given = args.polish is not None
     # the defaults are the library's: lowest_peak's stages on the capstan,
     # tune_stop's pipeline on car 1, shortest_stop's per place
