@@ -115,6 +115,7 @@ from ._tune.polish import PolishResult as PolishResult  # noqa: E402
 from ._tune.polish import lowest_peak as lowest_peak  # noqa: E402
 from ._tune.polish import polish_min_peak as polish_min_peak  # noqa: E402
 from ._tune.polish import shortest_stop as shortest_stop  # noqa: E402
+from ._tune.polish import stop_settings as stop_settings  # noqa: E402
 from ._tune.polish import tail_shape as tail_shape  # noqa: E402
 from ._tune.stop import StopTuning as StopTuning  # noqa: E402
 from ._tune.stop import tune_stop as tune_stop  # noqa: E402

@@ -80,6 +80,7 @@ Writes DIR/study.json, the before/after figure for case A and convergence plots.
 from __future__ import annotations
 
 import argparse
+import inspect
 import os
 import sys
 import time
@@ -90,13 +91,21 @@ import numpy as np
 
 import difffun as df
 from difffun import run_batch, stack_scenarios, write_json
-from difffun._tune.polish import _STOP_DEFAULTS
 from difffun.plotting import plot_before_after, plot_convergence
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _artefact import provenance, write_artefact  # noqa: E402
 
 LOADS = (0.0, 75.0, 150.0)
+#: The library's own defaults the study's parts 4 and 5 run (and record).
+_SHORTEST_STOP = inspect.signature(df.shortest_stop).parameters
+_LOWEST_PEAK = inspect.signature(df.lowest_peak).parameters
+
+
+def _part_run(here, settings):
+    """A part's record in the artefact's ``runs``: its commit, date and settings."""
+    return {"commit": here["commit"], "date": here["date"],
+            **{k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()}}
 
 
 def scenarios(cases):
@@ -244,13 +253,12 @@ def main(argv=None) -> int:
         duration is its own run, called one at a time to keep each one's result;
         with them (the capstan's default) one call runs them all in turn."""
         scen = scenarios("ABC")
-        given = {k: v for k, v in slp.items() if v is not None}
-        T_all = given.pop("durations", None) or _STOP_DEFAULTS[on]["durations"]
-        warm = _STOP_DEFAULTS[on]["warm_start"]
+        settings = df.stop_settings(on, **slp)  # what shortest_stop runs
+        T_all, warm = settings.pop("durations"), settings["warm_start"]
         t0 = time.perf_counter()
         runs = []
         for Ts in ([tuple(T_all)] if warm else [(T,) for T in T_all]):
-            res3 = df.shortest_stop(scen, on=on, durations=Ts, **given)
+            res3 = df.shortest_stop(scen, on=on, durations=Ts, **settings)
             last = [h for h in res3.history if h["accepted"]][-1]
             runs.append({"law": res3.law, "start_law": res3.start, "T": res3.duration,
                          "durations": list(Ts), "distance": res3.value,
@@ -287,6 +295,8 @@ def main(argv=None) -> int:
             "law": df.law_to_table(law, on), "stop_duration_s": pick["T"],
             "design_worst": d_w, "tuned_worst": w, "fine_check": fine,
             "fine_check_feasible": comfort_w(fine),
+            "settings": {**settings, "durations": list(T_all),
+                         "dt_save": _SHORTEST_STOP["dt_save"].default},
             "slp_runs": [{k: v for k, v in r.items() if k not in ("law", "start_law")}
                          for r in runs]}
 
@@ -304,13 +314,14 @@ def main(argv=None) -> int:
         ok, ok_fine = per_case_w(w), per_case_w(fine)
         stages = []
         for k in sorted({h["stage"] for h in res.history}):
-            hs = [h for h in res.history if h["stage"] == k]
+            hs = [h for h in res.history if h["stage"] == k]  # the start, then steps
             kept = [h for h in hs if h["accepted"] and h["feasible"]]
-            # "iterations": the stage's history entries, its start's and each step's
-            stages.append({"coefficients": hs[0]["coefficients"], "iterations": len(hs),
-                           "accepted": sum(h["accepted"] for h in hs),
+            stages.append({"coefficients": hs[0]["coefficients"],
+                           "steps": hs[-1]["iteration"],
+                           "accepted_steps": sum(h["accepted"] for h in hs[1:]),
                            "best_feasible_peak": min(
                                (h["peak_acceleration"] for h in kept), default=None)})
+        own = _LOWEST_PEAK  # the defaults this part runs
         print(f"one law on the capstan (lowest_peak): start "
               f"{s_w['peak_car_acceleration']:.4f} m/s^2 / "
               f"{s_w['stop_distance']:.3f} m "
@@ -326,6 +337,10 @@ def main(argv=None) -> int:
                 "coefficients": int(res.law.coefficients.shape[0]),
                 "method": "tail-shape start + minimax SLP stages (df.lowest_peak)",
                 "law": df.law_to_table(res.law, "capstan"), "stages": stages,
+                "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in
+                             ((k, own[k].default) for k in (
+                                 "coefficients", "iterations", "start", "max_distance",
+                                 "residual_guard", "radius", "dt_save"))},
                 "start_worst": s_w, "tuned_worst": w, "fine_check": fine,
                 "fine_check_feasible": ok_fine, "polish_history": res.history}
 
@@ -333,25 +348,15 @@ def main(argv=None) -> int:
         study["shortest_stop"] = shortest(
             "car1", coefficients=args.comfort_coefficients,
             durations=args.stop_durations, iterations=args.slp_iterations)
-        study["runs"]["3"].update(
-            coefficients=study["shortest_stop"]["coefficients"],
-            durations=[T for r in study["shortest_stop"]["slp_runs"]
-                       for T in r["durations"]],
-            iterations=args.slp_iterations or _STOP_DEFAULTS["car1"]["iterations"])
+        study["runs"]["3"] = _part_run(here, study["shortest_stop"]["settings"])
     if 4 in parts:
         study["shortest_stop_capstan"] = shortest(
             "capstan", coefficients=args.capstan_coefficients,
             durations=args.capstan_stop_durations, iterations=args.capstan_iterations)
-        study["runs"]["4"].update(
-            coefficients=study["shortest_stop_capstan"]["coefficients"],
-            durations=[T for r in study["shortest_stop_capstan"]["slp_runs"]
-                       for T in r["durations"]],
-            iterations=(args.capstan_iterations
-                        or _STOP_DEFAULTS["capstan"]["iterations"]))
+        study["runs"]["4"] = _part_run(here, study["shortest_stop_capstan"]["settings"])
     if 5 in parts:
         study["one_law_capstan"] = one_law_capstan()
-        study["runs"]["5"].update(coefficients=[st["coefficients"] for st in
-                                                study["one_law_capstan"]["stages"]])
+        study["runs"]["5"] = _part_run(here, study["one_law_capstan"]["settings"])
     study.pop("one_law_capstan_refit", None)  # part 6 until 2026-12-25 (now part 5)
     study["runs"].pop("6", None)
     write_json(path, study)

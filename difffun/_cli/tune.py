@@ -17,7 +17,7 @@ from .._io import OutputSet
 from .._laws import ConstantDeceleration
 from .._plant.params import CASES, paper_case
 from .._scenario import LAW_KINDS, Scenario, law_to_table, law_to_toml
-from .._tune.polish import _STOP_DEFAULTS, lowest_peak, shortest_stop
+from .._tune.polish import lowest_peak, shortest_stop, stop_settings
 from .._tune.stop import tune_stop
 from .._tune.tune import run_batch, stack_scenarios
 from ..plotting import plot_before_after, plot_convergence
@@ -29,7 +29,7 @@ def _csv(values) -> str:
 
 def add_parser(sub) -> None:
     # the help's defaults are the library's (as _check_options fills them in)
-    cap, car = _STOP_DEFAULTS["capstan"], _STOP_DEFAULTS["car1"]
+    cap, car = stop_settings("capstan"), stop_settings("car1")
     stages = {k: _csv(_LOWEST_PEAK[k].default) for k in ("coefficients", "iterations")}
     pipeline = {k: _TUNE_STOP[k].default for k in ("coefficients", "polish")}
     p = sub.add_parser("tune", help="tune a deceleration law (SLP on the capstan, or "
@@ -58,16 +58,16 @@ def add_parser(sub) -> None:
                    "(designed start + SLP at each of --stop-durations)")
     p.add_argument("--coefficients", default=argparse.SUPPRESS, metavar="N[,N...]",
                    help="B-spline coefficients of free_form_stop / free_form laws; "
-                   "min-peak on the capstan: one per SLP stage (default "
+                   "min-peak on the capstan: one per SLP stage (default: "
                    f"{stages['coefficients']}; min-peak on car 1: "
                    f"{pipeline['coefficients']}; shortest-stop: {cap['coefficients']} "
                    f"on the capstan, {car['coefficients']} on car 1)")
     p.add_argument("--polish", default=argparse.SUPPRESS, metavar="N[,N...]",
                    help="SLP iterations: min-peak on the capstan, one per stage of "
-                   f"--coefficients (default {stages['iterations']}); min-peak on car "
-                   f"1, the minimax polish after Adam (default {pipeline['polish']}; 0 "
+                   f"--coefficients (default: {stages['iterations']}); min-peak on car "
+                   f"1, the minimax polish after Adam (default: {pipeline['polish']}; 0 "
                    "for none); shortest-stop, the search at each of --stop-durations "
-                   f"(default {cap['iterations']} on the capstan, {car['iterations']} "
+                   f"(default: {cap['iterations']} on the capstan, {car['iterations']} "
                    "on car 1)")
     p.add_argument("--max-acceleration", type=float, default=argparse.SUPPRESS,
                    help="shortest-stop: peak car acceleration limit, m/s^2 "
@@ -94,7 +94,8 @@ def add_parser(sub) -> None:
                    help="shortest-stop: start each of --stop-durations after the first "
                    "from the result of the one before (cut to its duration) instead of "
                    "the designed shape (default: on for the capstan, whose defaults "
-                   "shorten the law from 12 s to 9.5 s; off on car 1)")
+                   f"shorten the law from {cap['durations'][0]:g} s to "
+                   f"{cap['durations'][-1]:g} s; off on car 1)")
     p.add_argument("--on", choices=("car1", "capstan"), default=argparse.SUPPRESS,
                    help="where the law is imposed: car 1 (through the planner) or the "
                    "capstan's rim (default: capstan for free_form_stop; car1 for the "
@@ -142,7 +143,7 @@ _MIN_PEAK_ONLY = {"max_distance": 18.0, "steps": 60,
                   "learning_rate": 0.01, "design": True}
 _SHORTEST_ONLY = {"max_acceleration": 0.5, "max_jerk": 1.0, "stop_durations": None,
                   "sample_interval": 0.01, "guard": None, "warm_start": None}
-#: The library's defaults the CLI's are (shortest_stop's: _STOP_DEFAULTS, per place).
+#: The library's defaults the CLI's are (shortest_stop's: stop_settings, per place).
 _LOWEST_PEAK = inspect.signature(lowest_peak).parameters
 _TUNE_STOP = inspect.signature(tune_stop).parameters
 #: The options of min-peak's pipeline on car 1 (design, Adam, polish) that the
@@ -217,14 +218,14 @@ def _check_options(args) -> None:
     if stages:
         sizes, steps = (_LOWEST_PEAK[k].default for k in ("coefficients", "iterations"))
     elif shortest:
-        sizes, steps = (_STOP_DEFAULTS[args.on][k] for k in ("coefficients",
-                                                             "iterations"))
+        sizes, steps = (stop_settings(args.on)[k] for k in ("coefficients",
+                                                            "iterations"))
     else:
         sizes, steps = (_TUNE_STOP[k].default for k in ("coefficients", "polish"))
     if args.coefficients is None:
-        args.coefficients = ",".join(map(str, np.atleast_1d(sizes)))
+        args.coefficients = _csv(sizes)
     if args.polish is None:
-        args.polish = ",".join(map(str, np.atleast_1d(steps)))
+        args.polish = _csv(steps)
     args.coefficients = _counts(args.coefficients, "--coefficients", not stages)
     args.polish = _counts(args.polish, "--polish", not stages)
     if stages and len(args.polish) == 1:  # one number: every stage's
@@ -239,13 +240,10 @@ def _check_options(args) -> None:
     if not stages:
         args.coefficients, args.polish = args.coefficients[0], args.polish[0]
     if shortest:  # the library's defaults for the place
-        place = _STOP_DEFAULTS[args.on]
+        place = stop_settings(args.on, guard=args.guard, warm_start=args.warm_start)
         if args.stop_durations is None:
-            args.stop_durations = ",".join(f"{T:g}" for T in place["durations"])
-        if args.guard is None:
-            args.guard = place["guard"]
-        if args.warm_start is None:
-            args.warm_start = place["warm_start"]
+            args.stop_durations = _csv(place["durations"])
+        args.guard, args.warm_start = place["guard"], place["warm_start"]
     if min(np.atleast_1d(args.polish)) < 0:
         raise DifffunInputError("--polish must be >= 0 SLP iterations")
     if shortest:

@@ -43,7 +43,7 @@ from .._scenario import Scenario
 from .tune import _smoothstep, fit_free_form_stop, run_batch, stack_scenarios
 
 __all__ = ["PolishResult", "lowest_peak", "polish_min_peak", "shortest_stop",
-           "tail_shape"]
+           "stop_settings", "tail_shape"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -589,6 +589,23 @@ _STOP_DEFAULTS = {
 }
 
 
+def stop_settings(on: str, **given) -> dict:
+    """:func:`shortest_stop`'s settings at the place ``on`` (``"car1"`` or
+    ``"capstan"``): ``start``, ``coefficients``, ``durations``, ``iterations``,
+    ``guard`` and ``warm_start`` as given, the place's defaults where a value is None
+    or left out (what :func:`shortest_stop` and ``difffun tune --problem
+    shortest-stop`` run)."""
+    if on not in _STOP_DEFAULTS:
+        raise DifffunInputError(f"shortest_stop: on must be one of "
+                                f"{sorted(_STOP_DEFAULTS)}; got {on!r}")
+    unknown = set(given) - set(_STOP_DEFAULTS[on])
+    if unknown:
+        raise DifffunInputError(f"stop_settings: unknown settings {sorted(unknown)}; "
+                                f"the settings are {list(_STOP_DEFAULTS[on])}")
+    return {k: v if given.get(k) is None else given[k]
+            for k, v in _STOP_DEFAULTS[on].items()}
+
+
 def shortest_stop(
     scenarios: Sequence[Scenario], *, on: str = "car1", coefficients: int | None = None,
     durations: Sequence[float] | None = None, iterations: int | None = None,
@@ -607,7 +624,7 @@ def shortest_stop(
     The law is imposed where ``on`` says: ``"car1"`` (through the planner: car 1
     follows it exactly, car 2 gets the capstan's motion through its wire) or
     ``"capstan"`` (the capstan's rim follows it, both cars through their wires; with
-    enough weights, 60–100, this gives the shorter stops).
+    enough weights this gives the shorter stops).
 
     For each law duration T in ``durations`` (s): start from :func:`tail_shape`
     (``start`` = ramp-in s, plateau s, ramp-down s, exponent; default per ``on``)
@@ -638,22 +655,21 @@ def shortest_stop(
     tightly (1 ms, rtol 1e-9).
 
     ``start``, ``coefficients``, ``durations``, ``iterations``, ``guard`` and
-    ``warm_start`` left at None take the defaults of the place ``on``: on car 1, 20
-    weights, T = 12 and 13 s each from the start shape, 40 iterations at each, a 1%
-    guard; on the capstan, 150 weights, T = 12, 11, 10 and 9.5 s with warm starts, 30
-    iterations at each, a 0.3% guard. ``difffun tune --problem shortest-stop`` runs
-    these defaults.
+    ``warm_start`` left at None take the defaults of the place ``on``
+    (:func:`stop_settings`): on car 1, 20 weights, T = 12 and 13 s each from the
+    start shape, 40 iterations at each, a 1% guard; on the capstan, 150 weights, T =
+    12, 11, 10 and 9.5 s with warm starts, 30 iterations at each, a 0.3% guard (about
+    3 to 4 minutes on 2 cores for the paper's nine scenarios). ``difffun tune
+    --problem shortest-stop`` runs these defaults.
 
     ``progress``: a progress bar on stderr per duration, one tick per SLP iteration
     (True always, False never, None when stderr is a terminal).
     """
-    if on not in _STOP_DEFAULTS:
-        raise DifffunInputError(f"shortest_stop: on must be one of "
-                                f"{sorted(_STOP_DEFAULTS)}; got {on!r}")
-    given = {"start": start, "coefficients": coefficients, "durations": durations,
-             "iterations": iterations, "guard": guard, "warm_start": warm_start}
-    chosen = {k: _STOP_DEFAULTS[on][k] if v is None else v for k, v in given.items()}
-    start, coefficients, durations, iterations, guard, warm_start = chosen.values()
+    chosen = stop_settings(on, start=start, coefficients=coefficients,
+                           durations=durations, iterations=iterations, guard=guard,
+                           warm_start=warm_start)
+    start, coefficients, durations, iterations, guard, warm_start = (
+        chosen[k] for k in _STOP_DEFAULTS[on])
     if not durations or any(not T > 0 for T in durations):
         raise DifffunInputError("shortest_stop: durations must be > 0 s")
     if coefficients < 4 or iterations < 0:
