@@ -162,7 +162,8 @@ def test_the_capstan_trials_match_their_artefact():
                   r"(\d+)\) and (\d+) steps the same SLP stopped in ([\d.]+) m, still "
                   r"shortening \(([\d.]+) mm over its last ten steps\); at ([\d.]+) s "
                   r"\(start ([\d.]+) m, from step (\d+)\) and (\d+) steps in "
-                  r"([\d.]+) m \(`experiments/results/tune_deceleration_trials\.json`\); "
+                  r"([\d.]+) m "
+                  r"\(`experiments/results/tune_deceleration_trials\.json`\); "
                   r"at ([\d.]+) s the start is ([\d.]+) m "
                   r"\(`tune_deceleration_fixed_T\.json`\)", text)
     assert m, "the capstan trials' sentence changed: update this test"
@@ -193,7 +194,7 @@ def test_one_law_on_the_capstan_matches_its_artefact():
     doc = _artefact("tune_deceleration.json")
     part, run = doc["one_law_capstan"], doc["runs"]["5"]
     assert part["on"] == "capstan" and part["feasible"]
-    assert [st["coefficients"] for st in part["stages"]] == run["coefficients"]
+    assert run["coefficients"] == part["settings"]["coefficients"]  # its own record
     text = _flat("## Tuning")
     m = re.search(r"\| one law, all nine, on the capstan \(`--parts 5`\) \| – \| "
                   r"([\d.]+) m/s² \(the start shape\) \| – \| \*\*([\d.]+) m/s²\*\* / "
@@ -206,7 +207,8 @@ def test_one_law_on_the_capstan_matches_its_artefact():
     assert _same(m[6], part["wall_time_s"])
     met = (part["feasible"] and part["fine_check_feasible"]
            and max(w["peak_car_acceleration"], f["peak_car_acceleration"]) <= 0.31)
-    m = re.search(r"the one law reaches \*\*([\d.]+) m/s²\*\*, and ([\d.]+) m/s² with a "
+    m = re.search(r"the one law reaches \*\*([\d.]+) "
+                  r"m/s²\*\*, and ([\d.]+) m/s² with a "
                   r"([\d.]+) mm residual and a ([\d.]+) m stop at 1 ms / rtol 1e-9 "
                   r"\((feasible|infeasible)\): issue 14's goal for it \(≤ 0\.31 m/s²\) "
                   r"is (met|not met)\. Its first stage \((\d+) weights\) reached "
@@ -221,17 +223,15 @@ def test_one_law_on_the_capstan_matches_its_artefact():
     assert m[5] == ("feasible" if part["fine_check_feasible"] else "infeasible")
     assert m[6] == ("met" if met else "not met")
     h = part["polish_history"]
-    import inspect
-
-    import difffun as df
-
-    planned = inspect.signature(df.lowest_peak).parameters["iterations"].default
+    planned = part["settings"]["iterations"]  # what the part ran
     for k, (n, peak, steps, of) in enumerate(((m[7], m[8], m[9], m[10]),
                                               (m[11], m[12], m[13], None))):
         hs = [x for x in h if x["stage"] == k]
-        assert int(n) == part["stages"][k]["coefficients"] == hs[0]["coefficients"]
-        assert _same(peak, part["stages"][k]["best_feasible_peak"])
-        assert int(steps) == hs[-1]["iteration"]
+        stage = part["stages"][k]
+        assert int(n) == stage["coefficients"] == hs[0]["coefficients"]
+        assert int(n) == part["settings"]["coefficients"][k]
+        assert _same(peak, stage["best_feasible_peak"])
+        assert int(steps) == stage["steps"] == hs[-1]["iteration"]
         assert int(of or steps) == planned[k]
     assert int(m[9]) < int(m[10])  # stopped early
     assert _same(m[12], w["peak_car_acceleration"])  # the second stage's is kept
@@ -259,7 +259,8 @@ def test_one_law_on_the_capstan_matches_its_artefact():
     old = _artefact("tune_deceleration_fixed_T.json")
     m = re.search(r"Until 2026-12-24 the study ran these two stages by hand from part "
                   r"4's law of that day stretched to 14 s \(its parts 5 and 6 then: "
-                  r"([\d.]+) and ([\d.]+) m/s², in (\d+) and (\d+) s, at ([0-9a-f]{7}), "
+                  r"([\d.]+) and ([\d.]+) m/s², in (\d+) "
+                  r"and (\d+) s, at ([0-9a-f]{7}), "
                   r"`experiments/results/tune_deceleration_fixed_T\.json`\)", text)
     assert m, "the by-hand stages sentence changed: update this test"
     for got, t, key in ((m[1], m[3], "one_law_capstan"),
@@ -299,10 +300,11 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
         r"^\| (car 1|the capstan) \(`--parts (\d)`\) \| (\d+) \| \*\*([\d.]+) m\*\* \| "
         r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) kN / ([\d.]+) mm \| ([\d.]+) m, "
         r"([\d.]+) m/s² / ([\d.]+) m/s³ / ([\d.]+) mm \| (\d+) s \(T = ([\d ands.,]+) "
-        r"s(?:, warm starts)?\) \|$", _section("## Tuning"), flags=re.M)
+        r"s(, warm starts)?\) \|$", _section("## Tuning"), flags=re.M)
     assert [r[0] for r in rows] == ["car 1", "the capstan"], rows
     for (on, part, n, stop, acc, jerk, tmin, res, f_stop, f_acc, f_jerk, f_res, wall,
-         durs), key in zip(rows, ("shortest_stop", "shortest_stop_capstan"), strict=True):
+         durs, warm), key in zip(rows, ("shortest_stop", "shortest_stop_capstan"),
+                                 strict=True):
         s = doc[key]
         w, f = s["tuned_worst"], s["fine_check"]
         assert s["feasible"] and s["fine_check_feasible"], key
@@ -317,17 +319,31 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
         assert w["residual"] <= 5e-3 and f["residual"] <= 5e-3, key
         tried = [float(x) for x in re.findall(r"\d+(?:\.\d+)?", durs)]
         assert tried == [T for r in s["slp_runs"] for T in r["durations"]]
-        assert tried == doc["runs"][part]["durations"]
+        assert tried == s["settings"]["durations"] == doc["runs"][part]["durations"]
+        assert bool(warm) == s["settings"]["warm_start"], key
+    # the samples and guards the README names are the parts' own
+    m = re.search(r"every (\d+) ms and by (\d+)% for the car-1 law .*? every (\d+) ms "
+                  r"and by ([\d.]+)% for the capstan law", text)
+    assert m, "the samples and guards sentence changed: update this test"
+    for (dt, guard), key in zip((m.group(1, 2), m.group(3, 4)),
+                                ("shortest_stop", "shortest_stop_capstan"),
+                                strict=True):
+        got = doc[key]["settings"]
+        assert float(dt) / 1e3 == got["dt_save"], key
+        assert float(guard) / 100 == pytest.approx(got["guard"], rel=1e-12), key
     # The goal's verdict follows the artefact: the sampled stop and its 1 ms / rtol
     # 1e-9 re-simulation both within 13.0 m, or "not met".
     cap = doc["shortest_stop_capstan"]
     stop = cap["tuned_worst"]["stop_distance"]
     met = stop <= 13.0 and cap["fine_check"]["stop_distance"] <= 13.0
     m = re.search(r"goal is ≤ 13\.0 m: \*\*(not met|met), ([\d.]+) m\*\* by this part "
-                  r"\(([\d.]+) m, ([\d.]+) mm (over|under), at T = ([\d.]+) s, the last "
+                  r"\(([\d.]+) m, ([\d.]+) mm (over|under), "
+                  r"at T = ([\d.]+) s, the last "
                   r"of the (\w+) durations, each warm-started from the one before: at "
-                  r"([\d.]+) s (\d+) of its (\d+) SLP steps were kept, the last one its "
-                  r"(\d+)(?:st|nd|rd|th), the comfort limits held from step (\d+) on and "
+                  r"([\d.]+) s (\d+) of its (\d+) SLP "
+                  r"steps were kept, the last one its "
+                  r"(\d+)(?:st|nd|rd|th), the comfort "
+                  r"limits held from step (\d+) on and "
                   r"the residual limit at every kept step, and its last ten steps "
                   r"shortened the stop by ([\d.]+) mm", text)
     assert m, "the capstan stop's sentence changed: update this test"
@@ -341,7 +357,9 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
     iterations = run["history"][-1]["iteration"]
     assert int(m[9]) == len(kept) - 1 and int(m[10]) == iterations
     assert int(m[11]) == kept[-1]["iteration"]
-    assert int(m[12]) == next(h["iteration"] for h in kept if h["comfort_violation"] <= 1)
+    held = [h["comfort_violation"] <= 1 for h in kept]
+    first = held.index(True)
+    assert int(m[12]) == kept[first]["iteration"] and all(held[first:])
     assert all(h["residual_violation"] <= 1 for h in kept)
     before = [h for h in kept if h["iteration"] <= iterations - 10][-1]
     assert _same(m[13], before["distance"] - stop, 1e-3)
@@ -366,13 +384,16 @@ def test_the_study_runs_and_part_4s_fixed_T_runs_match_their_artefacts():
              + [new[k] for k in ("one_law", "shortest_stop", "shortest_stop_capstan",
                                  "one_law_capstan")])
     m = re.search(r"measured (\d{4}-\d\d-\d\d), all five parts at one commit "
-                  r"\(([0-9a-f]{7})\), their times adding up to (\d+) s", text)
+                  r"\(([0-9a-f]{7})\), their times adding up to (\d+) s, in one run",
+                  text)
     assert m, "the study's run sentence changed: update this test"
     assert {r["commit"] for r in new["runs"].values()} == {
         new["runs"]["1"]["commit"]} and new["runs"]["1"]["commit"].startswith(m[2])
-    assert {r["date"][:10] for r in new["runs"].values()} == {m[1]}
+    assert {r["date"] for r in new["runs"].values()} == {new["runs"]["1"]["date"]}
+    assert new["runs"]["1"]["date"].startswith(m[1])  # one run: one start
     assert abs(int(m[3]) - sum(p["wall_time_s"] for p in parts)) < 1
-    m = re.search(r"parts 1 to 3 reached every figure of their run of (\d{4}-\d\d-\d\d) "
+    m = re.search(r"parts 1 to 3 reached every figure "
+                  r"of their run of (\d{4}-\d\d-\d\d) "
                   r"at ([0-9a-f]{7}), `tune_deceleration_fixed_T\.json`, to the last "
                   r"digit", text)
     assert m, "the parts 1-3 comparison changed: update this test"
@@ -387,7 +408,8 @@ def test_the_study_runs_and_part_4s_fixed_T_runs_match_their_artefacts():
     m = re.search(r"Until 2026-12-24 this part ran one fixed T = ([\d.]+) s from the "
                   r"start shape \((\d+) SLP steps on (\d+) ms samples\): ([\d.]+) m on "
                   r"2026-12-17 in (\d+) s \(`experiments/results/"
-                  r"tune_deceleration_before_lp_retry\.json`, at ([0-9a-f]{7}), .*?\) and "
+                  r"tune_deceleration_before_lp_retry\.json`, "
+                  r"at ([0-9a-f]{7}), .*?\) and "
                   r"([\d.]+) m on 2026-12-24 in (\d+) s \(`experiments/results/"
                   r"tune_deceleration_fixed_T\.json`, at ([0-9a-f]{7})\)", text)
     assert m, "the fixed-T runs' sentence changed: update this test"
@@ -396,15 +418,18 @@ def test_the_study_runs_and_part_4s_fixed_T_runs_match_their_artefacts():
         (r,) = run["slp_runs"]
         assert r["T"] == float(m[1]) and r["history"][-1]["iteration"] == int(m[2])
         assert doc["runs"]["4"]["dt_save"] == int(m[3]) / 1e3
-    assert _same(m[4], o["tuned_worst"]["stop_distance"]) and _same(m[5], o["wall_time_s"])
+    assert _same(m[4], o["tuned_worst"]["stop_distance"])
+    assert _same(m[5], o["wall_time_s"])
     assert old["runs"]["4"]["commit"].startswith(m[6])
-    assert _same(m[7], n["tuned_worst"]["stop_distance"]) and _same(m[8], n["wall_time_s"])
+    assert _same(m[7], n["tuned_worst"]["stop_distance"])
+    assert _same(m[8], n["wall_time_s"])
     assert fixed["runs"]["4"]["commit"].startswith(m[9])
     assert n["tuned_worst"]["stop_distance"] > 13.0  # "over the goal"
     m = re.search(r"The two runs' stops agree within ([\d.e-]+) m "
                   r"for (\w+) steps and part at the (\w+); after the first step "
                   r"\(rejected in both\) the later run's trust region halved at step "
-                  r"(\d+) instead of step (\d+) .*? set the (\d+) mm between the two is "
+                  r"(\d+) instead of step (\d+) .*? set "
+                  r"the (\d+) mm between the two is "
                   r"not measured", text)
     assert m, "the fixed-T runs' comparison changed: update this test"
     ho, hn = o["slp_runs"][0]["history"], n["slp_runs"][0]["history"]
@@ -1050,8 +1075,10 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
     dft = _artefact("bench_slp.json")["end_to_end"]["defaults"]
     text = _flat("## Scenario files and the CLI")
     m = re.search(r"The tuning study's parts 3, 4 and 5 are these library calls with "
-                  r"their defaults: its capstan law \(part 4\) stops in ([\d.]+) m, the "
-                  r"law of `difffun tune --problem shortest-stop --one-law` to the last "
+                  r"their defaults: its capstan law "
+                  r"\(part 4\) stops in ([\d.]+) m, the "
+                  r"law of `difffun tune --problem "
+                  r"shortest-stop --one-law` to the last "
                   r"digit, in (\d+) s there against (\d+) s in the CLI's run of "
                   r"2026-12-24 \(`bench_slp\.json`\)", text)
     assert m, "the CLI sentence on the study's capstan law changed: update this test"
@@ -1411,3 +1438,18 @@ def test_xla_setup_figures_match_their_artefact():
         assert r["value_off"] == r["value_on"], name
         assert _same(printed, r["speedup"]), name
         assert 1 / noise <= r["speedup"] <= noise, name
+
+
+def test_the_tune_guide_figures_match_their_artefacts():
+    # docs/jobs/tune.md quotes the fixed-T capstan run and the warm starts' stop.
+    text = " ".join((ROOT / "docs" / "jobs" / "tune.md").read_text().split())
+    m = re.search(r"\(([\d.]+) m in its run of (\d{4}-\d\d-\d\d), over the 13\.0 m "
+                  r"goal, which the warm starts meet with ([\d.]+) m\)", text)
+    assert m, "the tune guide's fixed-T sentence changed: update this test"
+    fixed = _artefact("tune_deceleration_fixed_T.json")
+    new = _artefact("tune_deceleration.json")
+    old_stop = fixed["shortest_stop_capstan"]["tuned_worst"]["stop_distance"]
+    assert _same(m[1], old_stop) and old_stop > 13.0
+    assert fixed["runs"]["4"]["date"].startswith(m[2])
+    stop = new["shortest_stop_capstan"]["tuned_worst"]["stop_distance"]
+    assert _same(m[3], stop) and stop <= 13.0

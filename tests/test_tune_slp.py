@@ -184,6 +184,22 @@ def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, c
     # and those are what the README and the help text say
     assert lib == {"capstan": (0.01, 0.003, True, (12.0, 11.0, 10.0, 9.5), 30, 150),
                    "car1": (0.01, 0.01, False, (12.0, 13.0), 40, 20)}
+    from difffun._cli.main import _build_parser
+
+    monkeypatch.setenv("COLUMNS", "1000")  # one line per option: no hyphen breaks
+    with pytest.raises(SystemExit):
+        _build_parser().parse_args(["tune", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for said in ("(default: 12,11,10,9.5 on the capstan, 12,13 on car 1)",
+                 "(default: 0.003 on the capstan, 0.01 on car 1)",
+                 "shortest-stop: 150 on the capstan, 20 on car 1)",
+                 "(default: 30 on the capstan, 40 on car 1)",
+                 "shorten the law from 12 s to 9.5 s; off on car 1)",
+                 "one per SLP stage (default: 150,300; min-peak on car 1: 30;",
+                 "--coefficients (default: 30,15); min-peak on car 1, the minimax "
+                 "polish after Adam (default: 15; 0 for none)"):
+        assert said in text, said
+    assert "(default: None)" not in text
 
 
 @pytest.mark.parametrize("seed,first,rounds,most", [

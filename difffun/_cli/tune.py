@@ -65,8 +65,9 @@ def add_parser(sub) -> None:
     p.add_argument("--polish", default=argparse.SUPPRESS, metavar="N[,N...]",
                    help="SLP iterations: min-peak on the capstan, one per stage of "
                    f"--coefficients (default: {stages['iterations']}); min-peak on car "
-                   f"1, the minimax polish after Adam (default: {pipeline['polish']}; 0 "
-                   "for none); shortest-stop, the search at each of --stop-durations "
+                   "1, the minimax polish after Adam (default: "
+                   f"{pipeline['polish']}; 0 for none); shortest-stop, the search at "
+                   "each of --stop-durations "
                    f"(default: {cap['iterations']} on the capstan, {car['iterations']} "
                    "on car 1)")
     p.add_argument("--max-acceleration", type=float, default=argparse.SUPPRESS,
