@@ -438,6 +438,30 @@ def test_shortest_stop_warm_start_seeds_each_duration_with_the_one_before(
                     for T in (12.0, 13.0)]
 
 
+def test_shortest_stops_docstring_names_its_defaults():
+    """The defaults shortest_stop's docstring spells out are stop_settings'."""
+    import re
+
+    text = " ".join(df.shortest_stop.__doc__.split())
+    m = re.search(r"on car 1, (\d+) weights, T = ([\d., and]+) s each from the start "
+                  r"shape, (\d+) iterations at each, a ([\d.]+)% guard; on the "
+                  r"capstan, (\d+) weights, T = ([\d., and]+) s with warm starts, "
+                  r"(\d+) iterations at each, a ([\d.]+)% guard", text)
+    assert m, "shortest_stop's defaults sentence changed: update this test"
+    for on, (n, durations, its, guard), warm in (
+            ("car1", m.group(1, 2, 3, 4), False),
+            ("capstan", m.group(5, 6, 7, 8), True)):
+        got = df.stop_settings(on)
+        assert got["coefficients"] == int(n) and got["iterations"] == int(its), on
+        assert list(got["durations"]) == [
+            float(x) for x in re.findall(r"\d+(?:\.\d+)?", durations)], on
+        assert got["guard"] == pytest.approx(float(guard) / 100, rel=1e-12), on
+        assert got["warm_start"] is warm, on
+    with pytest.raises(df.DifffunInputError, match="unknown settings"):
+        df.stop_settings("car1", weights=20)
+    assert df.stop_settings("capstan", guard=0.01, iterations=0)["iterations"] == 0
+
+
 def test_lowest_peak_runs_its_stages_on_refitted_laws_and_keeps_the_best(monkeypatch):
     """df.lowest_peak wiring, with the SLP replaced by a stand-in: the start is the
     tail shape fitted by the first stage's weights at 14 s (for 18 m from 3 m/s; 28 s
