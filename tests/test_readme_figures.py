@@ -194,7 +194,15 @@ def test_one_law_on_the_capstan_matches_its_artefact():
     doc = _artefact("tune_deceleration.json")
     part, run = doc["one_law_capstan"], doc["runs"]["5"]
     assert part["on"] == "capstan" and part["feasible"]
-    assert run["coefficients"] == part["settings"]["coefficients"]  # its own record
+    # the part ran lowest_peak's defaults (which the README says it is)
+    import inspect
+
+    import difffun as df
+
+    own = inspect.signature(df.lowest_peak).parameters
+    for k, v in part["settings"].items():
+        d = own[k].default
+        assert v == (list(d) if isinstance(d, tuple) else d), k
     text = _flat("## Tuning")
     m = re.search(r"\| one law, all nine, on the capstan \(`--parts 5`\) \| – \| "
                   r"([\d.]+) m/s² \(the start shape\) \| – \| \*\*([\d.]+) m/s²\*\* / "
@@ -272,6 +280,10 @@ def test_one_law_on_the_capstan_matches_its_artefact():
 
 
 def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
+    import inspect
+
+    import difffun as df
+
     doc = _artefact("tune_deceleration.json")
     text = _flat("## Tuning")
     m = re.search(r"the per-case peaks are ([\d.]+), ([\d.]+) and ([\d.]+) m/s² and the "
@@ -319,8 +331,13 @@ def test_tuning_fine_grid_check_and_shortest_stop_match_their_artefacts():
         assert w["residual"] <= 5e-3 and f["residual"] <= 5e-3, key
         tried = [float(x) for x in re.findall(r"\d+(?:\.\d+)?", durs)]
         assert tried == [T for r in s["slp_runs"] for T in r["durations"]]
-        assert tried == s["settings"]["durations"] == doc["runs"][part]["durations"]
         assert bool(warm) == s["settings"]["warm_start"], key
+        # the part ran shortest_stop's defaults for the place (the README says so)
+        lib = df.stop_settings(s["on"])
+        assert {k: v for k, v in s["settings"].items() if k != "dt_save"} == {
+            k: list(v) if isinstance(v, tuple) else v for k, v in lib.items()}, key
+        assert s["settings"]["dt_save"] == inspect.signature(
+            df.shortest_stop).parameters["dt_save"].default
     # the samples and guards the README names are the parts' own
     m = re.search(r"every (\d+) ms and by (\d+)% for the car-1 law .*? every (\d+) ms "
                   r"and by ([\d.]+)% for the capstan law", text)
@@ -1112,14 +1129,12 @@ def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
                   r"([\d.,]+)`, `--polish (\d+)`, `--guard ([\d.]+)`, "
                   r"`--no-warm-start`\)", text)
     assert m, "the shortest-stop CLI defaults sentence changed: update this test"
-    from difffun._tune.polish import _STOP_DEFAULTS
-
     lib = inspect.signature(df.shortest_stop).parameters
     assert float(m[1]) == cli_tune._SHORTEST_ONLY["sample_interval"] == lib[
         "dt_save"].default
     # the per-place defaults, as the CLI resolves them (the library's)
-    assert float(m[9]) == _STOP_DEFAULTS["car1"]["guard"]
-    assert not _STOP_DEFAULTS["car1"]["warm_start"]
+    assert float(m[9]) == df.stop_settings("car1")["guard"]
+    assert not df.stop_settings("car1")["warm_start"]
     for on, (n, durations, polish, guard), warm in (
             ("capstan", m.group(2, 3, 4, 5), True),
             ("car1", m.group(6, 7, 8, 9), False)):

@@ -171,13 +171,12 @@ def test_tune_cli_shortest_stop_passes_its_sample_interval_and_guard(tmp_path, c
         assert rc == 2 and "stand-in" in err and not out.exists()
     import inspect
 
-    from difffun._tune.polish import _STOP_DEFAULTS
-
     dt = inspect.signature(df.shortest_stop).parameters["dt_save"].default
     got = [(k["dt_save"], k["guard"], k["warm_start"], tuple(k["durations"]),
             k["iterations"], k["coefficients"]) for k in seen]
     lib = {on: (dt, d["guard"], d["warm_start"], tuple(d["durations"]), d["iterations"],
-                d["coefficients"]) for on, d in _STOP_DEFAULTS.items()}
+                d["coefficients"]) for on, d in
+           ((on, df.stop_settings(on)) for on in ("capstan", "car1"))}
     # the CLI's defaults are the library's, for each place
     assert got == [lib["capstan"], lib["car1"],
                    (0.005, 0.002, False, *lib["capstan"][3:])]

@@ -595,15 +595,18 @@ def stop_settings(on: str, **given) -> dict:
     ``guard`` and ``warm_start`` as given, the place's defaults where a value is None
     or left out (what :func:`shortest_stop` and ``difffun tune --problem
     shortest-stop`` run)."""
-    if on not in _STOP_DEFAULTS:
+    if not isinstance(on, str) or on not in _STOP_DEFAULTS:
         raise DifffunInputError(f"shortest_stop: on must be one of "
                                 f"{sorted(_STOP_DEFAULTS)}; got {on!r}")
     unknown = set(given) - set(_STOP_DEFAULTS[on])
     if unknown:
         raise DifffunInputError(f"stop_settings: unknown settings {sorted(unknown)}; "
                                 f"the settings are {list(_STOP_DEFAULTS[on])}")
-    return {k: v if given.get(k) is None else given[k]
-            for k, v in _STOP_DEFAULTS[on].items()}
+    chosen = {k: v if given.get(k) is None else given[k]
+              for k, v in _STOP_DEFAULTS[on].items()}
+    for k in ("start", "durations"):  # sequences as tuples, given or not
+        chosen[k] = tuple(chosen[k])
+    return chosen
 
 
 def shortest_stop(
@@ -658,8 +661,8 @@ def shortest_stop(
     ``warm_start`` left at None take the defaults of the place ``on``
     (:func:`stop_settings`): on car 1, 20 weights, T = 12 and 13 s each from the
     start shape, 40 iterations at each, a 1% guard; on the capstan, 150 weights, T =
-    12, 11, 10 and 9.5 s with warm starts, 30 iterations at each, a 0.3% guard (about
-    3 to 4 minutes on 2 cores for the paper's nine scenarios). ``difffun tune
+    12, 11, 10 and 9.5 s with warm starts, 30 iterations at each, a 0.3% guard (a few
+    minutes on 2 cores for the paper's nine scenarios). ``difffun tune
     --problem shortest-stop`` runs these defaults.
 
     ``progress``: a progress bar on stderr per duration, one tick per SLP iteration
