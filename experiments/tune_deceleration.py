@@ -103,9 +103,9 @@ _LOWEST_PEAK = inspect.signature(df.lowest_peak).parameters
 
 
 def _part_run(here, settings):
-    """A part's record in the artefact's ``runs``: its commit, date and settings."""
-    return {"commit": here["commit"], "date": here["date"],
-            **{k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()}}
+    """A part's record in the artefact's ``runs``: its commit, date and settings (the
+    JSON writes tuples as lists)."""
+    return {"commit": here["commit"], "date": here["date"], **settings}
 
 
 def scenarios(cases):
@@ -295,7 +295,7 @@ def main(argv=None) -> int:
             "law": df.law_to_table(law, on), "stop_duration_s": pick["T"],
             "design_worst": d_w, "tuned_worst": w, "fine_check": fine,
             "fine_check_feasible": comfort_w(fine),
-            "settings": {**settings, "durations": list(T_all),
+            "settings": {**settings, "durations": T_all,
                          "dt_save": _SHORTEST_STOP["dt_save"].default},
             "slp_runs": [{k: v for k, v in r.items() if k not in ("law", "start_law")}
                          for r in runs]}
@@ -321,7 +321,6 @@ def main(argv=None) -> int:
                            "accepted_steps": sum(h["accepted"] for h in hs[1:]),
                            "best_feasible_peak": min(
                                (h["peak_acceleration"] for h in kept), default=None)})
-        own = _LOWEST_PEAK  # the defaults this part runs
         print(f"one law on the capstan (lowest_peak): start "
               f"{s_w['peak_car_acceleration']:.4f} m/s^2 / "
               f"{s_w['stop_distance']:.3f} m "
@@ -337,10 +336,9 @@ def main(argv=None) -> int:
                 "coefficients": int(res.law.coefficients.shape[0]),
                 "method": "tail-shape start + minimax SLP stages (df.lowest_peak)",
                 "law": df.law_to_table(res.law, "capstan"), "stages": stages,
-                "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in
-                             ((k, own[k].default) for k in (
-                                 "coefficients", "iterations", "start", "max_distance",
-                                 "residual_guard", "radius", "dt_save"))},
+                "settings": {k: _LOWEST_PEAK[k].default for k in (  # the ones it ran
+                    "coefficients", "iterations", "start", "max_distance",
+                    "residual_guard", "radius", "dt_save")},
                 "start_worst": s_w, "tuned_worst": w, "fine_check": fine,
                 "fine_check_feasible": ok_fine, "polish_history": res.history}
 

@@ -216,11 +216,12 @@ def _check_options(args) -> None:
     polish_given = args.polish is not None
     # the defaults are the library's: lowest_peak's stages on the capstan,
     # tune_stop's pipeline on car 1, shortest_stop's per place
+    place = (stop_settings(args.on, guard=args.guard, warm_start=args.warm_start)
+             if shortest else None)
     if stages:
         sizes, steps = (_LOWEST_PEAK[k].default for k in ("coefficients", "iterations"))
     elif shortest:
-        sizes, steps = (stop_settings(args.on)[k] for k in ("coefficients",
-                                                            "iterations"))
+        sizes, steps = place["coefficients"], place["iterations"]
     else:
         sizes, steps = (_TUNE_STOP[k].default for k in ("coefficients", "polish"))
     if args.coefficients is None:
@@ -241,7 +242,6 @@ def _check_options(args) -> None:
     if not stages:
         args.coefficients, args.polish = args.coefficients[0], args.polish[0]
     if shortest:  # the library's defaults for the place
-        place = stop_settings(args.on, guard=args.guard, warm_start=args.warm_start)
         if args.stop_durations is None:
             args.stop_durations = _csv(place["durations"])
         args.guard, args.warm_start = place["guard"], place["warm_start"]

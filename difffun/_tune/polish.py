@@ -672,7 +672,8 @@ def shortest_stop(
                            durations=durations, iterations=iterations, guard=guard,
                            warm_start=warm_start)
     start, coefficients, durations, iterations, guard, warm_start = (
-        chosen[k] for k in _STOP_DEFAULTS[on])
+        chosen[k] for k in ("start", "coefficients", "durations", "iterations",
+                            "guard", "warm_start"))
     if not durations or any(not T > 0 for T in durations):
         raise DifffunInputError("shortest_stop: durations must be > 0 s")
     if coefficients < 4 or iterations < 0:
