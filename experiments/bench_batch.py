@@ -33,7 +33,10 @@ SciPy ``solve_ivp`` RK45 in a Python loop and over 2 processes, CasADi CVODES ``
 over 2 threads; ratios. On a GPU the same table is produced.
 
 Usage: python experiments/bench_batch.py [--out experiments/results/bench_batch.json]
-       [--quick] [--devices N]
+       [--quick] [--devices N] [--metrics-only]
+
+``--metrics-only`` runs issue 14.1's table and the accuracy alone (a few minutes), into
+``experiments/results/bench_batch_metrics.json`` unless ``--out`` is given.
 """
 
 from __future__ import annotations
@@ -453,14 +456,48 @@ def casadi_figures(batches, quick: bool) -> dict:
     return res
 
 
+def _metrics_tables(quick: bool):
+    """Issue 14.1's table (:func:`metric_costs`) and the accuracy
+    (:func:`metric_accuracy`), printed."""
+    costs = metric_costs(quick)
+    print(f"  metrics cost ({costs['workload']}):")
+    for k, v in costs["rows"].items():
+        print(f"    {k:22s} {v['sims_per_s']:9.0f} sims/s = "
+              f"{v['ratio_to_stop_distances']:.2f} x stop distances only "
+              f"({v['steps_per_sim']:.0f} steps)")
+    acc_steps = metric_accuracy(quick)
+    for kind, v in acc_steps.items():
+        print(f"  peaks along the steps vs 1 ms sampling, {kind}:")
+        for m in df.METRIC_NAMES:
+            e = v["estimator_rtol_1e-10"]
+            t = v["total_rtol_1e-6"]
+            print(f"    {m:26s} steps {e['steps'][m]:8.1e}  10 ms "
+                  f"{e['sampled_10ms'][m]:8.1e}   | at 1e-6: steps "
+                  f"{t['steps'][m]:8.1e}  10 ms "
+                  f"{t['sampled_10ms_fast_engine'][m]:8.1e}")
+        print(f"    steps at least as close as 10 ms: "
+              f"{v['steps_at_least_as_close_as_10ms']}; 10 ms error / steps error >= "
+              f"{v['worst_ratio_10ms_over_steps']:.1f}")
+    return costs, acc_steps
+
+
+def _metrics_targets(costs, acc_steps) -> dict:
+    """Issue 14.1's two targets."""
+    return {
+        "all_13_metrics_ge_50pct_of_stop_distances": costs["rows"]["all_13_steps"][
+            "ratio_to_stop_distances"] >= 0.5,
+        "peaks_along_steps_at_least_as_close_as_10ms": all(
+            v["steps_at_least_as_close_as_10ms"] for v in acc_steps.values()),
+    }
+
+
 # ----------------------------------------------------------------------------------
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument(
-        "--out", default=os.path.join("experiments", "results", "bench_batch.json")
-    )
+    ap.add_argument("--out", default=None, help="default experiments/results/"
+                    "bench_batch.json (bench_batch_metrics.json with --metrics-only)")
     ap.add_argument(
         "--quick", action="store_true", help="batches 1/16/256, few repeats"
     )
@@ -471,12 +508,19 @@ def main(argv=None) -> int:
         help="CPU devices to split the host into (before JAX starts)",
     )
     ap.add_argument(
+        "--metrics-only", action="store_true",
+        help="only issue 14.1's metrics table and accuracy (to --out, default "
+             "experiments/results/bench_batch_metrics.json)")
+    ap.add_argument(
         "--fixed-dt",
         type=float,
         default=0.1,
         help="constant step of the fixed-step rows, s",
     )
     args = ap.parse_args(argv)
+    if args.out is None:
+        name = "bench_batch_metrics.json" if args.metrics_only else "bench_batch.json"
+        args.out = os.path.join("experiments", "results", name)
     batches = [1, 16, 256] if args.quick else [1, 16, 256, 1024, 4096]
     devices = jax.devices()
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
@@ -484,6 +528,25 @@ def main(argv=None) -> int:
         f"devices: {len(devices)} x {devices[0].device_kind} ({devices[0].platform}); "
         f"load average {load}; rtol = atol = {TOL:g}"
     )
+    machine = {
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "load_average_at_start": load,
+        "jax": jax.__version__,
+        "devices": [str(d) for d in devices],
+        "device_kind": devices[0].device_kind,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    }
+    if args.metrics_only:
+        costs, acc_steps = _metrics_tables(args.quick)
+        report = {"machine": machine, "tolerance": TOL, "metrics_cost": costs,
+                  "metrics_accuracy": acc_steps,
+                  "targets_met": _metrics_targets(costs, acc_steps),
+                  "peak_rss_mb": peak_rss_mb()}
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        write_artefact(args.out, report)
+        print(f"wrote {args.out}")
+        return 0
 
     table: dict = {"forward": {}, "planner": {}}
     for kind in ("forward", "planner"):
@@ -518,25 +581,7 @@ def main(argv=None) -> int:
             f"{v['sims_per_s']:8.0f}/s, compile {v['compile_s']:.1f} s"
         )
 
-    costs = metric_costs(args.quick)
-    print(f"  metrics cost ({costs['workload']}):")
-    for k, v in costs["rows"].items():
-        print(f"    {k:22s} {v['sims_per_s']:9.0f} sims/s = "
-              f"{v['ratio_to_stop_distances']:.2f} x stop distances only "
-              f"({v['steps_per_sim']:.0f} steps)")
-    acc_steps = metric_accuracy(args.quick)
-    for kind, v in acc_steps.items():
-        print(f"  peaks along the steps vs 1 ms sampling, {kind}:")
-        for m in df.METRIC_NAMES:
-            e = v["estimator_rtol_1e-10"]
-            t = v["total_rtol_1e-6"]
-            print(f"    {m:26s} steps {e['steps'][m]:8.1e}  10 ms "
-                  f"{e['sampled_10ms'][m]:8.1e}   | at 1e-6: steps "
-                  f"{t['steps'][m]:8.1e}  10 ms "
-                  f"{t['sampled_10ms_fast_engine'][m]:8.1e}")
-        print(f"    steps at least as close as 10 ms: "
-              f"{v['steps_at_least_as_close_as_10ms']}; 10 ms error / steps error >= "
-              f"{v['worst_ratio_10ms_over_steps']:.1f}")
+    costs, acc_steps = _metrics_tables(args.quick)
 
     # The two dispatches on the same workload, interleaved round by round (the machine
     # may be shared), each compiled afresh once.
@@ -671,13 +716,7 @@ def main(argv=None) -> int:
                 "forward_1024_sweep_vs_scipy_RK45_loop"
             ]
             >= 300,
-            "all_13_metrics_ge_50pct_of_stop_distances": costs["rows"]["all_13_steps"][
-                "ratio_to_stop_distances"
-            ]
-            >= 0.5,
-            "peaks_along_steps_at_least_as_close_as_10ms": all(
-                v["steps_at_least_as_close_as_10ms"] for v in acc_steps.values()
-            ),
+            **_metrics_targets(costs, acc_steps),
             "compile_le_5_s": max(
                 table["forward"][str(n)]["sweep"]["compile_s"] for n in batches
             )
@@ -693,15 +732,7 @@ def main(argv=None) -> int:
         print(f"  {k:52s} {v:10.1f}")
     print("targets:", json.dumps(targets))
     report = {
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "load_average_at_start": load,
-            "jax": jax.__version__,
-            "devices": [str(d) for d in devices],
-            "device_kind": devices[0].device_kind,
-            "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        },
+        "machine": machine,
         "tolerance": TOL,
         "fixed_dt": args.fixed_dt,
         "batches": table,

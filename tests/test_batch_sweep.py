@@ -64,8 +64,10 @@ def test_peaks_along_the_steps_are_closer_to_1ms_sampling_than_10ms_sampling(
     """The default sweep takes its peaks along the fast engine's steps (issue 14.1).
     Against df.simulate sampled every 1 ms (same tolerance, 1e-9), every peak is at
     least as close as 10 ms sampling is (or within 1e-8 relative where both are
-    exact), and a maximum is never below the 1 ms samples (it is the supremum along
-    the steps); stop distances are the simulate run's."""
+    exact); a refined maximum (the jerks: exact values at points of the dense output)
+    is never below the 1 ms samples, whereas an estimated one (every other signal:
+    the step's cubic Hermite extremum) may lie on either side of them; stop distances
+    are the simulate run's."""
     assert table.info["peaks"] == "steps" and table.info["dt_save"] is None
     i = 3
     p = _point_params(base, table, i)
@@ -80,7 +82,7 @@ def test_peaks_along_the_steps_are_closer_to_1ms_sampling_than_10ms_sampling(
             continue
         floor = 1e-8 * abs(ref)
         assert abs(got - ref) <= max(abs(ten - ref), floor), (name, got, ref, ten)
-        if name not in _batch.WORST_IS_MIN and not name.endswith("_amplitude"):
+        if name.endswith("_peak_jerk"):
             assert got >= ref - floor, (name, got, ref)
 
 

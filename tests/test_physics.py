@@ -198,3 +198,33 @@ def test_torque_equals_capstan_equation_from_finite_differences():
     replay = df.simulate(params, v0, sol.capstan_law(), dt_save=dt, options=TIGHT)
     err_replay = np.max(np.abs(np.asarray(replay.motor_torque) - M)) / scale
     assert err_replay <= 3e-4, err_replay
+
+
+@pytest.mark.parametrize("name", ["capstan", "planner_car1", "planner_car2",
+                                  "planner_algebraic", "torque", "closed_loop"])
+def test_field_and_motion_equals_the_vector_field_and_the_motion(name):
+    """``field_and_motion`` (the fast engine's last stage of a step, whose signals the
+    peaks along the steps read) gives exactly ``vector_field`` and ``motion``, for
+    every drive, at states off the trajectory."""
+    from difffun._plant import model
+
+    p, v0 = df.paper_case("B")
+    law = df.Cycloidal(12.0)
+    drive = {
+        "capstan": df.CapstanKinematics(law),
+        "planner_car1": df.Planner(df.ConstantDeceleration(0.25), car=1),
+        "planner_car2": df.Planner(df.ConstantDeceleration(0.25), car=2),
+        "planner_algebraic": df.Planner(law, algebraic=True),
+        "torque": df.MotorTorque(lambda t, s, pp: 2.0e5 - 1.0e4 * t + 3e3 * s.v1),
+        "closed_loop": df.ClosedLoop(df.SpeedPI(law)),
+    }[name]
+    st = model.initial_statics(p, v0)
+    y0 = np.asarray(drive.initial_state(p, st, v0))
+    rng = np.random.default_rng(7)
+    for t in (0.0, 3.7, 11.9, 15.0):
+        y = jnp.asarray(y0 + 0.01 * rng.normal(size=y0.shape))
+        f, m = drive.field_and_motion(t, y, p, st, v0)
+        np.testing.assert_array_equal(f, drive.vector_field(t, y, p, st, v0))
+        ref = drive.motion(t, y, p, st, v0)
+        for field, got, want in zip(ref._fields, m, ref, strict=True):
+            np.testing.assert_array_equal(got, want, err_msg=field)

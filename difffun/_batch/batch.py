@@ -192,11 +192,14 @@ def sweep(
             (m/s) and ``law.<field>`` (:func:`sweep_names`).
         metrics: metric names (default: all of :data:`difffun.METRIC_NAMES`).
             Asking only for stop distances skips the peaks altogether.
-        dt_save: ``None`` (default): the fast engine takes the peaks along its steps,
-            the supremum of each signal over the run (its exact value at the step
-            ends and, in the step where it is estimated highest, at a refined
-            interior point; never above the numerical solution's true peak); the
-            core engine samples every :data:`CORE_DT_SAVE` s. A number: peaks over
+        dt_save: ``None`` (default): the fast engine takes the peaks along its steps:
+            each signal's exact values at the step ends and its interior extremum in
+            each step, estimated from the cubic Hermite interpolant of those values
+            and their exact rates (within the cubic's error either side of the
+            numerical solution's own peak); the jerks' estimate, one order less
+            accurate, only chooses the step whose dense output is then evaluated
+            exactly at a refined point (never above the numerical solution's peak).
+            The core engine samples every :data:`CORE_DT_SAVE` s. A number: peaks over
             samples every ``dt_save`` s, exactly as :func:`difffun.metrics` of a run
             with that ``dt_save`` (both engines). ``info["peaks"]`` is ``"steps"`` or
             ``"samples"``.

@@ -138,13 +138,22 @@ class _FastLoop:
         return jnp.min(jnp.where(ends > t, ends, self.duration))
 
     def stages(self, lane, t, y, f_first, h, t_limit):
-        """The Runge–Kutta stages of a step of size ``h`` and the new state."""
-        ks = [f_first]
+        """The Runge–Kutta stages of a step of size ``h``, the new state and, with
+        peaks along the steps, the last stage's time, state and drive
+        :class:`Motion` (the FSAL stage, at the new state: the step end, its time
+        clipped to ``t_limit``), evaluated with its field (``field_and_motion``),
+        else ``None``."""
+        ks, end = [f_first], None
         for i, row in enumerate(self.a_tab):
             yi = _axpy(y, h, _lincomb(row, ks))
             ti = jnp.minimum(t + self.c_tab[i] * h, t_limit)
-            ks.append(lane.field(ti, yi))
-        return ks, _axpy(y, h, _lincomb(self.b_tab, ks))
+            if self.peaks is not None and i == len(self.a_tab) - 1:
+                k, m = lane.field_and_motion(ti, yi)
+                ks.append(k)
+                end = (ti, yi, m)
+            else:
+                ks.append(lane.field(ti, yi))
+        return ks, _axpy(y, h, _lincomb(self.b_tab, ks)), end
 
     def fresh_f(self, lane, fresh, t, y, S):
         """The FSAL derivative and (peaks along the steps) the signals at the step's
@@ -250,7 +259,8 @@ class _FastLoop:
         clipped = dt >= lim - t
         h = jnp.where(clipped, lim - t, dt)
         t1 = jnp.where(clipped, lim, t + h)
-        ks, y1 = self.stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
+        ks, y1, end = self.stages(
+            lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
         accept, finite, dt_next = self._control(t, h, dt, clipped, y, y1, ks)
         steps = T["steps"] + 1
         status = RESULTS.where(
@@ -276,7 +286,8 @@ class _FastLoop:
             "dt": dt_next,
             "accepted": S["accepted"] + accept.astype(jnp.int32),
             "status": status,
-            **self.advance_peaks(lane, S, sig0, (t, t1, seg), (y, y1, ks), accept),
+            **self.advance_peaks(
+                lane, S, sig0, (t, t1, end), (y, y1, ks), accept),
         }
         T_new = {
             "t": jnp.where(accept, t1, t),
@@ -297,7 +308,8 @@ class _FastLoop:
         clipped = fdt * (1 + 1e-9) >= seg - t
         h = jnp.where(clipped, seg - t, fdt)
         t1 = jnp.where(clipped, seg, t + h)
-        ks, y1 = self.stages(lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
+        ks, y1, end = self.stages(
+            lane, t, y, f_first, h, jnp.nextafter(seg, -jnp.inf))
         finite = jnp.all(jnp.stack([jnp.isfinite(a) for a in y1]))
         ok = S["status"] == RESULTS.successful
         steps = T["steps"] + 1
@@ -319,7 +331,7 @@ class _FastLoop:
             "accepted": S["accepted"]
             + (status == RESULTS.successful).astype(jnp.int32),
             **self.advance_peaks(
-                lane, S, sig0, (t, t1, seg), (y, y1, ks), jnp.asarray(True)),
+                lane, S, sig0, (t, t1, end), (y, y1, ks), jnp.asarray(True)),
         }
         T_new = {
             "t": t1,

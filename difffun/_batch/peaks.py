@@ -6,31 +6,43 @@ law's end; ``difffun._objectives.operand_spec``). Sampling the run every 10 ms a
 observing 2,400 samples after the solve cost 10x the integration; here the loop
 carries, per member:
 
-* the signals and their exact rates along the flow at the current step end (one JVP
-  of ``drive.motion``: the jerks are the accelerations' rates, as in the observer);
-* each operand's exact running maximum over the step ends (left and right limits at a
-  breakpoint);
-* per operand, the step where an estimate of its interior extremum was highest: the
-  cubic Hermite interpolant of the signal from the values and rates at the step's
-  ends (:func:`step_estimates`), which only chooses the step and the point.
+* the signals and their exact rates along the flow at the current step end: the
+  values from the drive's motion that the step's last (FSAL) stage evaluates with its
+  vector field (``AbstractDrive.field_and_motion``), the rates from one JVP of
+  ``drive.motion`` (the jerks are the accelerations' rates, as in the observer);
+* per operand, the running maximum over the step ends (exact; left and right limits
+  at a breakpoint) and over each step's interior estimate: the extremum of the cubic
+  Hermite interpolant of the signal from the values and rates at the step's ends
+  (:func:`step_estimates`);
+* for the operands that read a rate (the jerks), whose interior estimate is the
+  derivative of that cubic and so one order less accurate, the step where the
+  estimate was highest, which :meth:`StepPeaks.refine` takes again after the loop
+  (its start state was kept) and evaluates exactly there: the dense interpolant's
+  state, observed as ``simulate`` observes a sample, at the estimated point, δ = 0.1
+  of the step either side and the vertex of the parabola through those three. A
+  refined peak is never above the supremum along the dense output.
 
-After the loop :meth:`StepPeaks.refine` takes each operand's chosen step again (its
-start state was kept) and evaluates the signal exactly — the dense interpolant's
-state, observed as ``simulate`` observes a sample — at the estimated point, δ = 0.1
-of the step either side and the vertex of the parabola through those three. Every
-value is the signal at a point of the dense output (as a sample is), so a peak is
-never above the supremum along it. Measured (``experiments/bench_batch.py``): at
-rtol 1e-10, where only the estimators differ, at least 4.6x closer to 1 ms sampling
-than 10 ms sampling; all 13 metrics at 0.24x the stop-distance-only throughput (10 ms
-sampling: 0.05x; bench_batch.json of 2026-12-24 at 8e518be; 0.22x at dcb6959, with
-the signals stacked, bench_batch_stacked_signals.json; 0.29x and 0.06x before
-difffun's own sine and cosine in the cycloidal law, which sped the integration up 2x
-and the metrics less). The floor of this design: the signals and their rates at every
-step end alone, without the estimates, the kept steps and the refinement, 0.48x
-(profile_batch_peaks.json of 2026-12-24). Where it went (one device, 1024 points, each
-addition measured in its own process, 2026-12-16): the carried state alone 0.84x,
-with ``drive.motion`` at every step end 0.56x, with its JVP 0.45x, with the
-estimates and kept steps 0.41x, with the refinement 0.25-0.30x.
+An estimated peak (every signal's own values: accelerations, tensions, torque,
+positions) may lie on either side of the supremum along the dense output, by the
+cubic's error (of order h⁴ times the signal's fourth derivative): at rtol = atol = 1e-9
+in ``tests/test_batch_sweep.py`` a maximum tension 3e-7 (relative) below the 1 ms
+samples, where 10 ms sampling is off by 1e-5. Until 2026-12-25 every operand was
+refined; measured then (``experiments/bench_batch.py --metrics-only``, the two designs
+in one run; ``bench_batch_metrics.json``), the refinement of the estimated operands
+changed no accuracy figure at rtol 1e-10 and cost most of the loop's time.
+
+The earlier design, every operand refined, and its measurements: at rtol 1e-10 at
+least 4.6x closer to 1 ms sampling than 10 ms sampling; all 13 metrics at 0.24x the
+stop-distance-only throughput (10 ms sampling: 0.05x; bench_batch.json of 2026-12-24
+at 8e518be; 0.22x at dcb6959, with the signals stacked,
+bench_batch_stacked_signals.json; 0.29x and 0.06x before difffun's own sine and cosine
+in the cycloidal law, which sped the integration up 2x and the metrics less). Its
+floor: the signals and their rates at every step end alone, without the estimates,
+the kept steps and the refinement, 0.48x (profile_batch_peaks.json of 2026-12-24).
+Where it went (one device, 1024 points, each addition measured in its own process,
+2026-12-16): the carried state alone 0.84x, with ``drive.motion`` at every step end
+0.56x, with its JVP 0.45x, with the estimates and kept steps 0.41x, with the
+refinement 0.25-0.30x.
 
 Tried on 2026-12-24 and not kept (trial runs and XLA:CPU's per-kernel profile; none was
 measurably faster than this one in alternated runs, some were slower): the estimates
@@ -187,17 +199,21 @@ class StepPeaks:
         self._index = tuple(np.asarray(c) for c in (
             [o[0] for o in ops], [int(o[1]) for o in ops], [kinds[o[2]] for o in ops],
             [o[3] for o in ops]))
+        # The operands refined after the loop: those reading a rate (the jerks), whose
+        # interior estimate is the derivative of a cubic, one order less accurate.
+        # The others take their estimate itself (module docstring).
+        self.refined = np.flatnonzero(self._index[1]).tolist()
 
     def initial(self, lane, y0, f0) -> dict:
         """The peaks' state at t = 0."""
-        n = len(self.spec)
-        zeros = jnp.zeros((n,))
+        n, k = len(self.spec), len(self.refined)
+        zeros = jnp.zeros((k,))
         return {
             "signals": self.signals(lane, jnp.asarray(0.0), y0, f0),
             "peaks": jnp.full((n,), -jnp.inf),
             "best": {
-                "estimate": jnp.full((n,), -jnp.inf), "theta": zeros, "t0": zeros,
-                "t1": jnp.ones((n,)), "y0": tuple(zeros for _ in y0),
+                "estimate": jnp.full((k,), -jnp.inf), "theta": zeros, "t0": zeros,
+                "t1": jnp.ones((k,)), "y0": tuple(zeros for _ in y0),
             },
         }
 
@@ -207,15 +223,17 @@ class StepPeaks:
         return jax.tree_util.tree_map(functools.partial(jnp.where, fresh),
                                       self.signals(lane, t, y, f), S["signals"])
 
-    def signals(self, lane, t, y, f):
+    def signals(self, lane, t, y, f, motion=None):
         """The motion signals the peaks read at (t, y) and their exact rates along the
         flow ``f`` (/s): one JVP of ``drive.motion`` in the direction (1, f), which
         gives the jerks as the accelerations' rates, as the observer does. Two tuples
-        (values, rates), one entry per signal, and the estimates of
-        :meth:`step_peaks` per signal, only those an operand reads: stacked into
-        arrays, the loop's costliest kernels were concatenations of these signals'
-        formulas, and all 13 metrics ran at 0.211x the stop-only rate against
-        0.249x unstacked (means of four alternated trial runs each of
+        (values, rates), one entry per signal, only those an operand reads. The
+        values are taken from ``motion`` where given (the drive's motion at (t, y),
+        evaluated with the last stage's field), else from the JVP's primal.
+
+        Stacked into arrays, the loop's costliest kernels were concatenations of
+        these signals' formulas, and all 13 metrics ran at 0.211x the stop-only rate
+        against 0.249x unstacked (means of four alternated trial runs each of
         ``experiments/profile_batch_peaks.py --child all13``, 2026-12-24), although
         unstacked the loop runs more kernels (about 500 an iteration instead of
         400)."""
@@ -225,7 +243,11 @@ class StepPeaks:
                 tt, jnp.stack(yy), lane.p, lane.st, lane.v0))
             return tuple(fields[n] for n in self.signal_names)
 
-        return jax.jvp(values, (t, tuple(y)), (jnp.ones_like(t), tuple(f)))
+        primal, rates = jax.jvp(values, (t, tuple(y)), (jnp.ones_like(t), tuple(f)))
+        if motion is not None:
+            fields = motion_fields(motion)
+            primal = tuple(fields[n] for n in self.signal_names)
+        return primal, rates
 
     def _operands(self):
         """Per operand: (index of its motion signal, whether it reads the rate, kind,
@@ -275,10 +297,17 @@ class StepPeaks:
             if ai:  # after the law's end only
                 v_end = jnp.where(t0 < end, jnp.where(t1 >= end, v1, -jnp.inf), v_end)
                 guess = jnp.where(t1 < end, -jnp.inf, guess)
-            guesses.append(guess)
-            thetas.append(theta)
+            if i in self.refined:
+                guesses.append(guess)
+                thetas.append(theta)
+            else:  # the estimate itself
+                v_end = jnp.maximum(v_end, guess)
             ends.append(v_end)
-        guess, theta, v_end = jnp.stack(guesses), jnp.stack(thetas), jnp.stack(ends)
+        v_end = jnp.stack(ends)
+        peaks = jnp.where(accept, jnp.maximum(S["peaks"], v_end), S["peaks"])
+        if not self.refined:
+            return peaks, S["best"]
+        guess, theta = jnp.stack(guesses), jnp.stack(thetas)
         best = S["best"]
         better = accept & (guess > best["estimate"])
         data = {"estimate": guess, "theta": theta, "t0": t0, "t1": t1,
@@ -288,18 +317,19 @@ class StepPeaks:
             return jnp.where(better.reshape(better.shape + (1,) * (old.ndim - 1)),
                              new, old)
 
-        return (jnp.where(accept, jnp.maximum(S["peaks"], v_end), S["peaks"]),
+        return (peaks,
                 jax.tree_util.tree_map(
                     lambda new, old: choose(jnp.broadcast_to(new, old.shape), old),
                     data, best))
 
-    def advance(self, lane, S, sig0, t, t1, seg, y, y1, ks, accept):
+    def advance(self, lane, S, sig0, t, t1, end, y, y1, ks, accept):
         """The state entries of the peaks after a step to t1 (``accept``: whether
-        the step was accepted)."""
-        # At a breakpoint the signals' left limit (the stages' own time clip); the
-        # next step starts from the right limit (fresh_f).
-        t_obs = jnp.minimum(t1, jnp.nextafter(seg, -jnp.inf))
-        sig1 = self.signals(lane, t_obs, y1, ks[-1])
+        the step was accepted; ``end``: the last stage's time, state and motion)."""
+        # The signals at the FSAL stage's own point (the new state y1; at a breakpoint
+        # its time clip, the left limit; the next step starts from the right limit,
+        # fresh_f), their values from the motion that stage computed with its field.
+        t_end, y_end, motion = end
+        sig1 = self.signals(lane, t_end, y_end, ks[-1], motion)
         peaks, best = self.step_peaks(
             lane, S, sig0, sig1, t, t1, {"y0": tuple(y)}, accept)
         keep = functools.partial(jnp.where, accept)
@@ -315,55 +345,47 @@ class StepPeaks:
         derivative at (t0, y0) is the right limit there, as after a breakpoint)."""
         seg = self.loop.segment_end(self.loop.ends_of(lane), t0)
         h = t1 - t0
-        ks, y1 = self.loop.stages(lane, t0, y0, lane.field(t0, y0), h,
+        ks, y1, _ = self.loop.stages(lane, t0, y0, lane.field(t0, y0), h,
                                   jnp.nextafter(seg, -jnp.inf))
         return self.loop.solver.interpolation_cls(t0=t0, t1=t1, y0=y0, y1=y1,
                                                   k=k_stack(h, ks))
 
     def refine(self, lane, S):
-        """The operands' maxima: the exact running maxima at the step ends, and the
+        """The operands' maxima. Those not refined (every signal's own values): the
+        running maxima over the step ends and the steps' interior estimates. The
+        refined ones (the jerks): the exact running maxima at the step ends, and the
         exact signals inside the step where each operand's estimate was highest, at
         the estimate's point and δ = 0.1 of the step either side, then at the vertex
         of the parabola through those three (the dense interpolant's state, observed
-        as ``simulate`` observes a sample). Every value is the signal at a point of
-        the dense output, so a peak is never above the supremum along it."""
-        best, n = S["best"], len(self.spec)
-        _, rate, _, after = self._index
+        as ``simulate`` observes a sample), so that a refined peak is never above the
+        supremum along the dense output."""
+        peaks = S["peaks"]
+        if not self.refined:
+            return dict(zip(self.spec, peaks, strict=True))
+        best, rows = S["best"], self.refined
+        after = self._index[3][rows]
         h = best["t1"] - best["t0"]
         lo = jnp.where(after, _window_start(_end_time(lane), best["t0"], h), 0.0)
         # Each operand's chosen step taken again, batched over the operands (one
         # traced copy of the step, not one per operand).
         interp = jax.vmap(self.step_again, in_axes=(None, 0, 0, 0))(
             lane, best["t0"], best["t1"], best["y0"])
-        names = [v[0] for v in self.spec.values()]
-        kinds = [v[1] for v in self.spec.values()]
-        # The operands reading a jerk need the observer (a JVP); the others only
-        # drive.motion: two groups, so that each point computes what its operand reads.
-        groups = {r: np.flatnonzero(rate == r).tolist() for r in (0, 1)}
-
-        def motion(tt, *yy):
-            m = lane.drive.motion(tt, jnp.stack(yy), lane.p, lane.st, lane.v0)
-            return motion_fields(m)
+        spec = list(self.spec.values())
+        names = [spec[i][0] for i in rows]
+        kinds = [spec[i][1] for i in rows]
 
         def observe(tt, *yy):
             return signal_fields(*lane.drive.observe(
                 tt, jnp.stack(yy), lane.p, lane.st, lane.v0))
 
-        def exact(thetas):  # (n, m) points -> (n, m) operand values
+        def exact(thetas):  # (k, m) points -> (k, m) operand values
             th = jnp.clip(thetas, lo[:, None], 1.0)
             t = jnp.minimum(best["t0"][:, None] + th * h[:, None],
                             jnp.nextafter(best["t1"][:, None], -jnp.inf))
             y = jax.vmap(lambda f, tr: jax.vmap(f.evaluate)(tr))(interp, t)
-            rows = [None] * n
-            for r, idx in groups.items():
-                if not idx:
-                    continue
-                sel = jnp.asarray(idx)
-                fields = jax.vmap(jax.vmap(observe if r else motion))(
-                    t[sel], *(c[sel] for c in y))
-                for k, i in enumerate(idx):
-                    rows[i] = operand_function(kinds[i])(fields[names[i]][k])
-            return th, jnp.stack(rows)
+            fields = jax.vmap(jax.vmap(observe))(t, *y)
+            return th, jnp.stack([operand_function(kinds[k])(fields[names[k]][k])
+                                  for k in range(len(rows))])
 
         delta = REFINE_DELTA
         # The estimate and δ either side, then the vertex of the parabola through them.
@@ -371,4 +393,5 @@ class StepPeaks:
         _, fv = exact(_vertex(th, v, delta)[:, None])
         inside = jnp.max(jnp.concatenate([v, fv], axis=1), axis=1)
         inside = jnp.where(best["estimate"] > -jnp.inf, inside, -jnp.inf)
-        return dict(zip(self.spec, jnp.maximum(S["peaks"], inside), strict=True))
+        peaks = peaks.at[jnp.asarray(rows)].max(inside)
+        return dict(zip(self.spec, peaks, strict=True))

@@ -199,6 +199,11 @@ class _Lane(eqx.Module):
         d = self.drive.vector_field(t, jnp.stack(y), self.p, self.st, self.v0)
         return tuple(d[i] for i in range(len(y)))
 
+    def field_and_motion(self, t, y):
+        """The field as :meth:`field` and the drive's :class:`Motion` at (t, y)."""
+        d, m = self.drive.field_and_motion(t, jnp.stack(y), self.p, self.st, self.v0)
+        return tuple(d[i] for i in range(len(y))), m
+
 
 def _lane(plan: _Plan, base: tuple, values: dict) -> _Lane:
     p, v0, law = _point(plan, base, values)

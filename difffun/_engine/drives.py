@@ -102,6 +102,13 @@ class AbstractDrive(eqx.Module):
         imposed, not integrated). Stick-slip friction integrates a car's phases
         only where it is in the state."""
 
+    def field_and_motion(self, t, y, p: FunicularParams, st: model.Statics, v0):
+        """``(vector_field, motion)`` at (t, y), the same values as the two methods.
+        A drive whose motion already computes its vector field returns both from one
+        evaluation (the fast engine's last stage of a step, whose signals the peaks
+        along the steps read)."""
+        return self.vector_field(t, y, p, st, v0), self.motion(t, y, p, st, v0)
+
     def law_followed(self, t, y, p: FunicularParams, st: model.Statics, v0) -> Array:
         """Whether the drive can make its body follow the law at (t, y): True unless
         a tension-only planner's law needs a wire force below
@@ -177,6 +184,10 @@ class CapstanKinematics(AbstractDrive):
             t1, t2, torque,
         )
 
+    def field_and_motion(self, t, y, p, st, v0):
+        m = self.motion(t, y, p, st, v0)
+        return jnp.stack([y[1], m.a1, y[3], m.a2]), m
+
     def breakpoints(self, v0):
         return self.law.breakpoints(v0)
 
@@ -215,8 +226,7 @@ class MotorTorque(AbstractDrive):
         return state, s, vs, theta_acc, a1, a2, t1, t2, m
 
     def vector_field(self, t, y, p, st, v0):
-        state, _, _, theta_acc, a1, a2, _, _, _ = self._eval(t, y, p, st)
-        return jnp.stack([state.omega, theta_acc, state.v1, a1, state.v2, a2])
+        return self.field_and_motion(t, y, p, st, v0)[0]
 
     def bodies(self, t, y, p, st, v0):
         return shaft_bodies(y, p)
@@ -225,10 +235,14 @@ class MotorTorque(AbstractDrive):
         return SHAFT_SPEED_INDEX[car]
 
     def motion(self, t, y, p, st, v0):
+        return self.field_and_motion(t, y, p, st, v0)[1]
+
+    def field_and_motion(self, t, y, p, st, v0):
         state, s, vs, theta_acc, a1, a2, t1, t2, m = self._eval(t, y, p, st)
-        return Motion(
-            s, vs, p.capstan_radius * theta_acc, state.x1, state.v1, a1,
-            state.x2, state.v2, a2, t1, t2, m,
+        return (
+            jnp.stack([state.omega, theta_acc, state.v1, a1, state.v2, a2]),
+            Motion(s, vs, p.capstan_radius * theta_acc, state.x1, state.v1, a1,
+                   state.x2, state.v2, a2, t1, t2, m),
         )
 
     def breakpoints(self, v0):
@@ -348,6 +362,9 @@ class Planner(AbstractDrive):
         return jnp.stack([vs, *other])
 
     def motion(self, t, y, p, st, v0):
+        return self.field_and_motion(t, y, p, st, v0)[1]
+
+    def field_and_motion(self, t, y, p, st, v0):
         def rim_speed(tt, yy):
             return self._capstan_from_state(tt, yy, p, st, v0)[1]
 
@@ -355,7 +372,7 @@ class Planner(AbstractDrive):
         vs, acc_s = jax.jvp(rim_speed, (t, y), (jnp.ones_like(t), dy))
         s, _, x1, v1, a1, x2, v2, a2, t1, t2 = self._cars(t, y, p, st, v0)
         torque = model.motor_torque(p, acc_s / p.capstan_radius, t1, t2)
-        return Motion(s, vs, acc_s, x1, v1, a1, x2, v2, a2, t1, t2, torque)
+        return dy, Motion(s, vs, acc_s, x1, v1, a1, x2, v2, a2, t1, t2, torque)
 
     def breakpoints(self, v0):
         return self.law.breakpoints(v0)
