@@ -365,7 +365,12 @@ class _FastLoop:
                 active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old
             )
 
-        S = jax.tree_util.tree_map(keep, S_new, S)
+        # The FSAL derivative and the signals at a step's start are read only by the
+        # member's next step, and a member that stops running never steps again: not
+        # kept (kept, they stay live across fresh_f's conditional, which then copies
+        # them every iteration).
+        S = {k: v if k in ("f", "signals") else jax.tree_util.tree_map(keep, v, S[k])
+             for k, v in S_new.items()}
         T = T_new if self.shared else jax.tree_util.tree_map(keep, T_new, T)
         return S, T, buf
 

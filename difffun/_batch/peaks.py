@@ -126,9 +126,10 @@ def step_estimates(s0, d0, s1, d1, h, lo):
     of p'(θ) = Aθ² + Bθ + C, from the cancellation-free q = −(B + sign(B)·√(B² −
     4AC))/2, θ = q/A and C/q, which also covers A = 0) and of its rate p'(θ)/h (its
     ends, which are the exact rates, and the vertex −B/2A). Roots outside [lo, 1] or
-    complex ones are clipped into it, which adds nothing above the true extrema.
-    The estimates only choose the step and the point that
-    :meth:`StepPeaks.refine` then evaluates exactly.
+    complex ones are clipped into it, which adds nothing above the cubic's extrema.
+    The values' extrema are the estimated peaks of :class:`StepPeaks`; the rate's
+    only choose the step and the point that :meth:`StepPeaks.refine` evaluates
+    exactly.
     """
     m0, m1 = h * d0, h * d1
     a = 6.0 * (s0 - s1) + 3.0 * (m0 + m1)
@@ -137,20 +138,24 @@ def step_estimates(s0, d0, s1, d1, h, lo):
     q = -0.5 * (b + jnp.where(b >= 0, 1.0, -1.0) * jnp.sqrt(
         jnp.maximum(b * b - 4.0 * a * c, 0.0)))
     safe = functools.partial(jnp.where, a != 0)
+    # One reciprocal of A and of h each (divisions are the costly part of these
+    # estimates inside the loop).
+    inv_a = 1.0 / safe(a, 1.0)
+    inv_h = 1.0 / h
     roots = [
         jnp.clip(r, lo, 1.0)
-        for r in (safe(q / safe(a, 1.0), lo),
+        for r in (safe(q * inv_a, lo),
                   jnp.where(q != 0, c / jnp.where(q != 0, q, 1.0), lo))
     ]
-    vertex = jnp.clip(safe(-b / (2.0 * safe(a, 1.0)), lo), lo, 1.0)
+    vertex = jnp.clip(safe(-0.5 * b * inv_a, lo), lo, 1.0)
     lo = jnp.broadcast_to(lo, s0.shape)
     ones = jnp.ones_like(s0)
 
     def cubic(th):  # p(θ) = s0 + Cθ + (B/2)θ² + (A/3)θ³
-        return s0 + th * (c + th * (0.5 * b + th * (a / 3.0)))
+        return s0 + th * (c + th * (0.5 * b + th * (a * (1.0 / 3.0))))
 
     def rate(th):
-        return (c + th * (b + th * a)) / h
+        return (c + th * (b + th * a)) * inv_h
 
     values = _pick([lo, ones, *roots], [cubic(lo), s1, *(cubic(r) for r in roots)])
     rates = _pick([lo, ones, vertex], [rate(lo), d1, rate(vertex)])
@@ -259,10 +264,12 @@ class StepPeaks:
 
     def step_peaks(self, lane, S, sig0, sig1, t0, t1, step, accept):
         """The peaks' state after the step [t0, t1] (``step``: its initial state):
-        each operand's exact running maximum over the step ends, and the step and
-        point where the estimate of :func:`step_estimates` was highest so far, for
-        :meth:`refine` (which takes that step again: a few state components
-        per operand are carried, not the step's stages)."""
+        each operand's running maximum (of the estimates of :func:`step_estimates`,
+        whose candidates include the step's ends; for a refined operand, of the
+        exact values at the step ends), and, per refined operand, the step and point
+        where the estimate was highest so far, for :meth:`refine` (which takes that
+        step again: a few state components per operand are carried, not the step's
+        stages)."""
         (s0, d0), (s1, d1) = sig0, sig1
         h = t1 - t0
         end = _end_time(lane)
@@ -293,15 +300,18 @@ class StepPeaks:
                 guess, theta, v0, v1 = -lo, th_lo, -e0, -e1
             else:  # s
                 guess, theta, v0, v1 = hi, th_hi, e0, e1
-            v_end = jnp.maximum(v0, v1)
             if ai:  # after the law's end only
-                v_end = jnp.where(t0 < end, jnp.where(t1 >= end, v1, -jnp.inf), v_end)
                 guess = jnp.where(t1 < end, -jnp.inf, guess)
-            if i in self.refined:
-                guesses.append(guess)
-                thetas.append(theta)
-            else:  # the estimate itself
-                v_end = jnp.maximum(v_end, guess)
+            if i not in self.refined:
+                # The estimate itself: its candidates include the step's ends (at
+                # θ = lo, the law's end where it falls inside the step, and θ = 1).
+                ends.append(guess)
+                continue
+            v_end = jnp.maximum(v0, v1)
+            if ai:
+                v_end = jnp.where(t0 < end, jnp.where(t1 >= end, v1, -jnp.inf), v_end)
+            guesses.append(guess)
+            thetas.append(theta)
             ends.append(v_end)
         v_end = jnp.stack(ends)
         peaks = jnp.where(accept, jnp.maximum(S["peaks"], v_end), S["peaks"])
