@@ -9,15 +9,18 @@ of the kernels (XLA "thunks") per run and per device, and the costliest kernels.
 
 * ``stop``: the two stop distances only (the reference);
 * ``all13``: all 13 metrics, peaks along the steps (the default);
-* ``all13_no_refinement``: the same with the refinement replaced by the exact running
-  maxima over the step ends, so that XLA drops the per-step estimates and the kept
-  steps: what the signals at every step end cost by themselves (a floor of the
-  design, not a result: it is less accurate);
+* ``all13_no_refinement``: the same with the refinement replaced by the running
+  maxima alone, so that XLA drops the kept steps (since 2026-12-25 only the jerks
+  are refined; before, every operand was, and this variant was the cost of the
+  signals at every step end by themselves);
 * ``all13_end_estimates``: the estimates' candidates replaced by the step ends (the
-  cost of the cubic Hermite candidates; also less accurate).
+  cost of the cubic Hermite candidates);
+* ``all13_no_rates``: the signals' rates at the step ends replaced by zeros (the cost
+  of the JVP of the drive's motion at every step end).
 
-The last two patch ``difffun._batch.peaks`` in their own process only; they measure
-cost, and their metrics are not used.
+Each is a floor of one piece's cost, not a result: its metrics are less accurate
+(or wrong) and not used. They patch ``difffun._batch.peaks`` in their own process
+only.
 
 Usage: python experiments/profile_batch_peaks.py
        [--out experiments/results/profile_batch_peaks.json]
@@ -35,7 +38,7 @@ import sys
 import tempfile
 import time
 
-VARIANTS = ("all13", "all13_no_refinement", "all13_end_estimates")
+VARIANTS = ("all13", "all13_no_refinement", "all13_end_estimates", "all13_no_rates")
 N_POINTS = 1024
 
 
@@ -63,6 +66,15 @@ def _child(variant: str) -> dict:
             one = jnp.ones_like(s0)
             return (peaks._pick([lo, one], [s0, s1]), peaks._pick([lo, one], [d0, d1]))
         peaks.step_estimates = ends_only
+    elif variant == "all13_no_rates":
+        exact = peaks.StepPeaks.signals
+
+        def no_rates(self, lane, t, y, f, motion=None):
+            values, rates = exact(self, lane, t, y, f, motion)
+            if motion is None:  # the start and a breakpoint's right limit
+                return values, rates
+            return values, tuple(jnp.zeros_like(r) for r in rates)
+        peaks.StepPeaks.signals = no_rates
 
     params, v0 = df.paper_case("C")
     base = df.Scenario(params, v0, df.Cycloidal(12.0), on="capstan",

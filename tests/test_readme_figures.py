@@ -1376,7 +1376,7 @@ def test_the_stacked_signals_run_and_the_profile_match_their_artefacts():
     assert _same_int(m[2], rows["stop_distances"]["sims_per_s"])
     assert _same_int(m[3], old["scipy"]["forward_RK45_loop"]["sims_per_s"])
     assert _same_int(m[4], old["casadi"]["forward_map_1024_threads_2"]["sims_per_s"])
-    prof = _artefact("profile_batch_peaks.json")["variants"]
+    prof = _artefact("profile_batch_peaks_2026-12-24.json")["variants"]
     m = re.search(r"alone, without the estimates, the kept steps and the refinement, "
                   r"run at ([\d.]+)× the stop-only rate; all 13 at ([\d.]+)×; the step "
                   r"loop's kernels take ([\d.]+) ms a run and device against the "

@@ -38,7 +38,7 @@ at 8e518be; 0.22x at dcb6959, with the signals stacked,
 bench_batch_stacked_signals.json; 0.29x and 0.06x before difffun's own sine and cosine
 in the cycloidal law, which sped the integration up 2x and the metrics less). Its
 floor: the signals and their rates at every step end alone, without the estimates,
-the kept steps and the refinement, 0.48x (profile_batch_peaks.json of 2026-12-24).
+the kept steps and the refinement, 0.48x (profile_batch_peaks_2026-12-24.json).
 Where it went (one device, 1024 points, each addition measured in its own process,
 2026-12-16): the carried state alone 0.84x, with ``drive.motion`` at every step end
 0.56x, with its JVP 0.45x, with the estimates and kept steps 0.41x, with the
