@@ -1039,34 +1039,111 @@ _PEAK_GROUPS = {
 
 
 def test_peaks_along_the_steps_figures_match_their_artefact():
-    doc = _artefact("bench_batch.json")
+    """Issue 14.1's table: the design now and before in one run of two rounds
+    (bench_batch.py --metrics-only), the cost and profile sentences, the accuracy
+    table and the figures at the workload tolerance."""
+    now, before = (_artefact(f"bench_batch_metrics{s}.json") for s in ("", "_before"))
+    now1, before1 = (_artefact(f"bench_batch_metrics{s}_round1.json")
+                     for s in ("", "_before"))
+    for doc in (now, now1):
+        assert doc["provenance"]["commit"].startswith("8a3acbb")
+    for doc in (before, before1):  # the earlier design's library
+        assert doc["provenance"]["commit"].startswith("a022d08")
+    assert now1["provenance"]["date"] < before["provenance"]["date"] < now[
+        "provenance"]["date"]
     text = _section("## Sweeps at scale")
     flat = " ".join(text.split())
-    rows = doc["metrics_cost"]["rows"]
-    found = re.findall(r"^\| ([a-z0-9 ,()/]+?) \| ([\d,]+) \| ([\d.]+) \|$", text,
-                       flags=re.M)
+    rows, old = now["metrics_cost"]["rows"], before["metrics_cost"]["rows"]
+    found = re.findall(r"^\| ([a-z0-9 ,()/]+?) \| ([\d,]+) \| ([\d.]+) \| ([\d,]+) "
+                       r"\| ([\d.]+) \|$", text, flags=re.M)
     labels = {
         "stop distances only": "stop_distances",
         "one peak (car 2 acceleration)": "one_peak",
         "all 13, peaks along the steps (default)": "all_13_steps",
-        "all 13, sampled every 10 ms (before)": "all_13_sampled_10ms",
+        "all 13, sampled every 10 ms": "all_13_sampled_10ms",
     }
     assert [f[0] for f in found] == list(labels), found
-    for label, rate, ratio in found:
-        row = rows[labels[label]]
-        assert _same_int(rate, row["sims_per_s"]), label
-        assert _same(ratio, row["ratio_to_stop_distances"]), label
-    m = re.search(r"costs ([\d.]+)× the integration's time instead of ([\d.]+)× .*? "
-                  r"not met: (\d+)%\), and the program compiles in ([\d.]+) s instead "
-                  r"of ([\d.]+) s \((\d+) executables", flat)
+    for label, rate, ratio, rate0, ratio0 in found:
+        for row, r, x in ((rows, rate, ratio), (old, rate0, ratio0)):
+            assert _same_int(r, row[labels[label]]["sims_per_s"]), label
+            assert _same(x, row[labels[label]]["ratio_to_stop_distances"]), label
+    m = re.search(r"The first round measured ([\d.]+)× against ([\d.]+)× for all 13",
+                  flat)
+    assert m, "the first-round sentence changed: update this test"
+    assert _same(m[1], now1["metrics_cost"]["rows"]["all_13_steps"][
+        "ratio_to_stop_distances"])
+    assert _same(m[2], before1["metrics_cost"]["rows"]["all_13_steps"][
+        "ratio_to_stop_distances"])
+
+    def cost(row):
+        return 1 / row["ratio_to_stop_distances"] - 1
+    m = re.search(r"now costs ([\d.]+)× the integration's time instead of ([\d.]+)× "
+                  r"\((\d+)× sampled every 10 ms\), and the program compiles in "
+                  r"([\d.]+) s against ([\d.]+) s before\. Issue 14's goal, at least "
+                  r"50% of the stop-distance-only rate, is still not met: (\d+)%", flat)
     assert m, "the cost sentence changed: update this test"
-    assert _same(m[1], 1 / rows["all_13_steps"]["ratio_to_stop_distances"] - 1)
-    assert _same(m[2], 1 / rows["all_13_sampled_10ms"]["ratio_to_stop_distances"] - 1)
-    assert _same(m[3], 100 * rows["all_13_steps"]["ratio_to_stop_distances"])
-    assert _same(m[4], doc["all_metrics_1024"]["adaptive"]["compile_s"])
-    assert _same(m[5], rows["all_13_sampled_10ms"]["compile_s"])
-    assert int(m[6]) == doc["all_metrics_1024"]["adaptive"]["executables"]
-    acc = doc["metrics_accuracy"]
+    assert _same(m[1], cost(rows["all_13_steps"]))
+    assert _same(m[2], cost(old["all_13_steps"]))
+    assert _same(m[3], cost(rows["all_13_sampled_10ms"]))
+    assert _same(m[4], rows["all_13_steps"]["compile_s"])
+    assert _same(m[5], old["all_13_steps"]["compile_s"])
+    assert _same(m[6], 100 * rows["all_13_steps"]["ratio_to_stop_distances"])
+    assert rows["all_13_steps"]["ratio_to_stop_distances"] < 0.5
+    assert not now["targets_met"]["all_13_metrics_ge_50pct_of_stop_distances"]
+    prof = _artefact("profile_batch_peaks.json")
+    assert prof["provenance"]["commit"].startswith("f9bf3d1")
+    v = prof["variants"]
+    m = re.search(r"all 13 run at ([\d.]+)×; without the interior estimates \(the "
+                  r"step ends only\) at ([\d.]+)×, without the rates at the step ends "
+                  r"\(the JVP\) at ([\d.]+)×, without the jerks' refinement at "
+                  r"([\d.]+)×", flat)
+    assert m, "the profile sentence changed: update this test"
+    for printed, key in zip(m.groups(), ("all13", "all13_end_estimates",
+                                         "all13_no_rates", "all13_no_refinement"),
+                            strict=True):
+        assert _same(printed, v[key]["ratio_to_stop"]), key
+    acc, acc0 = now["metrics_accuracy"], before["metrics_accuracy"]
+    m = re.search(r"it moved the car accelerations' figure from ([\d.e−-]+) to "
+                  r"([\d.e−-]+) and the capstan stop's least margin over 10 ms "
+                  r"sampling "
+                  r"\(([\d.]+)× → ([\d.]+)×\), and no other", flat)
+    assert m, "the what-moved sentence changed: update this test"
+
+    def table(a):  # the accuracy table's figures at rtol 1e-10, as printed
+        out = {}
+        for label, names in _PEAK_GROUPS.items():
+            for key in ("steps", "sampled_10ms"):
+                worst = max(a[k]["estimator_rtol_1e-10"][key][n]
+                            for k in a for n in names)
+                out[label, key] = f"{worst:.1e}"
+        return out
+    t, t0 = table(acc), table(acc0)
+    moved = {k for k in t if t[k] != t0[k]}
+    assert moved == {("car accelerations", "steps")}, moved
+    assert (m[1], m[2]) == (t0["car accelerations", "steps"],
+                            t["car accelerations", "steps"])
+    assert _same(m[3], acc0["forward"]["worst_ratio_10ms_over_steps"])
+    assert _same(m[4], acc["forward"]["worst_ratio_10ms_over_steps"])
+    assert acc0["planner"]["worst_ratio_10ms_over_steps"] == pytest.approx(
+        acc["planner"]["worst_ratio_10ms_over_steps"], rel=0.05)
+    tot, tot0 = (a["planner"]["total_rtol_1e-6"] for a in (acc, acc0))
+    ctot, ctot0 = (a["forward"]["total_rtol_1e-6"] for a in (acc, acc0))
+    m = re.search(r"the planner's wire-2 minimum tension ([\d.e−-]+) off \(([\d.e−-]+) "
+                  r"refined; ([\d.e−-]+) sampled every 10 ms\), the capstan stop's "
+                  r"car-2 "
+                  r"acceleration ([\d.e−-]+) \(([\d.e−-]+) refined; ([\d.e−-]+) "
+                  r"sampled", flat)
+    assert m, "the 1e-6 sentence changed: update this test"
+    for printed, value in zip(m.groups(), (
+            tot["steps"]["wire2_min_tension"], tot0["steps"]["wire2_min_tension"],
+            tot["sampled_10ms_fast_engine"]["wire2_min_tension"],
+            ctot["steps"]["car2_peak_acceleration"],
+            ctot0["steps"]["car2_peak_acceleration"],
+            ctot["sampled_10ms_fast_engine"]["car2_peak_acceleration"]), strict=True):
+        assert float(printed) == float(f"{value:.1e}"), printed
+    m = re.search(r"89 steps a run \(([\d.]+) s on average\)", flat)
+    assert m and round(rows["all_13_steps"]["steps_per_sim"]) == 89
+    assert _same(m[1], 24.0 / rows["all_13_steps"]["steps_per_sim"])
     m = re.search(r"at least ([\d.]+)× closer than 10 ms sampling \(([\d.]+)× on the "
                   r"capstan stop alone\)", flat)
     assert m, "the accuracy sentence changed: update this test"
@@ -1082,6 +1159,16 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
             assert float(printed.replace("−", "-")) == float(f"{worst:.1e}"), (
                 label, key)
     assert all(v["steps_at_least_as_close_as_10ms"] for v in acc.values())
+    assert now["targets_met"]["peaks_along_steps_at_least_as_close_as_10ms"]
+    # The earlier design's run of 2026-12-24 (bench_batch.json).
+    b = _artefact("bench_batch.json")
+    assert b["provenance"]["commit"].startswith("8e518be")
+    m = re.search(r"`bench_batch\.json` \(8e518be, 2026-12-24\) measured ([\d,]+) "
+                  r"sims/s for the stop distances and ([\d.]+)× for all 13", flat)
+    assert m, "the 8e518be sentence changed: update this test"
+    brows = b["metrics_cost"]["rows"]
+    assert _same_int(m[1], brows["stop_distances"]["sims_per_s"])
+    assert _same(m[2], brows["all_13_steps"]["ratio_to_stop_distances"])
 
 
 def test_the_cli_call_of_the_study_capstan_law_matches_its_run():
@@ -1377,12 +1464,15 @@ def test_the_stacked_signals_run_and_the_profile_match_their_artefacts():
     assert _same_int(m[3], old["scipy"]["forward_RK45_loop"]["sims_per_s"])
     assert _same_int(m[4], old["casadi"]["forward_map_1024_threads_2"]["sims_per_s"])
     prof = _artefact("profile_batch_peaks_2026-12-24.json")["variants"]
-    m = re.search(r"alone, without the estimates, the kept steps and the refinement, "
-                  r"run at ([\d.]+)× the stop-only rate; all 13 at ([\d.]+)×; the step "
-                  r"loop's kernels take ([\d.]+) ms a run and device against the "
-                  r"stop-only loop's ([\d.]+) ms, the kernels run less often than "
-                  r"every step \(the refinement, the set-up, a rarely taken branch\) "
-                  r"([\d.]+) ms against ([\d.]+) ms", text)
+    m = re.search(r"Its kernel profile \(`profile_batch_peaks_2026-12-24\.json`\): the "
+                  r"exact signals and their rates at every step end alone, without the "
+                  r"estimates, the kept steps and the refinement, ran at ([\d.]+)× the "
+                  r"stop-only rate; all 13 at ([\d.]+)×; the step loop's kernels took "
+                  r"([\d.]+) ms a run and device against the stop-only loop's ([\d.]+) "
+                  r"ms, the kernels run less often than every step \(the refinement, "
+                  r"the "
+                  r"set-up, a rarely taken branch\) ([\d.]+) ms against ([\d.]+) ms",
+                  text)
     assert m, "the profile sentence changed: update this test"
     floor, full = prof["all13_no_refinement"], prof["all13"]
     assert _same(m[1], floor["ratio_to_stop"]) and floor["ratio_to_stop"] < 0.5

@@ -36,13 +36,15 @@ exactly as :func:`difffun.metrics` of a run with that ``dt_save``:
   Butcher tableau, error estimate and dense interpolant from diffrax and calls the
   same ``drive.vector_field`` / ``drive.motion`` as :func:`~difffun.simulate`: no
   model equation is written here. Peaks along the steps (``peaks.py``): the loop
-  carries each operand's running maximum at the step ends and the step where its
-  interior extremum is estimated highest, which is evaluated exactly after the loop
-  (all 13 metrics at 0.24x the stop-distance-only throughput instead of 0.05x, and
-  at rtol 1e-10 at least 4.6x closer to 1 ms sampling than 10 ms sampling is; it
-  compiles about twice as long). With ``dt_save``, per step it writes the
-  interpolant at the sample times into a small per-point buffer; after the loop the
-  samples are observed as ``simulate`` does and reduced in one pass. Asking only for
+  carries each operand's running maximum over the step ends and each step's cubic
+  Hermite estimate of its interior extremum; for the jerks, whose estimate is one
+  order less accurate, the step where it was highest, evaluated exactly after the
+  loop (all 13 metrics at 0.45x the stop-distance-only throughput instead of 0.05x
+  sampled, bench_batch_metrics.json; at rtol 1e-10 at least 4.6x closer to 1 ms
+  sampling than 10 ms sampling is; it compiles about twice as long). With
+  ``dt_save``, per step it writes the interpolant at the sample times into a small
+  per-point buffer; after the loop the samples are observed as ``simulate`` does and
+  reduced in one pass. Asking only for
   stop distances skips both. Why it is faster than ``vmap(simulate)``: the state is
   a tuple of scalars, so XLA fuses each stage over the batch without the
   array-of-structs concatenations of a ``(batch, 4)`` state (4-6x per vector-field

@@ -27,9 +27,13 @@ positions) may lie on either side of the supremum along the dense output, by the
 cubic's error (of order h⁴ times the signal's fourth derivative): at rtol = atol = 1e-9
 in ``tests/test_batch_sweep.py`` a maximum tension 3e-7 (relative) below the 1 ms
 samples, where 10 ms sampling is off by 1e-5. Until 2026-12-25 every operand was
-refined; measured then (``experiments/bench_batch.py --metrics-only``, the two designs
-in one run; ``bench_batch_metrics.json``), the refinement of the estimated operands
-changed no accuracy figure at rtol 1e-10 and cost most of the loop's time.
+refined, and the signals at a step end were evaluated apart from its last stage.
+Measured in one run of two rounds (``experiments/bench_batch.py --metrics-only``;
+bench_batch_metrics.json and bench_batch_metrics_before.json): all 13 metrics at 0.45x
+the stop-distance-only rate against 0.27x (first round 0.46x against 0.24x); at rtol
+1e-10 the same accuracy figures but the car accelerations' (3.1e-6 to 3.0e-6); at the
+workload tolerance 1e-6, 89 steps a run, errors up to 8.9x larger (the planner's wire-2
+minimum tension 3.8e-4 against 4.3e-5 refined; 10 ms sampling 2.3e-3).
 
 The earlier design, every operand refined, and its measurements: at rtol 1e-10 at
 least 4.6x closer to 1 ms sampling than 10 ms sampling; all 13 metrics at 0.24x the
