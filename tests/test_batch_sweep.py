@@ -381,7 +381,8 @@ def test_sharded_sweep_equals_unsharded_and_is_split_across_4_devices(four_devic
 
 
 # The SPMD dispatch's tolerance against the 1-device sweep (metrics sampled every
-# 10 ms; with the default peaks along the steps the same points measured: peaks
+# 10 ms; with the default peaks along the steps, in their earlier all-refined design,
+# the same points measured: peaks
 # within 2.1e-11, jerks 5.2e-10, car 2's stop distance 1.6e-10 relative, its 0.8 um
 # residual amplitude within 1.4e-8 m). Not bit-identical: XLA's
 # SPMD partitioner pipeline runs its clean-up passes before the algebraic simplifier,

@@ -204,8 +204,11 @@ def test_torque_equals_capstan_equation_from_finite_differences():
                                   "planner_algebraic", "torque", "closed_loop"])
 def test_field_and_motion_equals_the_vector_field_and_the_motion(name):
     """``field_and_motion`` (the fast engine's last stage of a step, whose signals the
-    peaks along the steps read) gives exactly ``vector_field`` and ``motion``, for
-    every drive, at states off the trajectory."""
+    peaks along the steps read) gives ``vector_field`` and ``motion`` to the bit,
+    evaluated eagerly, at states off the trajectory. For CapstanKinematics it checks
+    the field's derivation from the motion; the other drives' two methods are built
+    from ``field_and_motion`` (or the default calls them), so there it checks the
+    wiring: the order, the stacking and the Motion's fields."""
     from difffun._plant import model
 
     p, v0 = df.paper_case("B")

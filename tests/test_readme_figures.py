@@ -1078,16 +1078,13 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
     def cost(row):
         return 1 / row["ratio_to_stop_distances"] - 1
     m = re.search(r"now costs ([\d.]+)× the integration's time instead of ([\d.]+)× "
-                  r"\((\d+)× sampled every 10 ms\), and the program compiles in "
-                  r"([\d.]+) s against ([\d.]+) s before\. Issue 14's goal, at least "
+                  r"\((\d+)× sampled every 10 ms\), .*? Issue 14's goal, at least "
                   r"50% of the stop-distance-only rate, is still not met: (\d+)%", flat)
     assert m, "the cost sentence changed: update this test"
     assert _same(m[1], cost(rows["all_13_steps"]))
     assert _same(m[2], cost(old["all_13_steps"]))
     assert _same(m[3], cost(rows["all_13_sampled_10ms"]))
-    assert _same(m[4], rows["all_13_steps"]["compile_s"])
-    assert _same(m[5], old["all_13_steps"]["compile_s"])
-    assert _same(m[6], 100 * rows["all_13_steps"]["ratio_to_stop_distances"])
+    assert _same(m[4], 100 * rows["all_13_steps"]["ratio_to_stop_distances"])
     assert rows["all_13_steps"]["ratio_to_stop_distances"] < 0.5
     assert not now["targets_met"]["all_13_metrics_ge_50pct_of_stop_distances"]
     prof = _artefact("profile_batch_peaks.json")
@@ -1141,6 +1138,36 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
             ctot0["steps"]["car2_peak_acceleration"],
             ctot["sampled_10ms_fast_engine"]["car2_peak_acceleration"]), strict=True):
         assert float(printed) == float(f"{value:.1e}"), printed
+    m = re.search(r"the planner's car-2 acceleration ([\d.e−-]+) \(([\d.e−-]+) "
+                  r"refined; ([\d.e−-]+) sampled\)", flat)
+    assert m, "the planner's acceleration at 1e-6 changed: update this test"
+    for printed, value in zip(m.groups(), (
+            tot["steps"]["car2_peak_acceleration"],
+            tot0["steps"]["car2_peak_acceleration"],
+            tot["sampled_10ms_fast_engine"]["car2_peak_acceleration"]), strict=True):
+        assert float(printed) == float(f"{value:.1e}"), printed
+
+    def worse(t):  # capstan-stop peaks further from 1 ms than 10 ms sampling, at 1e-6
+        return [n for n, v in t["steps"].items() if not n.endswith("_stop_distance")
+                and v > t["sampled_10ms_fast_engine"][n]]
+    m = re.search(r"On the capstan stop (\d+) of the (\d+) peaks are further from the "
+                  r"reference than the fast engine's 10 ms sampling \(.*?\); refined, "
+                  r"(\d+) were\.", flat)
+    assert m, "the capstan-stop comparison at 1e-6 changed: update this test"
+    assert int(m[1]) == len(worse(ctot)) and int(m[3]) == len(worse(ctot0))
+    assert int(m[2]) == sum(not n.endswith("_stop_distance") for n in ctot["steps"])
+    m = re.search(r"that margin moved because the capstan stop's car-2 residual "
+                  r"amplitude went from ([\d.e−-]+) to ([\d.e−-]+)", flat)
+    assert m, "the residual-amplitude sentence changed: update this test"
+    res = [a["forward"]["estimator_rtol_1e-10"]["steps"]["car2_residual_amplitude"]
+           for a in (acc0, acc)]
+    assert (float(m[1]), float(m[2])) == tuple(float(f"{r:.1e}") for r in res)
+    m = re.search(r"compiles in about the same time \(([\d.]+) s against ([\d.]+) s "
+                  r"before; first round ([\d.]+) s against ([\d.]+) s\)", flat)
+    assert m, "the compile sentence changed: update this test"
+    for printed, doc in zip(m.groups(), (now, before, now1, before1), strict=True):
+        assert _same(printed, doc["metrics_cost"]["rows"]["all_13_steps"]["compile_s"])
+    # 24 s: the workload's run (bench_batch.py's FORWARD cycloidal stop, 12 s law)
     m = re.search(r"89 steps a run \(([\d.]+) s on average\)", flat)
     assert m and round(rows["all_13_steps"]["steps_per_sim"]) == 89
     assert _same(m[1], 24.0 / rows["all_13_steps"]["steps_per_sim"])

@@ -23,9 +23,10 @@ Dispatch (``sweep(..., dispatch=...)``): how the devices run their shards.
   to a few ulp of the car position; measured with 10 ms samples), not bit for bit.
   With the default peaks along the steps a last-bit difference also moves the next
   steps: car 2's stop distance to 1.6e-10 relative and its 0.8 um residual amplitude
-  to 1.4e-8 m on the same 13 points (tests/test_batch_sweep.py). One compile, and on
-  2 CPU devices 7-13% more sims/s than ``"per_device"`` (1024 points of the forward
-  stop).
+  to 1.4e-8 m on the same 13 points (measured with the earlier design of those
+  peaks, every one refined; tests/test_batch_sweep.py asserts the bounds). One
+  compile, and on 2 CPU devices 7-13% more sims/s than ``"per_device"`` (1024 points
+  of the forward stop).
 
 Engines. Peaks (every metric but the stop distances) are taken along the fast
 engine's steps by default (``dt_save=None``), or over samples every ``dt_save`` s,
@@ -572,7 +573,9 @@ def fixed_step_deviation(
 
     Measured (experiments/bench_batch.py: case A, cycloidal capstan stop, a 16 x 4
     grid over wire_length_1 = 39...1283 m and passengers_1 = 0...150, all 13 metrics
-    with the peaks along the steps, against adaptive Tsit5 at rtol = atol = 1e-9):
+    with the peaks along the steps, against adaptive Tsit5 at rtol = atol = 1e-9;
+    bench_batch.json of 2026-12-24, with the earlier design of those peaks, every
+    one refined):
 
     * fixed_dt = 0.05 s: every metric within 1.4e-4 (relative);
     * fixed_dt = 0.1 s: peaks, tensions, torque and jerks within 3.4e-3, residual

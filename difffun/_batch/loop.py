@@ -140,9 +140,9 @@ class _FastLoop:
     def stages(self, lane, t, y, f_first, h, t_limit):
         """The Runge–Kutta stages of a step of size ``h``, the new state and, with
         peaks along the steps, the last stage's time, state and drive
-        :class:`Motion` (the FSAL stage, at the new state: the step end, its time
-        clipped to ``t_limit``), evaluated with its field (``field_and_motion``),
-        else ``None``."""
+        :class:`Motion` (the FSAL stage, at the new state; its time t + h clipped to
+        ``t_limit``, the step end up to the last bit where the step was clipped),
+        evaluated with its field (``field_and_motion``), else ``None``."""
         ks, end = [f_first], None
         for i, row in enumerate(self.a_tab):
             yi = _axpy(y, h, _lincomb(row, ks))

@@ -24,10 +24,11 @@ carries, per member:
 
 An estimated peak (every signal's own values: accelerations, tensions, torque,
 positions) may lie on either side of the supremum along the dense output, by the
-cubic's error (of order h⁴ times the signal's fourth derivative): at rtol = atol = 1e-9
-in ``tests/test_batch_sweep.py`` a maximum tension 3e-7 (relative) below the 1 ms
-samples, where 10 ms sampling is off by 1e-5. Until 2026-12-25 every operand was
-refined, and the signals at a step end were evaluated apart from its last stage.
+cubic's error (of order h⁴ times the signal's fourth derivative): in a trial run of
+``tests/test_batch_sweep.py``'s point at rtol = atol = 1e-9, a maximum tension 3e-7
+(relative) below the 1 ms samples, where 10 ms sampling is off by 1e-5. Until
+2026-12-25 every operand was refined, and the signals at a step end were evaluated
+apart from its last stage.
 Measured in one run of two rounds (``experiments/bench_batch.py --metrics-only``;
 bench_batch_metrics.json and bench_batch_metrics_before.json): all 13 metrics at 0.45x
 the stop-distance-only rate against 0.27x (first round 0.46x against 0.24x); at rtol
@@ -48,8 +49,9 @@ Where it went (one device, 1024 points, each addition measured in its own proces
 0.56x, with its JVP 0.45x, with the estimates and kept steps 0.41x, with the
 refinement 0.25-0.30x.
 
-Tried on 2026-12-24 and not kept (trial runs and XLA:CPU's per-kernel profile; none was
-measurably faster than this one in alternated runs, some were slower): the estimates
+Tried on 2026-12-24 on the earlier design and not kept (trial runs and XLA:CPU's
+per-kernel profile; none was measurably faster than that design in alternated runs,
+some were slower): the estimates
 vectorised over the operand rows, with a step's estimates waiting one iteration in the
 loop state before the kept steps read them (XLA otherwise evaluated them again inside
 each kept entry's selection), the point of the estimate found again in :meth:`refine`,

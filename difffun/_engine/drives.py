@@ -103,10 +103,13 @@ class AbstractDrive(eqx.Module):
         only where it is in the state."""
 
     def field_and_motion(self, t, y, p: FunicularParams, st: model.Statics, v0):
-        """``(vector_field, motion)`` at (t, y), the same values as the two methods.
-        A drive whose motion already computes its vector field returns both from one
-        evaluation (the fast engine's last stage of a step, whose signals the peaks
-        along the steps read)."""
+        """``(vector_field, motion)`` at (t, y), by the same formulas as the two
+        methods. A drive whose motion already computes its vector field returns both
+        from one evaluation (the fast engine's last stage of a step, whose signals
+        the peaks along the steps read). A subclass that overrides
+        :meth:`vector_field` or :meth:`motion` of a drive that also overrides this
+        method must override this one too, or the fast engine's last stage of each
+        step would use the parent's formulas."""
         return self.vector_field(t, y, p, st, v0), self.motion(t, y, p, st, v0)
 
     def law_followed(self, t, y, p: FunicularParams, st: model.Statics, v0) -> Array:
