@@ -740,6 +740,21 @@ def test_before_and_after_sweep_ratios_match_their_artefact():
     assert _same(m[3], before["ratio_best_wall"])
     assert _same(m[4], after["ratio_best_run_time"])
     assert _same(m[5], after["ratio_best_wall"])
+    doc = _artefact("bench_sweep_vs_vmap_2026-12-25.json")
+    m = re.search(r"ran it again, at (\w+) and (\w+) "
+                  r"\(`bench_sweep_vs_vmap_2026-12-25\.json`\): the sweep's best run time "
+                  r"gave ([\d.]+)× and ([\d.]+)× `vmap\(simulate\)`, its wall-clock "
+                  r"([\d.]+)× and ([\d.]+)×, the medians of the calls ([\d.]+)× and "
+                  r"([\d.]+)× \(run time\)", text)
+    assert m, "the 2026-12-25 before/after sentence changed: update this test"
+    before, after = doc["trees"]
+    assert before["commit"].startswith(m[1]) and after["commit"].startswith(m[2])
+    for printed, value in zip(m.groups()[2:], (
+            before["ratio_best_run_time"], after["ratio_best_run_time"],
+            before["ratio_best_wall"], after["ratio_best_wall"],
+            before["ratio_median_run_time"], after["ratio_median_run_time"]),
+            strict=True):
+        assert _same(printed, value), printed
 
 
 _PERF_ROW = r"^\| {} \| ([\d.]+) ms(?: \(compile ([\d.]+) s\))? \| ([\d.]+) ms \(([\d.]+)×\) \| ([\d.]+) ms \(([\d.]+)×\) \| ([\d.]+) ms \(([\d.]+)×\) \|"
