@@ -231,3 +231,25 @@ def test_field_and_motion_equals_the_vector_field_and_the_motion(name):
         ref = drive.motion(t, y, p, st, v0)
         for field, got, want in zip(ref._fields, m, ref, strict=True):
             np.testing.assert_array_equal(got, want, err_msg=field)
+
+
+def test_a_subclass_overriding_the_field_gets_its_own_field_at_the_last_stage():
+    """A drive subclass that overrides ``vector_field`` below a combined
+    ``field_and_motion`` is not handed the parent's combined evaluation: the engine's
+    ``field_and_motion`` falls back to the two methods."""
+    from difffun._engine.drives import field_and_motion
+    from difffun._plant import model
+
+    class Doubled(df.CapstanKinematics):
+        def vector_field(self, t, y, p, st, v0):
+            return 2.0 * super().vector_field(t, y, p, st, v0)
+
+    p, v0 = df.paper_case("A")
+    st = model.initial_statics(p, v0)
+    law = df.Cycloidal(12.0)
+    plain, doubled = df.CapstanKinematics(law), Doubled(law)
+    y = jnp.asarray(plain.initial_state(p, st, v0)) + 0.01
+    f, _ = field_and_motion(doubled, 3.0, y, p, st, v0)
+    np.testing.assert_array_equal(f, doubled.vector_field(3.0, y, p, st, v0))
+    f_plain, _ = field_and_motion(plain, 3.0, y, p, st, v0)
+    np.testing.assert_array_equal(f, 2.0 * f_plain)

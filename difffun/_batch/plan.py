@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import _objectives as objectives
-from .._engine.drives import AbstractDrive
+from .._engine.drives import AbstractDrive, field_and_motion
 from .._engine.simulate import scenario_checks, simulate
 from .._engine.solve import SolverOptions
 from .._errors import RESULTS, SCENARIO_CHECKS
@@ -201,7 +201,7 @@ class _Lane(eqx.Module):
 
     def field_and_motion(self, t, y):
         """The field as :meth:`field` and the drive's :class:`Motion` at (t, y)."""
-        d, m = self.drive.field_and_motion(t, jnp.stack(y), self.p, self.st, self.v0)
+        d, m = field_and_motion(self.drive, t, jnp.stack(y), self.p, self.st, self.v0)
         return tuple(d[i] for i in range(len(y))), m
 
 

@@ -106,10 +106,9 @@ class AbstractDrive(eqx.Module):
         """``(vector_field, motion)`` at (t, y), by the same formulas as the two
         methods. A drive whose motion already computes its vector field returns both
         from one evaluation (the fast engine's last stage of a step, whose signals
-        the peaks along the steps read). A subclass that overrides
-        :meth:`vector_field` or :meth:`motion` of a drive that also overrides this
-        method must override this one too, or the fast engine's last stage of each
-        step would use the parent's formulas."""
+        the peaks along the steps read). The engine calls it through
+        :func:`field_and_motion`, which falls back to the two methods where a
+        subclass overrides either of them below this method's definition."""
         return self.vector_field(t, y, p, st, v0), self.motion(t, y, p, st, v0)
 
     def law_followed(self, t, y, p: FunicularParams, st: model.Statics, v0) -> Array:
@@ -130,6 +129,22 @@ class AbstractDrive(eqx.Module):
         flow = self.vector_field(t, y, p, st, v0)
         _, jerk = jax.jvp(acc, (t, y), (jnp.ones_like(t), flow))
         return self.motion(t, y, p, st, v0), jerk
+
+
+def _defined_in(cls, name: str) -> type:
+    return next(c for c in cls.__mro__ if name in c.__dict__)
+
+
+def field_and_motion(drive: AbstractDrive, t, y, p, st, v0):
+    """``drive.field_and_motion(...)`` where the class that defines it also defines,
+    or inherits from the definers of, ``vector_field`` and ``motion``; else the two
+    methods (a subclass that overrides one of them gets its own formulas, not the
+    parent's combined evaluation)."""
+    cls = type(drive)
+    fused = _defined_in(cls, "field_and_motion")
+    if all(issubclass(fused, _defined_in(cls, n)) for n in ("vector_field", "motion")):
+        return drive.field_and_motion(t, y, p, st, v0)
+    return AbstractDrive.field_and_motion(drive, t, y, p, st, v0)
 
 
 #: Where each car's speed is in the state (θ, ω, x1, v1, x2, v2) of the drives that
