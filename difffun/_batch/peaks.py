@@ -293,19 +293,18 @@ class StepPeaks:
         # artefacts, all 13 metrics went from 0.26x to 0.33x the stop-only rate), its
         # kind's formula chosen here.
         j, rate, kind, after = self._index
+        kind_names = [v[1] for v in self.spec.values()]
         guesses, thetas, ends = [], [], []
         for i in range(j.size):
             ji, ri, ki, ai = int(j[i]), int(rate[i]), int(kind[i]), bool(after[i])
             hi, th_hi, lo, th_lo = estimates(ji, ai)[ri]
-            e0, e1 = (d0 if ri else s0)[ji], (d1 if ri else s1)[ji]
             if ki == 0:  # |s|
                 guess = jnp.maximum(hi, -lo)
                 theta = jnp.where(hi >= -lo, th_hi, th_lo)
-                v0, v1 = jnp.abs(e0), jnp.abs(e1)
             elif ki == 1:  # −s
-                guess, theta, v0, v1 = -lo, th_lo, -e0, -e1
+                guess, theta = -lo, th_lo
             else:  # s
-                guess, theta, v0, v1 = hi, th_hi, e0, e1
+                guess, theta = hi, th_hi
             if ai:  # after the law's end only
                 guess = jnp.where(t1 < end, -jnp.inf, guess)
             if i not in self.refined:
@@ -313,6 +312,9 @@ class StepPeaks:
                 # θ = lo, the law's end where it falls inside the step, and θ = 1).
                 ends.append(guess)
                 continue
+            # A refined operand: its exact values at the step's ends.
+            op = operand_function(kind_names[i])
+            v0, v1 = (op((d if ri else s)[ji]) for d, s in ((d0, s0), (d1, s1)))
             v_end = jnp.maximum(v0, v1)
             if ai:
                 v_end = jnp.where(t0 < end, jnp.where(t1 >= end, v1, -jnp.inf), v_end)
