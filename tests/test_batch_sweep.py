@@ -12,6 +12,7 @@ import sys
 import textwrap
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -595,7 +596,7 @@ def test_sweep_figures_draw_one_metric_into_a_given_axes(tmp_path, base, table):
 
 def test_clear_caches_forgets_the_compiled_sweeps(base, table):
     """df.clear_caches() empties the executables and chunk functions that sweep keeps
-    (the last test of this file: the others share the compiled chunk)."""
+    (last but one of this file: the others share the compiled chunk)."""
     assert len(_dispatch._COMPILED) > 0
     assert _dispatch._chunk_function.cache_info().currsize > 0
     df.clear_caches()
@@ -604,3 +605,32 @@ def test_clear_caches_forgets_the_compiled_sweeps(base, table):
               _dispatch._problem_function):
         assert f.cache_info().currsize == 0
     assert set(df.SWEEP_DISPATCHES) == {"per_device", "spmd"}
+
+
+def test_materialised_rates_leave_the_peaks_unchanged(base, monkeypatch):
+    """The fast engine divides each signal's rate by a per-point 1.0 (the column
+    plan._ONE) so that XLA computes it once; without it, the same peaks up to
+    rounding (the kernels group the operations differently)."""
+    from difffun._batch import plan as _plan
+
+    names = ("car1_peak_jerk", "wire1_min_tension", "motor_peak_torque")
+    points = grid(AXES)
+    seen = []
+    once = _plan._Lane.materialise
+
+    def spy(self, x):
+        seen.append(self.one)
+        return once(self, x)
+
+    # Each run traces afresh (the file's last test: the others' caches are gone).
+    df.clear_caches()
+    monkeypatch.setattr(_plan._Lane, "materialise", spy)
+    got = sweep(base, points, metrics=names, chunk_size=CHUNK)
+    # It ran, dividing by the swept column (a traced array), not by a constant.
+    assert seen and all(isinstance(one, jax.core.Tracer) for one in seen)
+    df.clear_caches()
+    monkeypatch.setattr(_plan._Lane, "materialise", lambda self, x: x)
+    plain = sweep(base, points, metrics=names, chunk_size=CHUNK)
+    df.clear_caches()
+    for n in names:
+        np.testing.assert_allclose(got[n], plain[n], rtol=1e-13, atol=0)

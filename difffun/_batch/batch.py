@@ -138,6 +138,7 @@ from .dispatch import (
 from .plan import (
     _FIRST_CHECK,
     _LENGTHS,
+    _ONE,
     _STATUS_NAMES,
     CORE_DT_SAVE,
     DISPATCHES,
@@ -490,6 +491,8 @@ def _execute(plan, base, base_tree, values, devices, chunk_size, progress, dispa
     ]
     if not mine:
         raise DifffunInputError("none of the sweep's devices belongs to this process")
+    if plan.engine == "fast" and plan.along_steps and values:
+        values = {**values, _ONE: np.ones(n_points)}  # for _Lane.materialise
     budget = _memory_budget(devices)
     lanes = _initial_lanes(plan, base, base_tree, devices, n_points, chunk_size, budget)
     runner = _Runner(plan, mesh, mine, dispatch)

@@ -194,6 +194,12 @@ class _Lane(eqx.Module):
     v0: jax.Array
     drive: AbstractDrive
     st: model.Statics
+    one: jax.Array = 1.0  # the point's entry of the column _ONE where there is one
+
+    def materialise(self, x):
+        """``x`` itself, bit for bit (x / 1.0), computed in one kernel that its
+        readers load (see :data:`_ONE`)."""
+        return x / self.one
 
     def field(self, t, y):
         d = self.drive.vector_field(t, jnp.stack(y), self.p, self.st, self.v0)
@@ -205,9 +211,23 @@ class _Lane(eqx.Module):
         return tuple(d[i] for i in range(len(y))), m
 
 
+#: The key of a column of ones among the swept values of a fast-engine sweep with
+#: peaks along the steps (``batch._execute`` adds it), for :meth:`_Lane.materialise`.
+#: XLA:CPU copies a chain of cheap elementwise operations into every kernel that
+#: reads its result; a division is not copied, and a division by a per-point 1.0
+#: that the compiler cannot fold (a runtime argument, not a constant) makes the chain
+#: one kernel whose output its readers load. The signals' rates at a step end (one
+#: JVP of the drive's motion) were computed again in each of the estimates that read
+#: them; materialised, all 13 metrics ran 1.15x faster (alternated trial runs in one
+#: process, 2026-12-25). Without the column (nothing swept) the division is by the
+#: constant 1.0, which XLA removes.
+_ONE = "__one__"
+
+
 def _lane(plan: _Plan, base: tuple, values: dict) -> _Lane:
     p, v0, law = _point(plan, base, values)
-    return _Lane(p, v0, _drive(plan, p, v0, law), model.initial_statics(p, v0))
+    return _Lane(p, v0, _drive(plan, p, v0, law), model.initial_statics(p, v0),
+                 values.get(_ONE, 1.0))
 
 
 def _shared_time(plan: _Plan) -> bool:
