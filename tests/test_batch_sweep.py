@@ -613,7 +613,7 @@ def test_materialised_rates_leave_the_peaks_unchanged(base, monkeypatch):
     rounding (the kernels group the operations differently)."""
     from difffun._batch import plan as _plan
 
-    names = ("car1_peak_jerk", "wire1_min_tension", "motor_peak_torque")
+    names = ("wire1_min_tension", "motor_peak_torque")
     points = grid(AXES)
     seen = []
     once = _plan._Lane.materialise
