@@ -351,12 +351,15 @@ class StepPeaks:
         # its time clip, the left limit; the next step starts from the right limit,
         # fresh_f), their values from the motion that stage computed with its field.
         t_end, y_end, motion = end
-        sig1 = self.signals(lane, t_end, y_end, ks[-1], motion)
+        # Kept where the step was accepted, else the start's: one value both for the
+        # next step and for this step's estimates, which a rejected step discards.
+        sig1 = jax.tree_util.tree_map(
+            functools.partial(jnp.where, accept),
+            self.signals(lane, t_end, y_end, ks[-1], motion), sig0)
         peaks, best = self.step_peaks(
             lane, S, sig0, sig1, t, t1, {"y0": tuple(y)}, accept)
-        keep = functools.partial(jnp.where, accept)
         return {
-            "signals": jax.tree_util.tree_map(keep, sig1, sig0),
+            "signals": sig1,
             "peaks": peaks,
             "best": best,
         }
