@@ -1054,17 +1054,22 @@ _PEAK_GROUPS = {
 
 
 def test_peaks_along_the_steps_figures_match_their_artefact():
-    """Issue 14.1's table: the design now and before in one run of two rounds
-    (bench_batch.py --metrics-only), the cost and profile sentences, the accuracy
-    table and the figures at the workload tolerance."""
-    now, before = (_artefact(f"bench_batch_metrics{s}.json") for s in ("", "_before"))
-    now1, before1 = (_artefact(f"bench_batch_metrics{s}_round1.json")
-                     for s in ("", "_before"))
-    for doc in (now, now1):
-        assert doc["provenance"]["commit"].startswith("8a3acbb")
-    for doc in (before, before1):  # the earlier design's library
-        assert doc["provenance"]["commit"].startswith("a022d08")
-    assert now1["provenance"]["date"] < before["provenance"]["date"] < now[
+    """Issue 14.1's table: the engine now and before in one run of two rounds
+    (bench_batch.py --metrics-only), the cost and profile sentences, the step before
+    it (jerks only refined, against every peak refined), the accuracy table and the
+    figures at the workload tolerance."""
+    def pair(stem):  # (second round, first round)
+        return (_artefact(f"bench_batch_metrics{stem}.json"),
+                _artefact(f"bench_batch_metrics{stem}_round1.json"))
+    (now, now1), (before, before1) = pair(""), pair("_before")
+    (hist, hist1), (hist0, hist01) = pair("_jerks_only"), pair("_every_peak_refined")
+    for docs, commit in (((now, now1), "aabf9b1"), ((before, before1), "84a5378"),
+                         ((hist, hist1), "8a3acbb"), ((hist0, hist01), "a022d08")):
+        for doc in docs:
+            assert doc["provenance"]["commit"].startswith(commit), commit
+    assert (before1["provenance"]["date"] < now1["provenance"]["date"]
+            < before["provenance"]["date"] < now["provenance"]["date"])
+    assert hist1["provenance"]["date"] < hist0["provenance"]["date"] < hist[
         "provenance"]["date"]
     text = _section("## Sweeps at scale")
     flat = " ".join(text.split())
@@ -1082,28 +1087,41 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
         for row, r, x in ((rows, rate, ratio), (old, rate0, ratio0)):
             assert _same_int(r, row[labels[label]]["sims_per_s"]), label
             assert _same(x, row[labels[label]]["ratio_to_stop_distances"]), label
+
+    def all13(doc):
+        return doc["metrics_cost"]["rows"]["all_13_steps"]["ratio_to_stop_distances"]
     m = re.search(r"The first round measured ([\d.]+)× against ([\d.]+)× for all 13",
                   flat)
     assert m, "the first-round sentence changed: update this test"
-    assert _same(m[1], now1["metrics_cost"]["rows"]["all_13_steps"][
-        "ratio_to_stop_distances"])
-    assert _same(m[2], before1["metrics_cost"]["rows"]["all_13_steps"][
-        "ratio_to_stop_distances"])
+    assert _same(m[1], all13(now1)) and _same(m[2], all13(before1))
+    m = re.search(r"Issue 14's goal, at least 50% of the stop-distance-only rate, is "
+                  r"met in both rounds, with little to spare: (\d+)% and (\d+)%\. "
+                  r"Between processes the same program's ratio moves by several "
+                  r"hundredths \(the before runs: ([\d.]+)× and ([\d.]+)×\)", flat)
+    assert m, "the goal sentence changed: update this test"
+    assert _same(m[1], 100 * all13(now)) and _same(m[2], 100 * all13(now1))
+    assert _same(m[3], all13(before1)) and _same(m[4], all13(before))
+    for doc in (now, now1):
+        assert all13(doc) >= 0.5
+        assert doc["targets_met"]["all_13_metrics_ge_50pct_of_stop_distances"]
 
     def cost(row):
         return 1 / row["ratio_to_stop_distances"] - 1
-    m = re.search(r"now costs ([\d.]+)× the integration's time instead of ([\d.]+)× "
-                  r"\((\d+)× sampled every 10 ms\), .*? Issue 14's goal, at least "
-                  r"50% of the stop-distance-only rate, is still not met: (\d+)%", flat)
+    m = re.search(r"Adding every comfort metric now costs ([\d.]+)× the integration's "
+                  r"time instead of ([\d.]+)× \((\d+)× sampled every 10 ms\)", flat)
     assert m, "the cost sentence changed: update this test"
     assert _same(m[1], cost(rows["all_13_steps"]))
     assert _same(m[2], cost(old["all_13_steps"]))
     assert _same(m[3], cost(rows["all_13_sampled_10ms"]))
-    assert _same(m[4], 100 * rows["all_13_steps"]["ratio_to_stop_distances"])
-    assert rows["all_13_steps"]["ratio_to_stop_distances"] < 0.5
-    assert not now["targets_met"]["all_13_metrics_ge_50pct_of_stop_distances"]
+    m = re.search(r"compiles in about the same time \(([\d.]+) s against ([\d.]+) s "
+                  r"before; first round ([\d.]+) s against ([\d.]+) s\)", flat)
+    assert m, "the compile sentence changed: update this test"
+    for printed, doc in zip(m.groups(), (now, before, now1, before1), strict=True):
+        assert _same(printed, doc["metrics_cost"]["rows"]["all_13_steps"]["compile_s"])
     prof = _artefact("profile_batch_peaks.json")
-    assert prof["provenance"]["commit"].startswith("f9bf3d1")
+    assert prof["provenance"]["commit"].startswith("aabf9b1")
+    assert _artefact("profile_batch_peaks_jerks_only.json")["provenance"][
+        "commit"].startswith("f9bf3d1")
     v = prof["variants"]
     m = re.search(r"all 13 run at ([\d.]+)×; without the interior estimates \(the "
                   r"step ends only\) at ([\d.]+)×, without the rates at the step ends "
@@ -1114,7 +1132,12 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
                                          "all13_no_rates", "all13_no_refinement"),
                             strict=True):
         assert _same(printed, v[key]["ratio_to_stop"]), key
-    acc, acc0 = now["metrics_accuracy"], before["metrics_accuracy"]
+    m = re.search(r"took all 13 from ([\d.]+)× to ([\d.]+)× the stop-distance-only "
+                  r"rate \(first round ([\d.]+)× to ([\d.]+)×\)", flat)
+    assert m, "the step-before sentence changed: update this test"
+    for printed, doc in zip(m.groups(), (hist0, hist, hist01, hist1), strict=True):
+        assert _same(printed, all13(doc))
+    acc, acc0 = hist["metrics_accuracy"], hist0["metrics_accuracy"]
     m = re.search(r"it moved the car accelerations' figure from ([\d.e−-]+) to "
                   r"([\d.e−-]+) and the capstan stop's least margin over 10 ms "
                   r"sampling "
@@ -1138,6 +1161,17 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
     assert _same(m[4], acc["forward"]["worst_ratio_10ms_over_steps"])
     assert acc0["planner"]["worst_ratio_10ms_over_steps"] == pytest.approx(
         acc["planner"]["worst_ratio_10ms_over_steps"], rel=0.05)
+    # "no figure of the accuracy table below moved" today, nor the figures at 1e-6
+    # that the step before's paragraph prints (compared as printed).
+    assert "no figure of the accuracy table below moved" in flat
+    now_acc = now["metrics_accuracy"]
+    assert table(now_acc) == t == table(before["metrics_accuracy"])
+    for kind in acc:
+        for key in ("steps", "sampled_10ms_fast_engine"):
+            for n, x in acc[kind]["total_rtol_1e-6"][key].items():
+                y = now_acc[kind]["total_rtol_1e-6"][key][n]
+                if not n.endswith("_stop_distance"):
+                    assert f"{x:.1e}" == f"{y:.1e}", (kind, key, n)
     tot, tot0 = (a["planner"]["total_rtol_1e-6"] for a in (acc, acc0))
     ctot, ctot0 = (a["forward"]["total_rtol_1e-6"] for a in (acc, acc0))
     m = re.search(r"the planner's wire-2 minimum tension ([\d.e−-]+) off \(([\d.e−-]+) "
@@ -1177,11 +1211,6 @@ def test_peaks_along_the_steps_figures_match_their_artefact():
     res = [a["forward"]["estimator_rtol_1e-10"]["steps"]["car2_residual_amplitude"]
            for a in (acc0, acc)]
     assert (float(m[1]), float(m[2])) == tuple(float(f"{r:.1e}") for r in res)
-    m = re.search(r"compiles in about the same time \(([\d.]+) s against ([\d.]+) s "
-                  r"before; first round ([\d.]+) s against ([\d.]+) s\)", flat)
-    assert m, "the compile sentence changed: update this test"
-    for printed, doc in zip(m.groups(), (now, before, now1, before1), strict=True):
-        assert _same(printed, doc["metrics_cost"]["rows"]["all_13_steps"]["compile_s"])
     # 24 s: the workload's run (bench_batch.py's FORWARD cycloidal stop, 12 s law)
     m = re.search(r"89 steps a run \(([\d.]+) s on average\)", flat)
     assert m and round(rows["all_13_steps"]["steps_per_sim"]) == 89

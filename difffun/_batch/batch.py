@@ -40,8 +40,8 @@ exactly as :func:`difffun.metrics` of a run with that ``dt_save``:
   carries each operand's running maximum over the step ends and each step's cubic
   Hermite estimate of its interior extremum; for the jerks, whose estimate is one
   order less accurate, the step where it was highest, evaluated exactly after the
-  loop (all 13 metrics at 0.45x the stop-distance-only throughput instead of 0.05x
-  sampled, bench_batch_metrics.json; at rtol 1e-10 at least 4.6x closer to 1 ms
+  loop (all 13 metrics at 0.53-0.55x the stop-distance-only throughput instead of
+  0.06x sampled, bench_batch_metrics.json; at rtol 1e-10 at least 4.6x closer to 1 ms
   sampling than 10 ms sampling is; it compiles about twice as long). With
   ``dt_save``, per step it writes the interpolant at the sample times into a small
   per-point buffer; after the loop the samples are observed as ``simulate`` does and

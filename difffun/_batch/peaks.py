@@ -30,11 +30,19 @@ cubic's error (of order h⁴ times the signal's fourth derivative): in a trial r
 2026-12-25 every operand was refined, and the signals at a step end were evaluated
 apart from its last stage.
 Measured in one run of two rounds (``experiments/bench_batch.py --metrics-only``;
-bench_batch_metrics.json and bench_batch_metrics_before.json): all 13 metrics at 0.45x
-the stop-distance-only rate against 0.27x (first round 0.46x against 0.24x); at rtol
-1e-10 the same accuracy figures but the car accelerations' (3.1e-6 to 3.0e-6); at the
-workload tolerance 1e-6, 89 steps a run, errors up to 8.9x larger (the planner's wire-2
-minimum tension 3.8e-4 against 4.3e-5 refined; 10 ms sampling 2.3e-3).
+bench_batch_metrics_jerks_only.json and bench_batch_metrics_every_peak_refined.json):
+all 13 metrics at 0.45x the stop-distance-only rate against 0.27x (first round 0.46x
+against 0.24x); at rtol 1e-10 the same accuracy figures but the car accelerations'
+(3.1e-6 to 3.0e-6); at the workload tolerance 1e-6, 89 steps a run, errors up to 8.9x
+larger (the planner's wire-2 minimum tension 3.8e-4 against 4.3e-5 refined; 10 ms
+sampling 2.3e-3).
+
+Since then each signal's rate is computed once (:meth:`StepPeaks.signals`, the
+division of ``plan._ONE``): XLA:CPU had copied the JVP's chain of cheap operations
+into every estimate that read a rate (HLO of the loop: the tangent operations 2,039
+in 47 kernels, against 1,041 in 35 after; trial dumps, 2026-12-25). All 13 metrics at
+0.53x and 0.55x against 0.47x and 0.43x before (bench_batch_metrics.json and
+bench_batch_metrics_before.json, two rounds); the same accuracy figures.
 
 The earlier design, every operand refined, and its measurements: at rtol 1e-10 at
 least 4.6x closer to 1 ms sampling than 10 ms sampling; all 13 metrics at 0.24x the

@@ -218,9 +218,11 @@ class _Lane(eqx.Module):
 #: that the compiler cannot fold (a runtime argument, not a constant) makes the chain
 #: one kernel whose output its readers load. The signals' rates at a step end (one
 #: JVP of the drive's motion) were computed again in each of the estimates that read
-#: them; materialised, all 13 metrics ran 1.15x faster (alternated trial runs in one
-#: process, 2026-12-25). Without the column (nothing swept) the division is by the
-#: constant 1.0, which XLA removes.
+#: them; materialised, all 13 metrics ran at 0.53x and 0.55x the stop-only rate
+#: against 0.47x and 0.43x (bench_batch_metrics.json and _before). A scalar 1.0 does
+#: not do: XLA turns a division by a broadcast scalar into a multiplication, which it
+#: copies again. Without the column (nothing swept) the division is by the constant
+#: 1.0, which XLA removes.
 _ONE = "__one__"
 
 
